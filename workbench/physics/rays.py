@@ -1,0 +1,199 @@
+"""Rays of the room model at many receiver positions at once (paper eqs. 1-3).
+
+For every image source i and receiver position x the ray has
+
+    d_i   = |x - x_i|                        path length, m
+    tau_i = d_i / c                          delay, s
+    a_i   = prod(Gamma^count) * D_T(theta_T) * D_R(theta_R) / d_i * 10**(-alpha d_i / 20)
+
+where theta_T is the angle between the ray leaving the image source and the
+image's (mirrored) transmitter axis, theta_R the angle between the receiver axis
+and the direction the ray arrives from, D the beampattern of eq. 1, Gamma the
+pressure reflection factors of the surfaces, alpha the ISO 9613-1 absorption at
+the carrier (a narrow-band approximation: the burst's band is +-3 kHz wide) and
+c the speed of sound. The room impulse response is then eq. 2,
+h(t) = sum_i a_i delta(t - tau_i).
+
+:class:`RayModel` holds everything that does not depend on the receiver
+position (images, Gamma products, beam tables, c, alpha) so the locator's hot
+path, :meth:`RayModel.rays` over (candidates, images), is a handful of
+broadcast float32 operations and two small matrix products.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import ParameterError
+from ..scene import Scene
+from .air import absorption_db_per_m, speed_of_sound
+from .beampattern import BeamSeries, ka_of
+from .images import ImageSources, image_sources_for_box
+
+__all__ = ["RayModel", "RayBatch", "Arrivals", "arrivals"]
+
+
+@dataclass(frozen=True)
+class RayBatch:
+    """Rays at P receiver positions from M image sources.
+
+    distance : (P, M) float32, m. amplitude : (P, M) float32, zero for rays
+    longer than the model's ``max_distance``. The image arrays are the model's.
+    """
+
+    distance: np.ndarray
+    amplitude: np.ndarray
+    speed_m_s: float
+
+    @property
+    def delay(self) -> np.ndarray:
+        """(P, M) arrival times after emission, s."""
+        return self.distance / np.float32(self.speed_m_s)
+
+
+@dataclass(frozen=True)
+class Arrivals:
+    """The rays at one receiver, sorted by path length (valid rays only).
+
+    distance_m, delay_s, amplitude, cos_tx, cos_rx : (N,). order : (N,) int.
+    image_m : (N, 3). wall_counts : (N, 6).
+    """
+
+    distance_m: np.ndarray
+    delay_s: np.ndarray
+    amplitude: np.ndarray
+    order: np.ndarray
+    image_m: np.ndarray
+    wall_counts: np.ndarray
+    cos_tx: np.ndarray
+    cos_rx: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.distance_m.shape[0])
+
+
+@dataclass(frozen=True)
+class RayModel:
+    """The receiver-independent part of the ray model of a scene."""
+
+    images: ImageSources
+    gamma: np.ndarray  # (M,) float32 product of reflection factors
+    tx_axes: np.ndarray  # (M, 3) mirrored transmitter axes
+    tx_beam: BeamSeries
+    rx_beam: BeamSeries  # the kernel pads both to one length
+    speed_m_s: float
+    alpha_db_per_m: float
+    max_distance: float
+    receiver_axis: np.ndarray  # (3,) default receiver axis of the scene
+
+    @classmethod
+    def build(
+        cls,
+        scene: Scene,
+        *,
+        max_distance: float = 15.0,
+        region: tuple[ArrayLike, ArrayLike] | None = None,
+        speed_m_s: float | None = None,
+    ) -> RayModel:
+        """Precompute images, Gamma products and beam tables for ``scene``.
+
+        region : (lo, hi) box that will hold every receiver asked about; the
+            room by default. speed_m_s : override the sound speed of the
+            scene's air temperature (the locator estimates it).
+        """
+        air = scene.air
+        c = float(speed_of_sound(air.temperature_c)) if speed_m_s is None else float(speed_m_s)
+        if not c > 0:
+            raise ParameterError(f"speed_m_s must be positive, got {speed_m_s!r}")
+        fc = scene.signal.carrier_hz
+        alpha = float(absorption_db_per_m(fc, temperature_c=air.temperature_c,
+                                          humidity_pct=air.humidity_pct,
+                                          pressure_kpa=air.pressure_kpa))
+        imgs = image_sources_for_box(scene.base_position_m, scene.room.size_m,
+                                     max_distance=max_distance, region=region)
+        gam = np.asarray(scene.room.reflection, dtype=float)
+        with np.errstate(divide="ignore"):
+            gamma = np.prod(np.where(imgs.wall_counts > 0, gam ** imgs.wall_counts, 1.0), axis=1)
+        tx_axes = imgs.mirror * np.asarray(scene.base_axis)[None, :]
+        ka_t = ka_of(radius_m=scene.transmitter.piston_radius_m, frequency_hz=fc, speed_m_s=c)
+        ka_r = ka_of(radius_m=scene.receiver.piston_radius_m, frequency_hz=fc, speed_m_s=c)
+        return cls(images=imgs, gamma=gamma.astype(np.float32), tx_axes=tx_axes,
+                   tx_beam=BeamSeries.build(ka=ka_t), rx_beam=BeamSeries.build(ka=ka_r),
+                   speed_m_s=c, alpha_db_per_m=alpha, max_distance=float(max_distance),
+                   receiver_axis=np.asarray(scene.receiver_axis, dtype=float))
+
+    def rays(self, receivers: ArrayLike, *, receiver_axis: ArrayLike | None = None) -> RayBatch:
+        """Rays at many receiver positions in one array operation.
+
+        Parameters
+        ----------
+        receivers : np.ndarray [shape=(P, 3)]
+            Receiver positions, m.
+        receiver_axis : np.ndarray [shape=(3,) or (P, 3)], optional
+            Unit pointing direction(s) v_R; the scene's by default.
+
+        Returns
+        -------
+        RayBatch with (P, M) float32 arrays.
+        """
+        from ._kernels import N_BEAM, rays_kernel
+
+        x = np.ascontiguousarray(np.atleast_2d(np.asarray(receivers, dtype=np.float32)))
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ParameterError(f"receivers must have shape (P, 3), got {x.shape}")
+        v = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
+        v = np.ascontiguousarray(np.broadcast_to(v, x.shape), dtype=np.float32)
+        n_m = len(self.images)
+        d = np.empty((x.shape[0], n_m), dtype=np.float32)
+        amp = np.empty_like(d)
+        beta = self.alpha_db_per_m * np.log(10.0) / 20.0
+        rays_kernel(x, v, np.ascontiguousarray(self.images.positions.T, dtype=np.float32),
+                    np.ascontiguousarray(self.tx_axes.T, dtype=np.float32), self.gamma,
+                    self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
+                    np.float32(self.max_distance), d, amp)
+        return RayBatch(distance=d, amplitude=amp, speed_m_s=self.speed_m_s)
+
+
+def arrivals(
+    scene: Scene,
+    receiver: ArrayLike,
+    *,
+    receiver_axis: ArrayLike | None = None,
+    max_distance: float = 15.0,
+    model: RayModel | None = None,
+) -> Arrivals:
+    """The arrivals at one receiver position, sorted by path length (float64).
+
+    A direct, per-ray evaluation (no tables, no float32), used by the command
+    line, the viewer and as the reference the fast :meth:`RayModel.rays` is
+    tested against.
+    """
+    from .beampattern import beampattern
+
+    m = model or RayModel.build(scene, max_distance=max_distance)
+    x = np.asarray(receiver, dtype=float).reshape(3)
+    v = m.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float).reshape(3)
+    nv = np.linalg.norm(v)
+    if not nv > 0:
+        raise ParameterError("receiver_axis must not be the zero vector")
+    v = v / nv
+    img = m.images.positions
+    diff = x[None, :] - img
+    d = np.sqrt(np.sum(diff**2, axis=1))
+    keep = d <= m.max_distance
+    d, diff = d[keep], diff[keep]
+    u = diff / d[:, None]
+    cos_t = np.sum(m.tx_axes[keep] * u, axis=1)
+    cos_r = -(u @ v)
+    dt = beampattern(np.arccos(np.clip(cos_t, -1, 1)), ka=m.tx_beam.ka)
+    dr = beampattern(np.arccos(np.clip(cos_r, -1, 1)), ka=m.rx_beam.ka)
+    amp = (m.gamma[keep].astype(float) * dt * dr / d
+           * 10.0 ** (-m.alpha_db_per_m * d / 20.0))
+    order = np.argsort(d, kind="stable")
+    counts = m.images.wall_counts[keep][order]
+    return Arrivals(distance_m=d[order], delay_s=d[order] / m.speed_m_s, amplitude=amp[order],
+                    order=counts.sum(axis=1), image_m=img[keep][order], wall_counts=counts,
+                    cos_tx=cos_t[order], cos_rx=cos_r[order])

@@ -1,0 +1,375 @@
+"""Scene files: the room, the air, the transducers and the signal, validated once.
+
+A scene is a TOML file (see ``scenes/dijk2003-office.toml``); its key names are a
+public contract::
+
+    name = "..."
+    [room]
+    size_m = [3.73, 7.70, 2.97]       # box with one corner at the origin
+    [room.reflection]                  # pressure reflection factor per surface
+    x0 = 1.0                           # ... x1 y0 y1 z0 (floor) z1 (ceiling)
+    [air]
+    temperature_c = 20.0
+    humidity_pct = 50.0
+    pressure_kpa = 101.325             # optional
+    [base_station]
+    position_m = [0.95, 0.04, 2.95]
+    axis = [0.0, 0.8, -0.6]            # normalised on load
+    [receiver]
+    axis = [0.0, -1.0, 0.0]
+    [transducers.transmitter]          # and [transducers.receiver]
+    kind = "resonator"                 # or "file" (path, sample_rate_hz)
+    center_hz = 40000.0
+    q = 12.0
+    piston_radius_m = 0.005
+    [signal]
+    carrier_hz = 40000.0
+    burst_cycles = 10
+    adc_rate_hz = 250000
+    signature_rate_hz = 50000
+
+:func:`load_scene` reads and validates such a file into the frozen dataclasses
+below, raising one :class:`~workbench.errors.SceneError` that names the file,
+the dotted key and the bad value. Everything downstream trusts these objects and
+does not validate again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from .errors import SceneError
+
+__all__ = [
+    "SURFACES",
+    "Room",
+    "Air",
+    "Transducer",
+    "Signal",
+    "Scene",
+    "load_scene",
+    "parse_scene",
+    "find_scene",
+    "shipped_scene_dir",
+]
+
+#: The six surfaces of the box, in the order used by every ``(..., 6)`` array:
+#: x = 0, x = Lx, y = 0, y = Ly, z = 0 (floor), z = Lz (ceiling).
+SURFACES: tuple[str, ...] = ("x0", "x1", "y0", "y1", "z0", "z1")
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Room:
+    """A box room with one corner at the origin.
+
+    size_m : (Lx, Ly, Lz) in metres.
+    reflection : pressure reflection factor Gamma of the surfaces, in
+        :data:`SURFACES` order, each in [0, 1].
+    """
+
+    size_m: Vec3
+    reflection: tuple[float, float, float, float, float, float]
+
+    def contains(self, points: np.ndarray, *, margin: float = 0.0) -> np.ndarray:
+        """Boolean mask of ``points [shape=(..., 3)]`` inside the box, ``margin`` metres in."""
+        p = np.asarray(points, dtype=float)
+        size = np.asarray(self.size_m)
+        return np.all((p >= margin) & (p <= size - margin), axis=-1)
+
+
+@dataclass(frozen=True)
+class Air:
+    """Air state: temperature (deg C), relative humidity (%), static pressure (kPa)."""
+
+    temperature_c: float = 20.0
+    humidity_pct: float = 50.0
+    pressure_kpa: float = 101.325
+
+
+@dataclass(frozen=True)
+class Transducer:
+    """An ultrasonic transducer: its impulse response and its aperture.
+
+    kind : ``"resonator"`` (second-order band-pass at ``center_hz`` with
+        quality factor ``q``) or ``"file"`` (a measured impulse response,
+        ``response`` sampled at ``sample_rate_hz``).
+    piston_radius_m : radius of the ideal circular piston of the beampattern.
+    """
+
+    kind: Literal["resonator", "file"]
+    piston_radius_m: float
+    center_hz: float = 40000.0
+    q: float = 12.0
+    path: str | None = None
+    sample_rate_hz: float | None = None
+    response: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Signal:
+    """The emitted burst and the sampling of the capture."""
+
+    carrier_hz: float = 40000.0
+    burst_cycles: int = 10
+    adc_rate_hz: int = 250000
+    signature_rate_hz: int = 50000
+
+    @property
+    def decimation(self) -> int:
+        """Integer factor from the ADC rate to the signature rate."""
+        return self.adc_rate_hz // self.signature_rate_hz
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the model needs to know about one set-up."""
+
+    name: str
+    room: Room
+    air: Air
+    base_position_m: Vec3
+    base_axis: Vec3
+    receiver_axis: Vec3
+    transmitter: Transducer
+    receiver: Transducer
+    signal: Signal
+    source: str = "<memory>"
+
+    def replace(self, **changes: Any) -> Scene:
+        """A copy with some fields changed (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_air(self, **changes: float) -> Scene:
+        """A copy with some air fields changed, e.g. ``temperature_c=21.5``."""
+        return dataclasses.replace(self, air=dataclasses.replace(self.air, **changes))
+
+
+# ---------------------------------------------------------------------------
+# loading and validation
+
+
+class _Reader:
+    """Typed access to a TOML table that raises :class:`SceneError` with the dotted key."""
+
+    def __init__(self, source: str, table: dict[str, Any], prefix: str = "") -> None:
+        self.source = source
+        self.table = table
+        self.prefix = prefix
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}{name}"
+
+    def fail(self, name: str | None, message: str) -> SceneError:
+        return SceneError(self.source, self.key(name) if name else self.prefix.rstrip(".") or None,
+                          message)
+
+    def sub(self, name: str, *, required: bool = True) -> _Reader:
+        value = self.table.get(name)
+        if value is None:
+            if required:
+                raise self.fail(name, "missing table")
+            value = {}
+        if not isinstance(value, dict):
+            raise self.fail(name, f"expected a table, got {value!r}")
+        return _Reader(self.source, value, f"{self.key(name)}.")
+
+    def raw(self, name: str, default: Any = ...) -> Any:
+        if name not in self.table:
+            if default is ...:
+                raise self.fail(name, "missing key")
+            return default
+        return self.table[name]
+
+    def number(self, name: str, default: Any = ..., *, positive: bool = False,
+               lo: float | None = None, hi: float | None = None) -> float:
+        value = self.raw(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(name, f"expected a number, got {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.fail(name, f"expected a finite number, got {value!r}")
+        if positive and x <= 0:
+            raise self.fail(name, f"must be positive, got {value!r}")
+        if lo is not None and x < lo or hi is not None and x > hi:
+            raise self.fail(name, f"must be in [{lo}, {hi}], got {value!r}")
+        return x
+
+    def integer(self, name: str, default: Any = ..., *, positive: bool = False) -> int:
+        value = self.raw(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(name, f"expected an integer, got {value!r}")
+        if positive and value <= 0:
+            raise self.fail(name, f"must be positive, got {value!r}")
+        return int(value)
+
+    def string(self, name: str, default: Any = ...) -> str:
+        value = self.raw(name, default)
+        if not isinstance(value, str):
+            raise self.fail(name, f"expected a string, got {value!r}")
+        return value
+
+    def vector(self, name: str, default: Any = ..., *, nonzero: bool = False,
+               positive: bool = False) -> Vec3:
+        value = self.raw(name, default)
+        if (not isinstance(value, list | tuple) or len(value) != 3
+                or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
+            raise self.fail(name, f"expected a list of three numbers, got {value!r}")
+        v = tuple(float(x) for x in value)
+        if not all(math.isfinite(x) for x in v):
+            raise self.fail(name, f"expected finite numbers, got {value!r}")
+        if positive and min(v) <= 0:
+            raise self.fail(name, f"every component must be positive, got {value!r}")
+        if nonzero:
+            norm = math.sqrt(sum(x * x for x in v))
+            if norm < 1e-12:
+                raise self.fail(name, f"must not be the zero vector, got {value!r}")
+            v = tuple(x / norm for x in v)
+        return (v[0], v[1], v[2])
+
+    def unknown_keys(self, allowed: set[str]) -> None:
+        extra = sorted(set(self.table) - allowed)
+        if extra:
+            raise self.fail(extra[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def _transducer(r: _Reader, base_dir: Path) -> Transducer:
+    kind = r.string("kind", "resonator")
+    radius = r.number("piston_radius_m", 0.005, positive=True)
+    if kind == "resonator":
+        r.unknown_keys({"kind", "center_hz", "q", "piston_radius_m"})
+        return Transducer(kind="resonator", piston_radius_m=radius,
+                          center_hz=r.number("center_hz", 40000.0, positive=True),
+                          q=r.number("q", 12.0, positive=True))
+    if kind == "file":
+        r.unknown_keys({"kind", "path", "sample_rate_hz", "piston_radius_m"})
+        rel = r.string("path")
+        rate = r.number("sample_rate_hz", positive=True)
+        path = (base_dir / rel) if not Path(rel).is_absolute() else Path(rel)
+        if not path.exists():
+            # Scenes refer to assets relative to the project root or the scene's folder.
+            alt = base_dir.parent / rel
+            path = alt if alt.exists() else path
+        try:
+            data = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=",",
+                                                                           ndmin=1)
+        except (OSError, ValueError) as exc:
+            raise r.fail("path", f"cannot read impulse response {str(path)!r}: {exc}") from None
+        h = np.asarray(data, dtype=float).reshape(-1)
+        if h.size < 2 or not np.all(np.isfinite(h)) or not np.any(h):
+            raise r.fail("path", f"impulse response {str(path)!r} must hold >= 2 finite, "
+                         "not all zero samples")
+        return Transducer(kind="file", piston_radius_m=radius, path=str(path),
+                          sample_rate_hz=rate, response=tuple(float(x) for x in h))
+    raise r.fail("kind", f"expected 'resonator' or 'file', got {kind!r}")
+
+
+def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
+                base_dir: Path | None = None) -> Scene:
+    """Validate a scene given as a parsed TOML dictionary.
+
+    Raises :class:`~workbench.errors.SceneError` naming ``source``, the key and
+    the value at the first problem found.
+    """
+    base_dir = base_dir or Path.cwd()
+    top = _Reader(source, data)
+    top.unknown_keys({"name", "room", "air", "base_station", "receiver", "transducers",
+                      "signal"})
+    name = top.string("name", Path(source).stem)
+
+    room_r = top.sub("room")
+    room_r.unknown_keys({"size_m", "reflection"})
+    size = room_r.vector("size_m", positive=True)
+    refl_r = room_r.sub("reflection", required=False)
+    refl_r.unknown_keys(set(SURFACES))
+    gammas = tuple(refl_r.number(s, 1.0, lo=0.0, hi=1.0) for s in SURFACES)
+    room = Room(size_m=size, reflection=gammas)  # type: ignore[arg-type]
+
+    air_r = top.sub("air", required=False)
+    air_r.unknown_keys({"temperature_c", "humidity_pct", "pressure_kpa"})
+    air = Air(temperature_c=air_r.number("temperature_c", 20.0, lo=-50.0, hi=60.0),
+              humidity_pct=air_r.number("humidity_pct", 50.0, lo=0.0, hi=100.0),
+              pressure_kpa=air_r.number("pressure_kpa", 101.325, positive=True))
+
+    bs_r = top.sub("base_station")
+    bs_r.unknown_keys({"position_m", "axis"})
+    pos = bs_r.vector("position_m")
+    if not all(0.0 < p < s for p, s in zip(pos, size, strict=True)):
+        raise bs_r.fail("position_m", f"{list(pos)} is not inside the room {list(size)}")
+    base_axis = bs_r.vector("axis", nonzero=True)
+
+    rx_r = top.sub("receiver")
+    rx_r.unknown_keys({"axis"})
+    rx_axis = rx_r.vector("axis", nonzero=True)
+
+    tr_r = top.sub("transducers", required=False)
+    tr_r.unknown_keys({"transmitter", "receiver"})
+    tx = _transducer(tr_r.sub("transmitter", required=False), base_dir)
+    rx = _transducer(tr_r.sub("receiver", required=False), base_dir)
+
+    sig_r = top.sub("signal", required=False)
+    sig_r.unknown_keys({"carrier_hz", "burst_cycles", "adc_rate_hz", "signature_rate_hz"})
+    adc = sig_r.integer("adc_rate_hz", 250000, positive=True)
+    sig_rate = sig_r.integer("signature_rate_hz", 50000, positive=True)
+    if adc % sig_rate:
+        raise sig_r.fail("signature_rate_hz",
+                         f"{sig_rate} does not divide adc_rate_hz = {adc}")
+    carrier = sig_r.number("carrier_hz", 40000.0, positive=True)
+    if carrier >= adc / 2:
+        raise sig_r.fail("carrier_hz", f"{carrier} is not below the ADC Nyquist rate {adc / 2}")
+    signal = Signal(carrier_hz=carrier,
+                    burst_cycles=sig_r.integer("burst_cycles", 10, positive=True),
+                    adc_rate_hz=adc, signature_rate_hz=sig_rate)
+
+    return Scene(name=name, room=room, air=air, base_position_m=pos, base_axis=base_axis,
+                 receiver_axis=rx_axis, transmitter=tx, receiver=rx, signal=signal,
+                 source=source)
+
+
+def shipped_scene_dir() -> Path:
+    """The folder of the scenes shipped with the package."""
+    return Path(__file__).resolve().parent / "data" / "scenes"
+
+
+def find_scene(name_or_path: str | Path) -> Path:
+    """Resolve a scene argument: a path, or a bare name of a shipped scene.
+
+    ``"dijk2003-office"`` and ``"dijk2003-office.toml"`` are looked up in
+    ``./scenes`` and then in the scenes shipped with the package, so the
+    command works from any folder.
+    """
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    names = [p.name] if p.suffix == ".toml" else [p.name + ".toml", p.name]
+    if len(p.parts) <= 2:
+        for folder in (Path.cwd() / "scenes", shipped_scene_dir()):
+            for n in names:
+                if (folder / n).is_file():
+                    return folder / n
+    shipped = sorted(x.stem for x in shipped_scene_dir().glob("*.toml"))
+    raise SceneError(str(name_or_path), None,
+                     f"no such scene file (shipped scenes: {', '.join(shipped) or 'none'})")
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file (a path or a shipped scene's name)."""
+    resolved = find_scene(path)
+    source = str(path)
+    try:
+        text = resolved.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(source, None, f"cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(source, None, f"not valid TOML: {exc}") from None
+    return parse_scene(data, source=source, base_dir=resolved.parent)
