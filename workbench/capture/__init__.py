@@ -19,3 +19,11 @@ from .frame import encode_annotation as encode_annotation
 from .frame import encode_capture as encode_capture
 from .frame import encode_frame as encode_frame
 from .frame import read_usig as read_usig
+from .recorder import Recorder as Recorder
+from .replay import ReplaySource as ReplaySource
+from .serial_source import SerialSource as SerialSource
+from .source import CaptureSource as CaptureSource
+from .source import FrameQueue as FrameQueue
+from .source import SourceState as SourceState
+from .source import SourceStats as SourceStats
+from .source import paired as paired

@@ -24,6 +24,7 @@ from typing import Final
 
 from cobs import cobs
 
+from ..errors import ParameterError
 from .frame import (
     CRC_SIZE,
     HEADER_SIZE,
@@ -98,10 +99,10 @@ class StreamDecoder:
         if max_frame_bytes is None:
             max_frame_bytes = DEFAULT_MAX_FRAME_BYTES
         if isinstance(max_frame_bytes, bool) or not isinstance(max_frame_bytes, int):
-            raise TypeError(f"max_frame_bytes must be an int, got {max_frame_bytes!r}")
+            raise ParameterError(f"max_frame_bytes must be an int, got {max_frame_bytes!r}")
         minimum = max_encoded_size(HEADER_SIZE + CRC_SIZE)
         if max_frame_bytes < minimum:
-            raise ValueError(f"max_frame_bytes must be >= {minimum}, got {max_frame_bytes}")
+            raise ParameterError(f"max_frame_bytes must be >= {minimum}, got {max_frame_bytes}")
         self._max = max_frame_bytes
         self._buf = bytearray()
         self._discarding = False  # inside an oversize candidate: drop until 0x00
