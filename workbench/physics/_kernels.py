@@ -55,7 +55,7 @@ def rays_kernel(
             e2 = x2 - iz[m]
             d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
             drow[m] = d
-            inv = one / max(d, tiny)
+            inv = one / (d if d > tiny else tiny)
             ct = min(max((ax[m] * e0 + ay[m] * e1 + az[m] * e2) * inv, -one), one)
             cr = min(max(-(v0 * e0 + v1 * e1 + v2 * e2) * inv, -one), one)
             ut = one - ct * ct

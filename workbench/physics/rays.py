@@ -80,7 +80,7 @@ class RayModel:
     """The receiver-independent part of the ray model of a scene."""
 
     images: ImageSources
-    gamma: np.ndarray  # (M,) float32 product of reflection factors
+    gamma: np.ndarray  # (M,) float64 product of reflection factors
     tx_axes: np.ndarray  # (M, 3) mirrored transmitter axes
     tx_beam: BeamSeries
     rx_beam: BeamSeries  # the kernel pads both to one length
@@ -120,7 +120,7 @@ class RayModel:
         tx_axes = imgs.mirror * np.asarray(scene.base_axis)[None, :]
         ka_t = ka_of(radius_m=scene.transmitter.piston_radius_m, frequency_hz=fc, speed_m_s=c)
         ka_r = ka_of(radius_m=scene.receiver.piston_radius_m, frequency_hz=fc, speed_m_s=c)
-        return cls(images=imgs, gamma=gamma.astype(np.float32), tx_axes=tx_axes,
+        return cls(images=imgs, gamma=gamma, tx_axes=tx_axes,
                    tx_beam=BeamSeries.build(ka=ka_t), rx_beam=BeamSeries.build(ka=ka_r),
                    speed_m_s=c, alpha_db_per_m=alpha, max_distance=float(max_distance),
                    receiver_axis=np.asarray(scene.receiver_axis, dtype=float))
@@ -151,7 +151,8 @@ class RayModel:
         amp = np.empty_like(d)
         beta = self.alpha_db_per_m * np.log(10.0) / 20.0
         rays_kernel(x, v, np.ascontiguousarray(self.images.positions.T, dtype=np.float32),
-                    np.ascontiguousarray(self.tx_axes.T, dtype=np.float32), self.gamma,
+                    np.ascontiguousarray(self.tx_axes.T, dtype=np.float32),
+                    self.gamma.astype(np.float32),
                     self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
                     np.float32(self.max_distance), d, amp)
         return RayBatch(distance=d, amplitude=amp, speed_m_s=self.speed_m_s)
@@ -190,7 +191,7 @@ def arrivals(
     cos_r = -(u @ v)
     dt = beampattern(np.arccos(np.clip(cos_t, -1, 1)), ka=m.tx_beam.ka)
     dr = beampattern(np.arccos(np.clip(cos_r, -1, 1)), ka=m.rx_beam.ka)
-    amp = (m.gamma[keep].astype(float) * dt * dr / d
+    amp = (m.gamma[keep] * dt * dr / d
            * 10.0 ** (-m.alpha_db_per_m * d / 20.0))
     order = np.argsort(d, kind="stable")
     counts = m.images.wall_counts[keep][order]

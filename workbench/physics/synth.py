@@ -25,7 +25,11 @@ from ..scene import Scene
 from .rays import Arrivals, RayModel, arrivals
 from .transducer import ray_waveform
 
-__all__ = ["clean_capture", "synthesise_capture", "add_noise_and_quantise"]
+#: Oversampling factor of the fast synthesiser's template table.
+OVERSAMPLE = 64
+
+__all__ = ["OVERSAMPLE", "clean_capture", "fast_clean_capture", "oversampled_template", "synthesise_capture",
+           "add_noise_and_quantise"]
 
 
 def clean_capture(
@@ -52,13 +56,68 @@ def clean_capture(
     rel, amp = rel[keep], amp[keep]
     nfft = sfft.next_fast_len(n_samples + 2 * n_tpl)
     spec_w = sfft.rfft(template, nfft)
-    bins = np.arange(spec_w.size)
-    acc = np.zeros(spec_w.size, dtype=complex)
+    # Only bins where the per-ray waveform has energy (the transducers' band):
+    # the rest would add less than 1e-9 of the peak and costs two thirds of the work.
+    bins = np.flatnonzero(np.abs(spec_w) > 1e-9 * np.abs(spec_w).max())
+    acc = np.zeros(bins.size, dtype=complex)
     for start in range(0, rel.size, 64):  # chunks bound the (bins, rays) temporary
         r = rel[start:start + 64]
-        acc += np.exp(-2j * np.pi * np.outer(bins, r) / nfft) @ amp[start:start + 64]
-    y = sfft.irfft(spec_w * acc, nfft)
+        acc += np.exp((-2j * np.pi / nfft) * np.outer(bins, r)) @ amp[start:start + 64]
+    full = np.zeros(spec_w.size, dtype=complex)
+    full[bins] = spec_w[bins] * acc
+    y = sfft.irfft(full, nfft)
     return y[:n_samples]
+
+
+def oversampled_template(template: np.ndarray, *, factor: int = OVERSAMPLE) -> tuple[np.ndarray, int]:
+    """The band-limited template on a grid ``factor`` times finer, with zero guards.
+
+    Returns ``(table, pad)``: ``table[(n + pad) * factor]`` is ``template[n]``;
+    ``pad`` zero samples guard both ends so the band-limited interpolation's
+    small pre- and post-ringing is kept rather than wrapped.
+    """
+    pad = max(8, template.size // 4)
+    padded = np.concatenate([np.zeros(pad), template, np.zeros(pad)])
+    n = padded.size
+    spec = sfft.rfft(padded)
+    table = sfft.irfft(spec, n * factor) * factor
+    return table, pad
+
+
+def fast_clean_capture(
+    delays_s: ArrayLike,
+    amplitudes: ArrayLike,
+    *,
+    table: tuple[np.ndarray, int],
+    factor: int,
+    adc_rate_hz: float,
+    n_samples: int,
+    t0_s: float = 0.0,
+) -> np.ndarray:
+    """:func:`clean_capture` in the time domain, for the emulator's pace.
+
+    Each ray is the oversampled template (:func:`oversampled_template`) read
+    at its fractional delay by linear interpolation and added into the output;
+    O(rays x template) instead of O(rays x bins). The interpolation error is
+    below 1e-4 of the peak with ``factor=64`` at 40 kHz / 250 kHz (tested
+    against :func:`clean_capture`).
+    """
+    tab, pad = table
+    tau = np.asarray(delays_s, dtype=float).reshape(-1)
+    amp = np.asarray(amplitudes, dtype=float).reshape(-1)
+    n_tab = tab.size // factor  # padded template length in ADC samples
+    rel = (tau - t0_s) * adc_rate_hz
+    keep = (rel > -n_tab) & (rel < n_samples) & (amp != 0)
+    rel, amp = rel[keep], amp[keep]
+    first = np.floor(rel).astype(np.int64) - pad + 1  # first output sample a ray can touch
+    n_idx = first[:, None] + np.arange(n_tab)[None, :]  # (rays, n_tab) output samples
+    pos = (n_idx - rel[:, None] + pad) * factor  # position in the table
+    i0 = np.floor(pos).astype(np.int64)
+    frac = pos - i0
+    ok = (i0 >= 0) & (i0 + 1 < tab.size) & (n_idx >= 0) & (n_idx < n_samples)
+    i0c = np.where(ok, i0, 0)
+    val = (tab[i0c] * (1.0 - frac) + tab[i0c + 1] * frac) * amp[:, None]
+    return np.bincount(n_idx[ok], weights=val[ok], minlength=n_samples)[:n_samples]
 
 
 def add_noise_and_quantise(
@@ -100,7 +159,9 @@ def synthesise_capture(
     max_distance: float = 15.0,
     model: RayModel | None = None,
     template: np.ndarray | None = None,
+    table: tuple[np.ndarray, int] | None = None,
     adc_bits: int = 12,
+    exact: bool = False,
 ) -> np.ndarray:
     """The ADC samples a receiver at ``receiver`` would record after one burst.
 
@@ -114,6 +175,11 @@ def synthesise_capture(
     snr_db : peak-to-noise-RMS ratio in dB, or None for no noise.
     gain : ADC counts per model unit; None puts the peak at 70 % of full scale.
     rng : numpy Generator or seed for the noise.
+    model, template, table : precomputed :class:`RayModel`, per-ray waveform and
+        :func:`oversampled_template` of this scene, to skip rebuilding them.
+    exact : use the frequency-domain :func:`clean_capture` (about 30x slower)
+        instead of the time-domain :func:`fast_clean_capture` (error < 1e-4 of
+        the peak, a tenth of one 12-bit step).
 
     Returns
     -------
@@ -123,7 +189,15 @@ def synthesise_capture(
         rng = np.random.default_rng(rng)
     arr: Arrivals = arrivals(scene, receiver, receiver_axis=receiver_axis,
                              max_distance=max_distance, model=model)
-    tpl = ray_waveform(scene) if template is None else template
-    clean = clean_capture(arr.delay_s, arr.amplitude, template=tpl,
-                          adc_rate_hz=scene.signal.adc_rate_hz, n_samples=n_samples, t0_s=t0_s)
+    fs = scene.signal.adc_rate_hz
+    if exact:
+        tpl = ray_waveform(scene) if template is None else template
+        clean = clean_capture(arr.delay_s, arr.amplitude, template=tpl, adc_rate_hz=fs,
+                              n_samples=n_samples, t0_s=t0_s)
+    else:
+        if table is None:
+            table = oversampled_template(ray_waveform(scene) if template is None else template,
+                                         factor=OVERSAMPLE)
+        clean = fast_clean_capture(arr.delay_s, arr.amplitude, table=table, factor=OVERSAMPLE,
+                                   adc_rate_hz=fs, n_samples=n_samples, t0_s=t0_s)
     return add_noise_and_quantise(clean, snr_db=snr_db, rng=rng, gain=gain, adc_bits=adc_bits)

@@ -1,0 +1,58 @@
+"""``workbench rays``: the arrivals at a receiver, sorted by path length."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from ..physics.rays import arrivals
+from ._common import add_receiver_arguments, add_scene_argument, positive, receiver_pose, scene_from
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "rays", help="list the rays (image sources) reaching a receiver",
+        description="The arrivals at a receiver position, sorted by path length: distance, "
+                    "delay, amplitude (Gamma x beampatterns x spreading x absorption), "
+                    "reflection order and image-source position.")
+    add_scene_argument(p)
+    add_receiver_arguments(p)
+    p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
+                   help="longest path length in metres (default 15)")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="print only the first N arrivals (table only)")
+    p.add_argument("--json", action="store_true", help="print a JSON array of objects")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    scene = scene_from(args)
+    x, v = receiver_pose(scene, args.rx, args.axis)
+    arr = arrivals(scene, x, receiver_axis=v,
+                   max_distance=positive("--max-distance", args.max_distance))
+    rows: list[dict[str, Any]] = [{"distance_m": float(arr.distance_m[i]), "delay_s": float(arr.delay_s[i]),
+             "amplitude": float(arr.amplitude[i]), "order": int(arr.order[i]),
+             "image_m": [float(c) for c in arr.image_m[i]],
+             "walls": {s: int(n) for s, n in zip(("x0", "x1", "y0", "y1", "z0", "z1"),
+                                                 arr.wall_counts[i], strict=True) if n}}
+            for i in range(len(arr))]
+    if args.json:
+        json.dump(rows, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        return 0
+    shown = rows if args.limit is None else rows[: max(args.limit, 0)]
+    out = sys.stdout
+    out.write(f"# {scene.name}: {len(rows)} rays within {args.max_distance:g} m of "
+              f"rx = ({x[0]:.3f}, {x[1]:.3f}, {x[2]:.3f})\n")
+    out.write(f"{'#':>4} {'distance_m':>10} {'delay_ms':>9} {'amplitude':>11} {'order':>5}  "
+              f"{'image_m':<26} walls\n")
+    for i, r in enumerate(shown):
+        img = "({:7.3f}, {:7.3f}, {:7.3f})".format(*r["image_m"])
+        walls = " ".join(f"{k}x{n}" if n > 1 else k for k, n in r["walls"].items()) or "direct"
+        out.write(f"{i:4d} {r['distance_m']:10.4f} {r['delay_s'] * 1e3:9.4f} "
+                  f"{r['amplitude']:11.4e} {r['order']:5d}  {img:<26} {walls}\n")
+    if len(shown) < len(rows):
+        out.write(f"... {len(rows) - len(shown)} more (use --limit or --json)\n")
+    return 0

@@ -1,0 +1,89 @@
+"""``workbench simulate``: synthesised captures of a receiver, written as a ``.usig`` recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
+from ..physics.rays import arrivals
+from ..physics.synth import add_noise_and_quantise, clean_capture
+from ..physics.transducer import ray_waveform
+from ._common import (
+    UsageError,
+    add_receiver_arguments,
+    add_scene_argument,
+    positive,
+    receiver_pose,
+    scene_from,
+)
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="write synthesised captures of a receiver to a .usig recording",
+        description="Synthesise the raw ADC captures a receiver at --rx would record, with "
+                    "noise, in the capture wire format (docs/capture-format.md). Each capture "
+                    "is preceded by an annotation frame with its true position.")
+    add_scene_argument(p)
+    add_receiver_arguments(p)
+    p.add_argument("--snr-db", type=float, default=30.0,
+                   help="peak-to-noise ratio at the ADC in dB (default 30); 'inf' for none")
+    p.add_argument("--frames", type=int, default=1, metavar="N", help="captures (default 1)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="noise seed")
+    p.add_argument("--samples", type=int, default=12500, metavar="N",
+                   help="samples per capture (default 12500: 50 ms at 250 kHz)")
+    p.add_argument("--t0-us", type=float, default=0.0, metavar="T",
+                   help="time of sample 0 after the emission, microseconds (default 0)")
+    p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
+                   help="longest ray path in metres (default 15)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    scene = scene_from(args)
+    x, v = receiver_pose(scene, args.rx, args.axis)
+    if args.frames < 1:
+        raise UsageError(f"--frames must be at least 1, got {args.frames}")
+    if not 0 < args.samples <= 2**24:
+        raise UsageError(f"--samples must be in [1, 16777216], got {args.samples}")
+    if not -1e6 < args.t0_us < 1e6:
+        raise UsageError(f"--t0-us must be within +-1 s, got {args.t0_us}")
+    snr = None if args.snr_db == float("inf") else args.snr_db
+    if snr is not None and not np.isfinite(snr):
+        raise UsageError(f"--snr-db must be a number or inf, got {args.snr_db}")
+    out = Path(args.output)
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"{out} exists (use --overwrite to replace it)")
+
+    fs = scene.signal.adc_rate_hz
+    t0_ns = int(round(args.t0_us * 1e3))
+    arr = arrivals(scene, x, receiver_axis=v,
+                   max_distance=positive("--max-distance", args.max_distance))
+    clean = clean_capture(arr.delay_s, arr.amplitude, template=ray_waveform(scene),
+                          adc_rate_hz=fs, n_samples=args.samples, t0_s=t0_ns * 1e-9)
+    rng = np.random.default_rng(args.seed)
+    truth = {"truth_m": [float(c) for c in x], "axis": [float(c) for c in v],
+             "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
+    tmp = out.with_name(out.name + ".part")
+    try:
+        with open(tmp, "wb") as f:
+            for seq in range(args.frames):
+                samples = add_noise_and_quantise(clean, snr_db=snr, rng=rng)
+                f.write(encode_annotation(AnnotationFrame(seq=seq, data={"seq": seq, **truth})))
+                f.write(encode_capture(CaptureFrame(
+                    seq=seq, sample_rate_hz=fs, t0_ns=t0_ns, samples=samples, adc_bits=12,
+                    temperature_c=scene.air.temperature_c, humidity_pct=scene.air.humidity_pct)))
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UsageError(f"cannot write {out}: {exc.strerror or exc}") from None
+    print(f"wrote {args.frames} capture(s) of {args.samples} samples to {out} "
+          f"({out.stat().st_size} bytes, {len(arr)} rays)", file=sys.stderr)
+    return 0
