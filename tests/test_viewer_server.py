@@ -1,0 +1,148 @@
+"""The viewer without a browser: its scene handles hold the right geometry.
+
+A recording made with ``workbench simulate`` is replayed into a viewer on a free
+loopback port; the handles are checked after start-up and after a capture was
+located.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.app import state
+from workbench.app.viewer import Viewer
+from workbench.capture import ReplaySource
+from workbench.cli import main as cli_main
+from workbench.scene import Scene, load_scene
+
+RX = (2.6, 1.7, 1.27)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("rec") / "office.usig"
+    rc = cli_main(["simulate", "dijk2003-office", "--rx", *map(str, RX), "--frames", "3",
+                   "--seed", "1", "-o", str(path)])
+    assert rc == 0 and path.exists()
+    return path
+
+
+@pytest.fixture()
+def viewer(recording: Path) -> Iterator[Viewer]:
+    scene = load_scene("dijk2003-office")
+    src = ReplaySource(recording, rate_hz=None)
+    v = Viewer(scene, source=src, source_kind="replay", port=free_port(), receiver_m=RX)
+    v.replay_control(paused=True)  # nothing arrives until the test steps
+    v.start()
+    try:
+        assert v.wait_idle(60)
+        yield v
+    finally:
+        v.stop()
+
+
+def wait_for(cond: object, timeout: float = 60.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if callable(cond) and cond():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_handles_after_start_up(viewer: Viewer) -> None:
+    scene: Scene = viewer.scene
+    size = np.asarray(scene.room.size_m)
+    base = np.asarray(scene.base_position_m)
+    assert viewer.url.startswith("http://127.0.0.1:")
+    np.testing.assert_allclose(viewer.h_room.points, state.room_edges(size), atol=1e-6)
+    fv, _ = state.floor_quad(size)
+    np.testing.assert_allclose(viewer.h_floor.vertices, fv, atol=1e-6)
+    np.testing.assert_allclose(viewer.h_base.position, base)
+    np.testing.assert_allclose(viewer.h_receiver.position, RX)
+    # the LoS sphere before any capture: through the receiver, inside the room
+    v, f = viewer.sphere_mesh
+    assert f.shape[0] > 100 and viewer.h_sphere.visible
+    assert viewer.h_sphere.glb_data[:4] == b"glTF"
+    r = np.linalg.norm(v[np.unique(f)] - base, axis=1)
+    d_rx = np.linalg.norm(np.asarray(RX) - base)
+    assert np.all(r <= d_rx + 1e-6) and np.all(r >= 0.99 * d_rx)
+    # image sources: the visible classes hold the arrivals selected for display
+    pv = viewer.last_pose
+    assert pv is not None and viewer.pose_updates >= 1
+    shown = sum(len(h.points) for h in viewer.h_images if h.visible)
+    mask = state.select_arrivals(pv.arrivals.distance_m, pv.arrivals.order,
+                                 max_distance_m=10.0, max_order=3)
+    assert shown == int(mask.sum()) > 1
+    np.testing.assert_allclose(
+        sorted(np.linalg.norm(np.concatenate([h.points for h in viewer.h_images if h.visible])
+                              - np.asarray(RX), axis=1)),
+        sorted(pv.arrivals.distance_m[mask]), rtol=1e-5)
+    # paths: the first starts at the base station, every path ends at the receiver
+    segs = viewer.h_paths.points
+    assert segs.shape[1:] == (2, 3) and len(segs) >= 6
+    ends = np.isclose(segs[:, 1], np.asarray(RX), atol=1e-5).all(axis=1)
+    assert ends.sum() == 6
+    # the signature plot: distance axis and two curves of one length
+    data = viewer.panels.g_plot.data if viewer.panels is not None else ()
+    assert len(data) == 3 and len(data[0]) > 100 and len(data[0]) == len(data[2])
+    assert np.all(np.diff(data[0]) > 0)
+
+
+def test_drag_updates_the_prediction(viewer: Viewer) -> None:
+    before = viewer.last_pose
+    assert before is not None
+    viewer.set_receiver([1.5, 3.0, 1.0])
+    assert viewer.wait_idle(30)
+    after = viewer.last_pose
+    assert after is not None and after is not before
+    np.testing.assert_allclose(after.position_m, [1.5, 3.0, 1.0])
+    assert not np.allclose(after.predicted.values, before.predicted.values)
+    # a model change (temperature) re-runs the prediction with the new sound speed
+    assert viewer.session is not None and viewer.panels is not None
+    c0 = viewer.session.chain.speed_m_s
+    viewer.panels.g_temp.value = 35.0
+    assert wait_for(lambda: viewer.session is not None
+                    and viewer.session.chain.speed_m_s > c0 + 5)
+    assert viewer.wait_idle(30)
+
+
+def test_handles_after_a_capture(viewer: Viewer) -> None:
+    viewer.replay_control(step=True)
+    assert wait_for(lambda: viewer.captures_shown >= 1 or len(viewer.errors) > 1)
+    assert viewer.wait_idle(60)
+    assert viewer.captures_shown >= 1, viewer.errors
+    cv = viewer.last_capture
+    assert cv is not None and cv.truth_m is not None
+    np.testing.assert_allclose(cv.truth_m, RX, atol=1e-6)
+    res = cv.result
+    assert res.status in ("ok", "ambiguous", "no_los", "bad_capture")
+    if res.d_los_m is not None:
+        base = np.asarray(viewer.scene.base_position_m)
+        v, f = viewer.sphere_mesh
+        r = np.linalg.norm(v[np.unique(f)] - base, axis=1)
+        assert np.all(r <= res.d_los_m + 1e-6) and np.all(r >= 0.99 * res.d_los_m)
+        assert viewer.sphere_values is not None
+        assert np.isfinite(viewer.sphere_values).mean() > 0.5  # painted by the candidates
+    if res.position_m is not None:
+        assert viewer.h_estimate.visible
+        np.testing.assert_allclose(viewer.h_estimate.position, res.position_m, atol=1e-6)
+    assert viewer.h_truth.visible
+    np.testing.assert_allclose(viewer.h_truth.position, RX, atol=1e-6)
+    # the plot now carries the measured signature, and the pose has a match value
+    pv = viewer.last_pose
+    assert pv is not None and pv.score is not None and np.isfinite(pv.score)
+    data = viewer.panels.g_plot.data if viewer.panels is not None else ()
+    assert np.any(np.asarray(data[1]) != 0)
