@@ -92,6 +92,9 @@ def test_mesh_glb_is_binary_gltf_with_colours() -> None:
     data = state.mesh_glb(v, f, state.colormap(v[:, 2]))
     assert data[:4] == b"glTF"
     loaded = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="glb", force="mesh")
+    assert len(loaded.faces) == 2 * len(f)  # both windings
+    one = state.mesh_glb(v, f, state.colormap(v[:, 2]), double_sided=False)
+    loaded = trimesh.load(trimesh.util.wrap_as_stream(one), file_type="glb", force="mesh")
     assert len(loaded.faces) == len(f)
 
 

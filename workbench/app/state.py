@@ -205,7 +205,8 @@ def paint_sphere(vertices: ArrayLike, center: ArrayLike, candidates: ArrayLike,
     return np.where(dist <= chord, m[idx], np.nan)
 
 
-def mesh_glb(vertices: ArrayLike, faces: ArrayLike, colors: ArrayLike) -> bytes:
+def mesh_glb(vertices: ArrayLike, faces: ArrayLike, colors: ArrayLike, *,
+             double_sided: bool = True) -> bytes:
     """A binary glTF of a mesh with per-vertex colours (V, 3) uint8, for a GLB handle."""
     import trimesh
 
@@ -215,6 +216,8 @@ def mesh_glb(vertices: ArrayLike, faces: ArrayLike, colors: ArrayLike) -> bytes:
     if rgb.shape[0] != v.shape[0]:
         raise ParameterError(f"{v.shape[0]} vertices but {rgb.shape[0]} colours")
     rgba = np.concatenate([rgb, np.full((rgb.shape[0], 1), 255, np.uint8)], axis=1)
+    if double_sided:  # seen from inside and out: each triangle twice, both windings
+        f = np.concatenate([f, f[:, ::-1]])
     mesh = trimesh.Trimesh(vertices=v, faces=f, vertex_colors=rgba, process=False)
     with io.BytesIO() as buf:
         mesh.export(buf, file_type="glb")
