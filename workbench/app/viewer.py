@@ -306,6 +306,11 @@ class Viewer:
     def on_capture(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> None:
         """Locate a capture and show it (a worker job)."""
         assert self.session is not None
+        if self.session.locator is None:  # already shown once as an error
+            if self.panels is not None:
+                self.panels.g_status.content = (f"**capture {frame.seq}: not located** "
+                                                f"({self.session.locator_error})")
+            return
         cv = self.session.locate(frame, annotation)
         self._show_capture(cv)
         self._update_pose()
