@@ -155,7 +155,8 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
     assert viewer.captures_shown >= 1, viewer.errors
     assert viewer.sphere_values is not None and np.isfinite(viewer.sphere_values).any()
     page.get_by_role("tab", name="Match map").click()
-    page.wait_for_selector("img", timeout=30_000)
+    # the flat (theta, phi) map and the colour legend are images in the GUI panel
+    assert wait_for(lambda: page.locator("img:visible").count() >= 2, 30)
     assert page.get_by_text("colour scale").count() >= 1
 
     # a GUI control: the model's air temperature, typed into the Model tab

@@ -82,6 +82,7 @@ class Panels:
             self.g_grid = gui.add_slider("grid step (deg)", min=0.25, max=5.0, step=0.05,
                                          initial_value=round(math.degrees(step), 2))
             win = s.window_m if s.window_m is not None else (0.0, 10.0)
+            self.g_window_auto = gui.add_checkbox("automatic window", s.window_m is None)
             self.g_window = gui.add_multi_slider("window (m)", min=0.0, max=15.0, step=0.1,
                                                  initial_value=(float(win[0]), float(win[1])))
             self.g_model_status = gui.add_markdown("")
@@ -95,6 +96,7 @@ class Panels:
             self.g_metric.on_update(changed)
             self.g_grid.on_update(changed)
             self.g_window.on_update(changed)
+            self.g_window_auto.on_update(changed)
         with tabs.add_tab("Display"):
             self.g_max_d = gui.add_slider("max path length (m)", min=1.0, max=15.0, step=0.5,
                                           initial_value=10.0)
@@ -153,7 +155,7 @@ class Panels:
             gammas=gam,  # type: ignore[arg-type]
             metric=None if metric == "(no locator)" else metric,
             grid_step_rad=math.radians(float(self.g_grid.value)),
-            window_m=(win[0], win[-1]))
+            window_m=None if self.g_window_auto.value else (win[0], win[-1]))
 
     # ------------------------------------------------------------------ writers
 
@@ -177,8 +179,8 @@ class Panels:
 
     def show_pose(self, pv: PoseView, mask: np.ndarray) -> None:
         pred = pv.predicted
-        win = self.viewer.session.options if self.viewer.session is not None else None
-        lo, hi = getattr(win, "window_m", None) or (0.0, 15.0)
+        opts = self.viewer.session.options if self.viewer.session is not None else None
+        lo, hi = getattr(opts, "window_m", None) or (0.0, getattr(opts, "max_window_m", 15.0))
         x = pred.distance_m
         keep = (x >= lo) & (x <= hi)
         meas = self.viewer.session.measured if self.viewer.session is not None else None

@@ -56,9 +56,11 @@ class ModelSettings:
 
     def options(self, base: Any) -> Any:
         """``base`` (a LocateOptions) with the metric, grid and window set here."""
-        changes = {k: v for k, v in (("metric", self.metric), ("grid_step_rad",
-                                                               self.grid_step_rad),
-                                     ("window_m", self.window_m)) if v is not None}
+        changes: dict[str, Any] = {"window_m": self.window_m}  # None: the locator's own
+        if self.metric is not None:
+            changes["metric"] = self.metric
+        if self.grid_step_rad is not None:
+            changes["grid_step_rad"] = self.grid_step_rad
         return dataclasses.replace(base, **changes)
 
 
@@ -88,14 +90,20 @@ class CaptureView:
 
 
 def metric_choices(options: Any) -> tuple[str, ...]:
-    """The metrics a LocateOptions accepts (from its ``Literal`` type), current one first."""
+    """The metrics the locator knows (``workbench.match.METRICS``), the current one first."""
     current = str(getattr(options, "metric", ""))
-    names: list[str] = []
     try:
-        hint = typing.get_type_hints(type(options)).get("metric")
-        names = [a for a in typing.get_args(hint) if isinstance(a, str)]
-    except Exception:
+        from .. import match
+
+        names = [str(k) for k in getattr(match, "METRICS", {})]
+    except ImportError:
         names = []
+    if not names:  # a Literal-typed field names them too
+        try:
+            hint = typing.get_type_hints(type(options)).get("metric")
+            names = [a for a in typing.get_args(hint) if isinstance(a, str)]
+        except Exception:
+            names = []
     return tuple(dict.fromkeys([current, *names]))
 
 
@@ -111,6 +119,7 @@ class Session:
         self._options = options
         self.settings = ModelSettings.of(scene, options)
         self.measured: Signature | None = None
+        self.measured_result: Any | None = None  # the last LocateResult
         self.last_capture: tuple[CaptureFrame, AnnotationFrame | None] | None = None
         self._build(scene)
 
@@ -158,8 +167,9 @@ class Session:
             pred = expected_signature(self.scene, x, chain=self.chain, n_samples=n, t0_s=t0,
                                       receiver_axis=v, model=self.ray_model)
         score = None
-        if self.locator is not None and self.measured is not None:
-            score = float(self.locator.score(self.measured, x, receiver_axis=v))
+        res = self.measured_result
+        if self.locator is not None and res is not None and getattr(res, "context", 1) is not None:
+            score = float(self.locator.score(res, x, receiver_axis=v))
         return PoseView(position_m=x, axis=v, arrivals=arr, predicted=pred, score=score,
                         seconds=time.perf_counter() - t)
 
@@ -179,8 +189,10 @@ class Session:
         self.last_capture = (frame, annotation)
         t = time.perf_counter()
         t0 = frame.t0_ns * 1e-9
-        res = self.locator.locate(np.asarray(frame.samples), t0)
+        res = self.locator.locate(np.asarray(frame.samples), t0_s=t0,
+                                  sample_rate_hz=frame.sample_rate_hz, adc_bits=frame.adc_bits)
         self.measured = getattr(res, "signature", None)
+        self.measured_result = res
         truth = None
         if annotation is not None and "truth_m" in annotation.data:
             truth = np.asarray(annotation.data["truth_m"], dtype=float).reshape(3)

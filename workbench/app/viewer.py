@@ -286,12 +286,18 @@ class Viewer:
             return
         base = np.asarray(self.scene.base_position_m)
         r = float(np.linalg.norm(np.asarray(self.h_receiver.position) - base))
-        self._paint_sphere(r, None)
+        self._paint_sphere(r)
 
-    def _paint_sphere(self, radius: float, values: np.ndarray | None,
-                      vmin: float | None = None, vmax: float | None = None) -> None:
+    def _paint_sphere(self, radius: float, cand: np.ndarray | None = None,
+                      match: np.ndarray | None = None, vmin: float | None = None,
+                      vmax: float | None = None, step_rad: float = 0.017) -> None:
+        """The LoS sphere of ``radius``, painted with the candidates' match values if given."""
         v, f = state.los_sphere(self.scene.base_position_m, radius, self.scene.room.size_m,
                                 subdivisions=5)
+        values = None
+        if cand is not None and match is not None and cand.size:
+            values = state.paint_sphere(v, self.scene.base_position_m, cand, match,
+                                        max_angle_rad=3.0 * step_rad)
         self.sphere_mesh = (v, f)
         self.sphere_values = values
         self.sphere_radius = radius
@@ -329,12 +335,7 @@ class Viewer:
             if d_los is not None and math.isfinite(d_los) and d_los > 0:
                 opts = self.session.options if self.session is not None else None
                 step = float(getattr(opts, "grid_step_rad", 0.017) or 0.017)
-                values = state.paint_sphere(
-                    state.los_sphere(self.scene.base_position_m, d_los,
-                                     self.scene.room.size_m, subdivisions=5)[0],
-                    self.scene.base_position_m, cand, match, max_angle_rad=3.0 * step
-                ) if cand.size else None
-                self._paint_sphere(float(d_los), values, vmin, vmax)
+                self._paint_sphere(float(d_los), cand, match, vmin, vmax, step)
             else:
                 self.h_sphere.visible = False
             pos = getattr(res, "position_m", None)
