@@ -188,3 +188,24 @@ def test_a_reader_that_never_reads_does_not_block_the_device(devices: list[Devic
     assert counters["made"] == 40
     assert counters["dropped"] > 0  # whole captures dropped, counted
     assert counters["sent"] + counters["dropped"] + counters["lost"] == 40
+
+
+def test_sigterm_is_a_clean_exit(devices: list[Device]) -> None:
+    dev = Device("--rx", *RX, "--rate-hz", "20", "--no-wait")  # endless stream, nobody reads
+    devices.append(dev)
+    dev.proc.terminate()
+    counters = dev.finish()  # exit status 0 and the final summary line
+    assert counters["made"] == counters["lost"] + counters["sent"] + counters["dropped"]
+
+
+def test_bad_options_are_one_line_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,x,y,z\n0,1,1,1\n1,1,1\n")
+    for args, fragment in ((["--rx", "9", "1", "1"], "outside the room"),
+                           (["--path", str(bad)], "bad.csv: line 3"),
+                           (["--rx", *RX, "--flip-bits", "2"], "flip_bits"),
+                           (["--rx", *RX, "--path", str(bad)], "exactly one")):
+        res = subprocess.run([sys.executable, "-m", "workbench", "emulate", "dijk2003-office", *args],
+                             capture_output=True, text=True, timeout=TIMEOUT)
+        assert res.returncode == 2 and fragment in res.stderr, res.stderr
+        assert "Traceback" not in res.stderr
