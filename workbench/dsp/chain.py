@@ -81,24 +81,30 @@ class Chain:
 
 
 def build_chain(scene: Scene, *, speed_m_s: float | None = None, band_hz: float | None = None,
-                min_distance_m: float = 0.25) -> Chain:
+                min_distance_m: float = 0.25, decimation: int | None = None) -> Chain:
     """The chain of ``scene``: its template, rates, carrier and air.
 
     speed_m_s overrides the sound speed of the scene's air (the locator
-    estimates it); band_hz defaults to 0.4 x the signature rate.
+    estimates it); band_hz defaults to 0.4 x the signature rate; decimation
+    defaults to the scene's ADC rate / signature rate (the locator's coarse
+    stage uses a larger one with a narrower band).
     """
     sig = scene.signal
     air = scene.air
-    band = 0.4 * sig.signature_rate_hz if band_hz is None else float(band_hz)
-    if not 0 < band < sig.signature_rate_hz / 2:
-        raise ParameterError(f"band_hz must be in (0, {sig.signature_rate_hz / 2}), got {band}")
+    dec = sig.decimation if decimation is None else int(decimation)
+    if dec < 1:
+        raise ParameterError(f"decimation must be a positive integer, got {decimation!r}")
+    rate = sig.adc_rate_hz / dec
+    band = 0.4 * rate if band_hz is None else float(band_hz)
+    if not 0 < band < rate / 2:
+        raise ParameterError(f"band_hz must be in (0, {rate / 2}), got {band}")
     c = float(speed_of_sound(air.temperature_c)) if speed_m_s is None else float(speed_m_s)
     alpha = float(absorption_db_per_m(sig.carrier_hz, temperature_c=air.temperature_c,
                                       humidity_pct=air.humidity_pct,
                                       pressure_kpa=air.pressure_kpa))
     tpl = ray_waveform(scene)
     tpl.setflags(write=False)
-    return Chain(adc_rate_hz=sig.adc_rate_hz, decimation=sig.decimation,
+    return Chain(adc_rate_hz=sig.adc_rate_hz, decimation=dec,
                  carrier_hz=sig.carrier_hz, template=tpl, band_hz=band, speed_m_s=c,
                  alpha_db_per_m=alpha, min_distance_m=min_distance_m)
 
@@ -206,3 +212,41 @@ def signature(samples: ArrayLike, *, t0_s: float, chain: Chain) -> Signature:
     y = np.asarray(samples)
     env = np.abs(baseband(y, chain=chain))
     return finish(env, signature_time(y.shape[-1], t0_s=t0_s, chain=chain), chain=chain)
+
+
+def raw_noise_std(samples: ArrayLike, *, chain: Chain, floor_db: float = -60.0) -> float:
+    """Standard deviation of the white noise in a capture, from its out-of-band spectrum.
+
+    The signal lives in the transducers' band; the bins where the per-ray
+    waveform's power is ``floor_db`` below its peak (and above 5 % of the
+    Nyquist rate, below 95 %) hold noise alone. The median of their power is
+    robust to a few narrow-band interferers: for white noise |Y|^2 is
+    exponential with mean n sigma^2 and median ln 2 times that.
+
+    Returns 0 for a capture without noise.
+    """
+    y = np.asarray(samples, dtype=float)
+    n = y.size
+    spec = sfft.rfft(y)
+    ref = np.abs(sfft.rfft(chain.template, n)) ** 2
+    f = sfft.rfftfreq(n, 1.0 / chain.adc_rate_hz)
+    nyq = chain.adc_rate_hz / 2
+    quiet = (ref < ref.max() * 10 ** (floor_db / 10)) & (f > 0.05 * nyq) & (f < 0.95 * nyq)
+    if quiet.sum() < 16:
+        raise ParameterError("no out-of-band spectrum to estimate the noise from")
+    power = np.median(np.abs(spec[quiet]) ** 2) / np.log(2.0)
+    return float(np.sqrt(power / n))
+
+
+def baseband_noise_std(sigma_raw: float, *, chain: Chain, n_samples: int) -> float:
+    """RMS |z| of the complex baseband that white noise of std ``sigma_raw`` gives.
+
+    E|z_k|^2 = (2 / D)^2 n_fft sigma^2 sum_m |W|^2 H^2 / n_b^2 for the chain of
+    :func:`baseband` (D the decimation, n_b = n_fft / D).
+    """
+    nfft = chain.fft_size(n_samples)
+    m, wts, jc = _band(chain, nfft)
+    w = sfft.rfft(chain.template, nfft)[jc + m]
+    nb = nfft // chain.decimation
+    power = (2.0 / chain.decimation) ** 2 * nfft * sigma_raw**2 * np.sum(np.abs(w) ** 2 * wts**2)
+    return float(np.sqrt(power) / nb)

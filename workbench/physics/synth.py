@@ -161,6 +161,7 @@ def synthesise_capture(
     template: np.ndarray | None = None,
     table: tuple[np.ndarray, int] | None = None,
     adc_bits: int = 12,
+    headroom: float = 0.7,
     exact: bool = False,
 ) -> np.ndarray:
     """The ADC samples a receiver at ``receiver`` would record after one burst.
@@ -173,7 +174,8 @@ def synthesise_capture(
     t0_s : time of sample 0 after emission, s.
     receiver_axis : (3,) pointing direction; the scene's by default.
     snr_db : peak-to-noise-RMS ratio in dB, or None for no noise.
-    gain : ADC counts per model unit; None puts the peak at 70 % of full scale.
+    gain : ADC counts per model unit; None puts the clean peak at ``headroom``
+        of full scale (0.7 by default).
     rng : numpy Generator or seed for the noise.
     model, template, table : precomputed :class:`RayModel`, per-ray waveform and
         :func:`oversampled_template` of this scene, to skip rebuilding them.
@@ -200,4 +202,5 @@ def synthesise_capture(
                                          factor=OVERSAMPLE)
         clean = fast_clean_capture(arr.delay_s, arr.amplitude, table=table, factor=OVERSAMPLE,
                                    adc_rate_hz=fs, n_samples=n_samples, t0_s=t0_s)
-    return add_noise_and_quantise(clean, snr_db=snr_db, rng=rng, gain=gain, adc_bits=adc_bits)
+    return add_noise_and_quantise(clean, snr_db=snr_db, rng=rng, gain=gain, adc_bits=adc_bits,
+                                  headroom=headroom)

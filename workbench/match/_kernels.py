@@ -1,0 +1,162 @@
+"""Compiled inner loops of the locator (numba): expected envelopes and match values.
+
+For each candidate the expected complex baseband over the matching window is
+built ray by ray from the polyphase pulse table (:mod:`workbench.match.pulse`),
+turned into a compensated envelope, and compared with the measured signature
+by the selected metric, all inside one parallel loop, so no
+(candidates x samples) array is ever stored, let alone (candidates x samples x
+rays). The slow numpy references of every metric are in
+:mod:`workbench.match.metrics`; ``tests/test_match_metrics.py`` checks these
+kernels against them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Metric ids shared with :mod:`workbench.match.metrics`.
+WLS, M1, M2, NCC, XSPEC = 0, 1, 2, 3, 4
+
+
+@numba.njit(fastmath=True, cache=True)
+def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, ts: float,
+              tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
+              zr: np.ndarray, zi: np.ndarray, coherent: bool) -> None:
+    """Add every ray of one candidate into the complex buffer z (sample k at t_origin + k ts).
+
+    coherent=False adds powers instead (zr += |a p|^2, zi = 0): the envelope
+    expected when the rays' relative carrier phases are unknown.
+    """
+    n_buf = zr.shape[0]
+    taps = tab_re.shape[1]
+    two_pi_fc = 2.0 * math.pi * fc
+    for k in range(n_buf):
+        zr[k] = 0.0
+        zi[k] = 0.0
+    for m in range(dist.shape[0]):
+        a = amp[m]
+        if a == 0.0:
+            continue
+        tau = dist[m] * inv_c
+        u = (tau - t_origin) / ts
+        if u < -taps or u > n_buf + taps:
+            continue
+        k_int = math.floor(u)
+        f = (u - k_int) * phases
+        r0 = min(int(f), phases - 1)
+        fr = np.float32(f - r0)
+        ph = two_pi_fc * tau
+        cr = np.float32(a * math.cos(ph))
+        ci = np.float32(-a * math.sin(ph))
+        k0 = int(k_int) - center
+        j_lo = max(0, -k0)
+        j_hi = min(taps, n_buf - k0)
+        if coherent:
+            for j in range(j_lo, j_hi):
+                pr = tab_re[r0, j] + fr * (tab_re[r0 + 1, j] - tab_re[r0, j])
+                pi = tab_im[r0, j] + fr * (tab_im[r0 + 1, j] - tab_im[r0, j])
+                zr[k0 + j] += cr * pr - ci * pi
+                zi[k0 + j] += cr * pi + ci * pr
+        else:
+            a2 = np.float32(a * a)
+            for j in range(j_lo, j_hi):
+                pr = tab_re[r0, j] + fr * (tab_re[r0 + 1, j] - tab_re[r0, j])
+                pi = tab_im[r0, j] + fr * (tab_im[r0 + 1, j] - tab_im[r0, j])
+                zr[k0 + j] += a2 * (pr * pr + pi * pi)
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
+              tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
+              comp: np.ndarray, out: np.ndarray) -> None:
+    """Compensated expected envelopes: out[p, k] = |z_p(t_k)| comp[k].
+
+    dist, amp : (P, M) rays; inv_c : (P,) 1 / sound speed per candidate;
+    comp : (K,) compensation gains; out : (P, K).
+    """
+    n_p = dist.shape[0]
+    n_k = out.shape[1]
+    for p in numba.prange(n_p):
+        zr = np.empty(n_k, dtype=np.float32)
+        zi = np.empty(n_k, dtype=np.float32)
+        _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
+                  zr, zi, True)
+        for k in range(n_k):
+            out[p, k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
+
+
+@numba.njit(fastmath=True, cache=True)
+def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -> float:
+    """Match value of one expected envelope e (length K + 2 lag) against s (K,)."""
+    n_k = s.shape[0]
+    if metric == WLS:
+        sws = 0.0
+        swe = 0.0
+        wee = 0.0
+        for k in range(n_k):
+            ek = e[k + lag]
+            sws += w[k] * s[k] * s[k]
+            swe += w[k] * s[k] * ek
+            wee += w[k] * ek * ek
+        chi2 = sws
+        if swe > 0.0 and wee > 0.0:
+            chi2 = sws - swe * swe / wee
+        return -chi2 / n_k
+    if metric == M1 or metric == M2:
+        ee = 0.0
+        for k in range(n_k):
+            ee += e[k + lag] * e[k + lag]
+        g = 1.0 / math.sqrt(ee / n_k) if ee > 0.0 else 0.0
+        acc = 0.0
+        for k in range(n_k):
+            d = s[k] - g * e[k + lag]
+            acc += abs(d) if metric == M1 else d * d
+        return -acc / n_k
+    # NCC (lag 0) and XSPEC (best over lags -lag..lag)
+    ss = 0.0
+    for k in range(n_k):
+        ss += s[k] * s[k]
+    best = -1.0
+    lo = 0 if metric == NCC else -lag
+    hi = 0 if metric == NCC else lag
+    for ell in range(lo, hi + 1):
+        se = 0.0
+        ee = 0.0
+        for k in range(n_k):
+            ek = e[k + lag + ell]
+            se += s[k] * ek
+            ee += ek * ek
+        v = se / math.sqrt(ss * ee) if ss > 0.0 and ee > 0.0 else 0.0
+        if v > best:
+            best = v
+    return best
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
+           tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
+           comp: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int,
+           coherent: bool, out: np.ndarray) -> None:
+    """Match value of every candidate; the expected envelope spans K + 2 lag samples.
+
+    comp : (K + 2 lag,) compensation over the extended window (t_origin is its
+    first sample); s, w : (K,) measured signature and weights; out : (P,).
+    """
+    n_p = dist.shape[0]
+    n_buf = comp.shape[0]
+    for p in numba.prange(n_p):
+        zr = np.empty(n_buf, dtype=np.float32)
+        zi = np.empty(n_buf, dtype=np.float32)
+        _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
+                  zr, zi, coherent)
+        e = np.empty(n_buf, dtype=np.float64)
+        if coherent:
+            for k in range(n_buf):
+                e[k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
+        else:
+            for k in range(n_buf):
+                e[k] = math.sqrt(max(zr[k], 0.0)) * comp[k]
+        out[p] = _score(e, s, w, metric, lag)

@@ -1,0 +1,546 @@
+"""The signature-matching locator (paper section 4.2), made robust and fast.
+
+Algorithm for one capture:
+
+1. **Signature and noise** (section 5.1): the chain's signature, and the
+   capture's noise level measured out of band and carried through the chain.
+2. **LoS** (step 1): first arrival above a false-alarm threshold
+   (:mod:`workbench.match.los`), possibly two hypotheses.
+3. **Candidates** (step 2): the paper's (theta, phi) grid on the sphere of
+   radius d_LoS inside the room (:mod:`workbench.match.candidates`).
+4. **Match** (steps 3-7): every candidate's expected signature, built from its
+   rays and the tabulated baseband pulse (:mod:`workbench.match.pulse`), is
+   compared with the measurement in a compiled loop (:mod:`._kernels`). This
+   grid stage runs on a coarse signature (4x lower rate, narrower low-pass).
+5. **Refinement** beyond the grid: the best well-separated modes are refined
+   at the full signature rate by a shrinking pattern search over position
+   (radius included: the envelope peak of an LoS overlapped by early
+   reflections is biased) and, jointly, the speed of sound.
+6. **Decision**: the best refined mode is the estimate; another mode whose
+   fit is not clearly worse (likelihood ratio below ``ambiguity_evidence``)
+   makes the result ``ambiguous`` and is listed as an alternative.
+
+Why wrong candidates win, and what the default metric ``"wls"`` does about it.
+The paper's M_q (eq. 4) weighs every signature sample alike. After attenuation
+compensation the noise of a sample grows with its distance r as
+r 10^(alpha r / 20) (x10 at 5 m, x200 at 15 m), so over a long window an
+unweighted metric listens mostly to amplified noise; and where the model is
+slightly wrong (sound speed, surfaces, transducers) the strong early peaks are
+off by a fraction of their height, and late peaks are shifted in time in
+proportion to their path length. ``"wls"`` is a weighted least-squares fit
+with a free gain: each sample k is weighted by the inverse of its expected
+error variance
+
+    var_k = sigma_n,k^2 / 2 + (eps s_k)^2 + (delta_k s'_k)^2
+
+with sigma_n,k the measured noise after compensation, eps the relative
+amplitude uncertainty of the model (``amplitude_uncertainty``), and
+delta_k = (r_k u_c + u_g) / c the timing uncertainty of a peak at path length
+r_k from the sound-speed uncertainty u_c (from ``temperature_uncertainty_c``)
+and the geometric uncertainty u_g (``geometry_uncertainty_m``). The value is
+-chi^2 / K. No threshold is fitted to data: the window end follows from the
+measured noise (samples where the compensated noise exceeds the early echo
+level carry no information), and the ambiguity test is a likelihood ratio.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..dsp.chain import (
+    Chain,
+    Signature,
+    baseband_noise_std,
+    build_chain,
+    compensation,
+    finish,
+    raw_noise_std,
+    signature,
+    signature_time,
+)
+from ..errors import ParameterError
+from ..physics.air import speed_of_sound
+from ..physics.rays import RayModel
+from ..scene import Scene
+from . import _kernels as K
+from .candidates import SphereGrid, sphere_grid
+from .los import LosHypothesis, detect_los
+from .pulse import PulseTable, build_pulse_table
+
+__all__ = ["METRICS", "LocateOptions", "LocateResult", "MatchContext", "Locator", "locate"]
+
+#: Metric names and their kernel ids.
+METRICS: dict[str, int] = {"wls": K.WLS, "m1": K.M1, "m2": K.M2, "ncc": K.NCC, "xspec": K.XSPEC}
+
+Status = Literal["ok", "no_los", "ambiguous", "bad_capture"]
+
+
+@dataclass(frozen=True)
+class LocateOptions:
+    """Options of the locator (all have defaults that need no tuning per capture).
+
+    metric : "wls" (default, weighted least squares, see module docstring),
+        "m1" / "m2" (the paper's M_q, eq. 4, on unit-RMS signatures), "ncc"
+        (normalised cross-correlation), "xspec" (peak of the cross-correlation,
+        i.e. the inverse cross-spectrum, within +-``xspec_lag`` samples).
+    grid_step_rad / grid_step_m : candidate spacing; the paper's 0.017 rad.
+    window_m : matching window (start, end) in path metres; None: from the LoS
+        to where the capture's noise after compensation exceeds its early echo
+        level, at most ``max_window_m`` (for m1/m2 None means the paper's 0-10 m).
+    min_height_m, max_height_m : explicit exclusions of candidates.
+    """
+
+    metric: str = "wls"
+    grid_step_rad: float | None = 0.017
+    grid_step_m: float | None = None
+    window_m: tuple[float, float] | None = None
+    max_window_m: float = 12.0
+    min_height_m: float | None = None
+    max_height_m: float | None = None
+    receiver_axis: tuple[float, float, float] | None = None
+    refine: bool = True
+    estimate_speed: bool = True
+    amplitude_uncertainty: float = 0.1
+    temperature_uncertainty_c: float = 1.0
+    geometry_uncertainty_m: float = 0.01
+    false_alarm: float = 1e-3
+    ambiguity_evidence: float = 100.0
+    separation_m: float = 0.25
+    n_modes: int = 3
+    xspec_lag: int = 2
+    coarse_factor: int = 4
+    max_distance_m: float = 15.0
+
+    def validated(self) -> LocateOptions:
+        """Raise :class:`ParameterError` for options that make no sense."""
+        if self.metric not in METRICS:
+            raise ParameterError(f"unknown metric {self.metric!r} (choose from {', '.join(METRICS)})")
+        if self.grid_step_m is not None and not self.grid_step_m > 0:
+            raise ParameterError(f"grid_step_m must be positive, got {self.grid_step_m}")
+        if self.grid_step_m is None and not (self.grid_step_rad and self.grid_step_rad > 0):
+            raise ParameterError(f"grid_step_rad must be positive, got {self.grid_step_rad}")
+        if self.window_m is not None:
+            a, b = self.window_m
+            if not (np.isfinite(a) and np.isfinite(b) and 0 <= a < b):
+                raise ParameterError(f"window_m must be 0 <= start < end, got {self.window_m}")
+            if b > self.max_distance_m:
+                raise ParameterError(f"window end {b} m is past the model's max distance "
+                                     f"{self.max_distance_m} m")
+        for name in ("amplitude_uncertainty", "temperature_uncertainty_c",
+                     "geometry_uncertainty_m"):
+            if getattr(self, name) < 0:
+                raise ParameterError(f"{name} must be >= 0")
+        if not 0 < self.false_alarm < 1:
+            raise ParameterError(f"false_alarm must be in (0, 1), got {self.false_alarm}")
+        if self.ambiguity_evidence < 1:
+            raise ParameterError("ambiguity_evidence must be >= 1")
+        if self.n_modes < 1 or self.coarse_factor < 1 or self.xspec_lag < 0:
+            raise ParameterError("n_modes and coarse_factor must be >= 1, xspec_lag >= 0")
+        return self
+
+
+@dataclass(frozen=True)
+class MatchContext:
+    """What a match value is computed against: the measured window and its weights."""
+
+    t_origin_s: float  # time of the first sample of the extended window
+    sample_period_s: float
+    comp: np.ndarray  # (K + 2 lag,) compensation over the extended window
+    s: np.ndarray  # (K,) measured signature on the window, unit RMS
+    w: np.ndarray  # (K,) WLS weights
+    lag: int
+    window_m: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class LocateResult:
+    """The outcome of locating one capture.
+
+    candidates_m (N, 3), theta, phi, match (N,): the grid stage (match higher
+    is better; the heat map). position_m: the refined estimate (None unless
+    status is "ok" or "ambiguous"). alternatives_m: other modes that fit
+    (nearly) as well. chi2: WLS chi^2 of the estimate over the window, per
+    sample. timings_s: seconds per stage and "total".
+    """
+
+    status: Status
+    message: str = ""
+    position_m: np.ndarray | None = None
+    grid_position_m: np.ndarray | None = None
+    alternatives_m: list[np.ndarray] = field(default_factory=list)
+    d_los_m: float | None = None
+    match_value: float | None = None
+    chi2: float | None = None
+    speed_m_s: float | None = None
+    candidates_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    phi: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    grid_index: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
+    grid_shape: tuple[int, int] = (0, 0)
+    match: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    signature: Signature | None = None
+    context: MatchContext | None = None
+    los: list[LosHypothesis] = field(default_factory=list)
+    noise_std: float | None = None
+    metric: str = "wls"
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_candidates(self) -> int:
+        return int(self.candidates_m.shape[0])
+
+
+class Locator:
+    """Locates captures of one scene; builds its tables once.
+
+    >>> loc = Locator(scene)                       # doctest: +SKIP
+    >>> res = loc.locate(samples, t0_s=0.0)         # doctest: +SKIP
+    >>> res.status, res.position_m                  # doctest: +SKIP
+    """
+
+    def __init__(self, scene: Scene, options: LocateOptions | None = None) -> None:
+        self.scene = scene
+        self.options = (options or LocateOptions()).validated()
+        opt = self.options
+        self.chain = build_chain(scene)
+        coarse_dec = scene.signal.decimation * opt.coarse_factor
+        self.coarse = build_chain(scene, decimation=coarse_dec,
+                                  band_hz=0.4 * scene.signal.adc_rate_hz / coarse_dec)
+        self.table = build_pulse_table(self.chain)
+        self.table_coarse = build_pulse_table(self.coarse)
+        self.model = RayModel.build(scene, max_distance=opt.max_distance_m)
+        axis = opt.receiver_axis if opt.receiver_axis is not None else scene.receiver_axis
+        v = np.asarray(axis, dtype=float)
+        if not np.linalg.norm(v) > 0:
+            raise ParameterError("receiver_axis must not be the zero vector")
+        self.receiver_axis = v / np.linalg.norm(v)
+        t = scene.air.temperature_c + 273.15
+        self._u_speed = opt.temperature_uncertainty_c / (2.0 * t)  # dc/c = dT / 2T
+
+    def with_options(self, **changes: Any) -> Locator:
+        """A new locator for the same scene with some options changed."""
+        return Locator(self.scene, dataclasses.replace(self.options, **changes))
+
+    # -- prediction -----------------------------------------------------------------
+
+    def predict(self, position_m: ArrayLike, *, receiver_axis: ArrayLike | None = None,
+                n_samples: int = 12500, t0_s: float = 0.0) -> Signature:
+        """Expected signature of one pose, normalised like a measured one (fast path)."""
+        x = np.asarray(position_m, dtype=float).reshape(1, 3)
+        axis = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
+        rays = self.model.rays(x, receiver_axis=axis)
+        t = signature_time(n_samples, t0_s=t0_s, chain=self.chain)
+        env = self._envelopes(rays.distance, rays.amplitude, np.array([self.model.speed_m_s]),
+                              t, self.chain, self.table)
+        comp = compensation(t, chain=self.chain)
+        return finish(env[0] / comp, t, chain=self.chain)
+
+    def _envelopes(self, dist: np.ndarray, amp: np.ndarray, speeds: np.ndarray, t: np.ndarray,
+                   chain: Chain, table: PulseTable) -> np.ndarray:
+        comp = compensation(t, chain=chain)
+        out = np.empty((dist.shape[0], t.size))
+        K.envelopes(dist, amp, 1.0 / speeds, float(t[0]), float(table.sample_period_s), table.re,
+                    table.im, table.center, table.phases, table.carrier_hz, comp, out)
+        return out
+
+    def score(self, result: LocateResult, position_m: ArrayLike, *,
+              receiver_axis: ArrayLike | None = None) -> float:
+        """Match value of one pose against a located capture (full rate, result's window)."""
+        if result.context is None:
+            raise ParameterError(f"a result with status {result.status!r} has no match context")
+        x = np.asarray(position_m, dtype=float).reshape(1, 3)
+        axis = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
+        speed = result.speed_m_s or self.model.speed_m_s
+        return float(self._scores(self.model, x, np.array([speed]), result.context, self.table,
+                                  METRICS[result.metric], axis)[0])
+
+    def _scores(self, model: RayModel, x: np.ndarray, speeds: np.ndarray, ctx: MatchContext,
+                table: PulseTable, metric: int, axis: np.ndarray | None = None,
+                chunk: int = 4096, coherent: bool = True) -> np.ndarray:
+        out = np.empty(x.shape[0])
+        ax = self.receiver_axis if axis is None else axis
+        for i in range(0, x.shape[0], chunk):
+            rays = model.rays(x[i:i + chunk], receiver_axis=ax)
+            K.scores(rays.distance, rays.amplitude, 1.0 / speeds[i:i + chunk], ctx.t_origin_s,
+                     ctx.sample_period_s, table.re, table.im, table.center, table.phases,
+                     table.carrier_hz, ctx.comp, ctx.s, ctx.w, metric, ctx.lag, coherent,
+                     out[i:i + chunk])
+        return out
+
+    # -- measurement side -------------------------------------------------------------
+
+    def _context(self, sig: Signature, sigma_z: float, chain: Chain, window: tuple[float, float],
+                 lag: int) -> MatchContext:
+        """Window, unit-RMS measured samples and WLS weights (module docstring)."""
+        opt = self.options
+        c = chain.speed_m_s
+        d = sig.distance_m
+        ka = int(np.searchsorted(d, window[0]))
+        kb = int(np.searchsorted(d, window[1]))
+        ka = max(ka, lag)
+        kb = min(kb, d.size - lag)
+        if kb - ka < 8:
+            raise _BadCapture(f"the window {window[0]:.2f}-{window[1]:.2f} m holds no samples of "
+                              "this capture")
+        s = sig.values[ka:kb]
+        rms = float(np.sqrt(np.mean(s**2)))
+        if not rms > 0:
+            raise _BadCapture("the signature is zero over the matching window")
+        s = s / rms
+        comp = compensation(sig.time_s[ka - lag:kb + lag], chain=chain)
+        sigma_k = sigma_z * comp[lag:lag + s.size] / (float(sig.scale) * rms)
+        ds = np.gradient(s, chain.decimation / chain.adc_rate_hz)
+        delay_unc = (d[ka:kb] * self._u_speed + opt.geometry_uncertainty_m) / c
+        var = 0.5 * sigma_k**2 + (opt.amplitude_uncertainty * s) ** 2 + (delay_unc * ds) ** 2
+        var = np.maximum(var, 1e-12)
+        return MatchContext(t_origin_s=float(sig.time_s[ka - lag]),
+                            sample_period_s=chain.decimation / chain.adc_rate_hz,
+                            comp=np.ascontiguousarray(comp), s=np.ascontiguousarray(s),
+                            w=np.ascontiguousarray(1.0 / var), lag=lag,
+                            window_m=(float(d[ka]), float(d[kb - 1])))
+
+    def _window(self, sig: Signature, sigma_z: float, d_los: float, chain: Chain
+                ) -> tuple[float, float]:
+        """Matching window: the option, the paper's 0-10 m for m1/m2, or from the SNR."""
+        opt = self.options
+        pulse_m = self.table.center * self.table.sample_period_s * chain.speed_m_s
+        start = max(0.0, d_los - pulse_m)
+        if opt.window_m is not None:
+            return opt.window_m
+        if opt.metric in ("m1", "m2"):
+            return (0.0, min(10.0, opt.max_window_m))
+        # Noise after compensation, in the measured signature's units, against the
+        # level of the echoes in the first 3 m after the LoS.
+        d = sig.distance_m
+        early = (d >= d_los) & (d <= d_los + 3.0)
+        level = float(np.sqrt(np.mean(sig.values[early] ** 2))) if early.any() else 1.0
+        noise = sigma_z * compensation(sig.time_s, chain=chain) / float(sig.scale)
+        past = np.flatnonzero((d > d_los + 2.0) & (noise > level))
+        end = float(d[past[0]]) if past.size else float(d[-1])
+        end = min(end, opt.max_window_m, opt.max_distance_m - pulse_m)
+        return (start, max(end, min(d_los + 2.0, opt.max_distance_m - pulse_m)))
+
+    # -- the algorithm ----------------------------------------------------------------
+
+    def locate(self, samples: ArrayLike, *, t0_s: float = 0.0, sample_rate_hz: float | None = None,
+               adc_bits: int = 12) -> LocateResult:
+        """Locate one raw capture (see the module docstring for the steps)."""
+        t_start = time.perf_counter()
+        timings: dict[str, float] = {}
+        try:
+            y = self._check_capture(samples, sample_rate_hz=sample_rate_hz, adc_bits=adc_bits)
+            sig = signature(y, t0_s=t0_s, chain=self.chain)
+            sig_c = signature(y, t0_s=t0_s, chain=self.coarse)
+            try:
+                sigma_raw = raw_noise_std(y, chain=self.chain)
+            except ParameterError:
+                sigma_raw = 0.0
+            sigma_z = baseband_noise_std(sigma_raw, chain=self.chain, n_samples=y.size)
+            sigma_zc = baseband_noise_std(sigma_raw, chain=self.coarse, n_samples=y.size)
+            timings["signature"] = time.perf_counter() - t_start
+            hyps = detect_los(sig.envelope, sig.time_s, sigma_z=sigma_z,
+                              speed_m_s=self.chain.speed_m_s,
+                              false_alarm=self.options.false_alarm,
+                              pulse_samples=self.table.center)
+            if not hyps:
+                return LocateResult(status="no_los", message="no arrival above the noise "
+                                    "threshold: no credible line of sight", signature=sig,
+                                    noise_std=sigma_raw, metric=self.options.metric,
+                                    timings_s=_total(timings, t_start))
+            best: LocateResult | None = None
+            for hyp in hyps:
+                res = self._search(sig, sig_c, sigma_z, sigma_zc, hyp, hyps, sigma_raw, timings)
+                if best is None or (res.chi2 is not None and best.chi2 is not None
+                                    and res.chi2 < best.chi2) or best.chi2 is None:
+                    best = res
+            assert best is not None  # hyps is not empty: the loop ran
+            return dataclasses.replace(best, timings_s=_total(timings, t_start))
+        except _BadCapture as exc:
+            return LocateResult(status="bad_capture", message=str(exc), metric=self.options.metric,
+                                timings_s=_total(timings, t_start))
+
+    def _check_capture(self, samples: ArrayLike, *, sample_rate_hz: float | None,
+                       adc_bits: int) -> np.ndarray:
+        y = np.asarray(samples)
+        fs = self.scene.signal.adc_rate_hz
+        if sample_rate_hz is not None and int(round(sample_rate_hz)) != fs:
+            raise _BadCapture(f"sample rate {sample_rate_hz:g} Hz differs from the scene's {fs} Hz")
+        if y.ndim != 1 or y.size == 0:
+            raise _BadCapture("empty capture")
+        if not np.issubdtype(y.dtype, np.number) or not np.all(np.isfinite(y)):
+            raise _BadCapture("capture holds non-numeric or non-finite samples")
+        if np.all(y == y.flat[0]):
+            raise _BadCapture("capture is constant (no signal, no noise)")
+        if y.size < self.chain.template.size + 16 * self.chain.decimation:
+            raise _BadCapture(f"capture of {y.size} samples is too short for the matched filter")
+        rail = 2 ** (adc_bits - 1) - 1
+        at_rail = np.abs(y.astype(np.int64)) >= rail
+        if np.any(at_rail[:-2] & at_rail[1:-1] & at_rail[2:]):
+            raise _BadCapture(f"capture is clipped (3+ consecutive samples at +-{rail})")
+        return y
+
+    def _search(self, sig: Signature, sig_c: Signature, sigma_z: float, sigma_zc: float,
+                hyp: LosHypothesis, hyps: list[LosHypothesis], sigma_raw: float,
+                timings: dict[str, float]) -> LocateResult:
+        opt = self.options
+        scene = self.scene
+        metric = METRICS[opt.metric]
+        t = time.perf_counter()
+        window = self._window(sig, sigma_z, hyp.distance_m, self.chain)
+        lag = opt.xspec_lag if opt.metric == "xspec" else 0
+        ctx_c = self._context(sig_c, sigma_zc, self.coarse, window, lag)
+        ctx = self._context(sig, sigma_z, self.chain, window, lag * opt.coarse_factor)
+        grid = sphere_grid(scene.base_position_m, hyp.distance_m, scene.room.size_m,
+                           step_rad=opt.grid_step_rad, step_m=opt.grid_step_m,
+                           min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
+        if len(grid) == 0:
+            return LocateResult(status="no_los", message=f"the sphere of radius "
+                                f"{hyp.distance_m:.3f} m about the base station has no candidate "
+                                "inside the room", d_los_m=hyp.distance_m, signature=sig,
+                                los=hyps, metric=opt.metric)
+        pulse_m = self.table.center * self.table.sample_period_s * self.chain.speed_m_s
+        lo = np.maximum(grid.positions.min(axis=0) - 0.3, 0.0)
+        hi = np.minimum(grid.positions.max(axis=0) + 0.3, scene.room.size_m)
+        model = RayModel.build(scene, max_distance=min(window[1] + pulse_m + 0.3,
+                                                       opt.max_distance_m), region=(lo, hi))
+        timings["setup"] = timings.get("setup", 0.0) + time.perf_counter() - t
+        t = time.perf_counter()
+        c0 = model.speed_m_s
+        match = self._scores(model, grid.positions, np.full(len(grid), c0), ctx_c,
+                             self.table_coarse, metric)
+        timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
+        t = time.perf_counter()
+        modes = _modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m)
+        refined = []
+        for i in modes:
+            x0 = grid.positions[i]
+            if opt.refine:
+                x, c, val = self._refine(model, x0, c0, ctx, ctx_c, metric,
+                                         step_m=grid.step_rad * grid.radius_m)
+            else:
+                x, c, val = x0, c0, float(match[i])
+            refined.append((x, c, val))
+        # Compare the modes by their WLS chi^2 over the full-rate window.
+        xs = np.array([r[0] for r in refined])
+        cs = np.array([r[1] for r in refined])
+        chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
+        timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
+        order = np.argsort(chi)
+        b = int(order[0])
+        k_samples = ctx.s.size
+        alternatives = []
+        for j in order[1:]:
+            far = np.linalg.norm(xs[j] - xs[b]) > opt.separation_m
+            if far and (chi[j] - chi[b]) * k_samples < 2.0 * np.log(opt.ambiguity_evidence):
+                alternatives.append(xs[j])
+        status: Status = "ambiguous" if alternatives else "ok"
+        msg = (f"{len(alternatives)} other position(s) fit as well (likelihood ratio < "
+               f"{opt.ambiguity_evidence:g})" if alternatives else "")
+        return LocateResult(
+            status=status, message=msg, position_m=xs[b], grid_position_m=grid.positions[modes[0]],
+            alternatives_m=alternatives, d_los_m=hyp.distance_m, match_value=refined[b][2],
+            chi2=float(chi[b]), speed_m_s=float(cs[b]), candidates_m=grid.positions,
+            theta=grid.theta, phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape,
+            match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
+            metric=opt.metric)
+
+    def _refine(self, model: RayModel, x0: np.ndarray, c0: float, ctx: MatchContext,
+                ctx_coarse: MatchContext, metric: int, *, step_m: float
+                ) -> tuple[np.ndarray, float, float]:
+        """Refine one mode beyond the grid; returns (position, sound speed, match value).
+
+        The coherent match landscape ripples at the millimetre scale: near a
+        ceiling-mounted base station the LoS and the ceiling and wall paths
+        overlap, and their carrier phases turn over once per wavelength
+        (8.6 mm) of path difference. A local search on it stalls in the first
+        ripple. So the search runs in two stages: first on the phase-robust
+        envelope (powers of overlapping rays add, as when their relative phase
+        is unknown), which is smooth, over position and sound speed from the
+        grid spacing down to 1 mm, on the coarse signature; then on the
+        coherent model at the full rate, a dense 2 mm scan of +-6 mm around that
+        point and a final pattern search to 0.2 mm.
+        """
+        c_step = 0.004 if self.options.estimate_speed else 0.0
+        x, c, _ = self._pattern(model, np.asarray(x0, dtype=float), float(c0), ctx_coarse, metric,
+                                h=step_m, h_min=1e-3, hc=c_step, coherent=False,
+                                table=self.table_coarse)
+        g = np.arange(-3, 4) * 2e-3
+        offs = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+        size = np.asarray(self.scene.room.size_m)
+        pts = np.clip(x + offs, 1e-3, size - 1e-3)
+        vals = self._scores(model, pts, np.full(len(pts), c), ctx, self.table, metric)
+        j = int(np.argmax(vals))
+        return self._pattern(model, pts[j], c, ctx, metric, h=1e-3, h_min=2e-4,
+                             hc=c_step / 8, coherent=True, table=self.table)
+
+    def _pattern(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int,
+                 *, h: float, h_min: float, hc: float, coherent: bool, table: PulseTable
+                 ) -> tuple[np.ndarray, float, float]:
+        """Shrinking 3x3x3 pattern search over position, alternating with a sound-speed step."""
+        size = np.asarray(self.scene.room.size_m)
+        offs = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * 3), indexing="ij"),
+                        axis=-1).reshape(-1, 3)
+        centre_idx = 13  # the (0, 0, 0) offset
+        best = float(self._scores(model, x[None], np.array([c]), ctx, table, metric,
+                                  coherent=coherent)[0])
+        for _ in range(60):
+            pts = np.clip(x + h * offs, 1e-3, size - 1e-3)
+            vals = self._scores(model, pts, np.full(len(pts), c), ctx, table, metric,
+                                coherent=coherent)
+            j = int(np.argmax(vals))
+            moved = j != centre_idx and vals[j] > best
+            if moved:
+                x, best = pts[j], float(vals[j])
+            if hc > 0:
+                cc = np.array([c * (1 - hc), c * (1 + hc)])
+                cv = self._scores(model, np.repeat(x[None], 2, axis=0), cc, ctx, table,
+                                  metric, coherent=coherent)
+                k = int(np.argmax(cv))
+                if cv[k] > best:
+                    c, best, moved = float(cc[k]), float(cv[k]), True
+            if not moved:
+                h *= 0.5
+                hc *= 0.5
+                if h < h_min:
+                    break
+        return x, c, best
+
+
+class _BadCapture(Exception):
+    """Internal: the capture cannot be located; becomes status "bad_capture"."""
+
+
+def _total(timings: dict[str, float], t_start: float) -> dict[str, float]:
+    out = dict(timings)
+    out["total"] = time.perf_counter() - t_start
+    return out
+
+
+def _modes(grid: SphereGrid, match: np.ndarray, *, n: int, separation_m: float) -> list[int]:
+    """Indices of up to n best candidates, each at least separation_m from the others picked."""
+    order = np.argsort(-match)
+    picked: list[int] = []
+    for i in order[: max(2000, n)]:
+        p = grid.positions[i]
+        if all(np.linalg.norm(p - grid.positions[j]) >= separation_m for j in picked):
+            picked.append(int(i))
+            if len(picked) >= n:
+                break
+    return picked
+
+
+def locate(scene: Scene, samples: ArrayLike, *, t0_s: float = 0.0,
+           options: LocateOptions | None = None, **kwargs: Any) -> LocateResult:
+    """One-shot convenience: ``Locator(scene, options).locate(samples, t0_s=t0_s)``."""
+    return Locator(scene, options).locate(samples, t0_s=t0_s, **kwargs)
+
+
+def default_speed(scene: Scene) -> float:
+    """The scene's sound speed (m/s), for callers that show it."""
+    return float(speed_of_sound(scene.air.temperature_c))

@@ -1,0 +1,98 @@
+"""The baseband pulse of one ray, tabulated for fast expected signatures.
+
+After the signature chain (:mod:`workbench.dsp.chain`) one ray of amplitude a
+arriving at tau contributes ``a * exp(-2 pi j fc tau) * p(t - tau)`` to the
+complex baseband z(t), with the complex pulse
+
+    p(s) = integral |W(f)|^2 H(f - fc) exp(2 pi j (f - fc) s) df
+
+(W the spectrum of the per-ray waveform, H the chain's low-pass). The expected
+signature of a set of rays is then ``|sum_i a_i exp(-2 pi j fc tau_i) p(t_k - tau_i)|``
+compensated and normalised: a coherent sum, evaluated only where p is not
+negligible (a few dozen signature samples per ray) instead of over the whole
+spectrum.
+
+:class:`PulseTable` samples p at the signature rate for ``R`` sub-sample
+offsets (a polyphase table), so a ray at a fractional sample position reads a
+contiguous row, linearly interpolated between two neighbouring phases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import fft as sfft
+
+from ..dsp.chain import Chain, lowpass_weights
+
+__all__ = ["PulseTable", "build_pulse_table"]
+
+
+@dataclass(frozen=True)
+class PulseTable:
+    """p(s) at ``s = (j - center - r / phases) * Ts`` for r = 0..phases, j = 0..taps-1.
+
+    re, im : (phases + 1, taps) float32. Ts = 1 / signature rate.
+    Values are in the units of :func:`workbench.dsp.chain.baseband`, so a
+    prediction from the table equals the chain's output for the same rays.
+    """
+
+    re: np.ndarray
+    im: np.ndarray
+    center: int
+    phases: int
+    sample_period_s: float
+    carrier_hz: float
+
+    @property
+    def taps(self) -> int:
+        return int(self.re.shape[1])
+
+
+def build_pulse_table(chain: Chain, *, phases: int = 32, tolerance: float = 1e-5) -> PulseTable:
+    """Tabulate the chain's baseband pulse (see module docstring).
+
+    tolerance : the table covers the span where |p| exceeds this fraction of
+        its peak.
+    """
+    fs = chain.adc_rate_hz
+    dec = chain.decimation
+    n_big = dec * 2**14  # fine frequency grid: df = fs / n_big (3 Hz at 250 kHz)
+    df = fs / n_big
+    spec_w = sfft.rfft(chain.template, n_big)
+    jc = chain.carrier_hz / df
+    mb = int(np.floor(chain.band_hz / df))
+    m = np.arange(-mb, mb + 1)
+    j = np.round(jc).astype(int) + m
+    f_off = j * df - chain.carrier_hz
+    resp = np.abs(spec_w[j]) ** 2 * lowpass_weights(f_off, band_hz=chain.band_hz)
+    # p(s) on a grid of ds = Ts / phases by one inverse FFT: N = 1 / (ds df) points.
+    n_f = phases * n_big // dec
+    grid = np.zeros(n_f, dtype=complex)
+    grid[m % n_f] = resp
+    # the bins sit at f_off, not at m*df: apply the sub-bin shift as a phase in time
+    ds = 1.0 / (n_f * df)
+    s = np.arange(n_f) * ds
+    s[s > s[-1] / 2] -= n_f * ds  # negative times wrap to the end
+    p = sfft.ifft(grid) * n_f * np.exp(2j * np.pi * (j[0] * df - chain.carrier_hz - m[0] * df) * s)
+    # Units of chain.baseband: there z = 2 / (D nb) x (a sum over bins of width fs / n),
+    # with nb = n / D, i.e. 2 / fs x (the integral); our sum has bins of width df.
+    p = p * (2.0 * df / fs)
+    mag = np.abs(p)
+    keep = mag > tolerance * mag.max()
+    t_keep = s[keep]
+    ts = dec / fs
+    lo = int(np.floor(t_keep.min() / ts)) - 1
+    hi = int(np.ceil(t_keep.max() / ts)) + 1
+    taps = hi - lo + 1
+    center = -lo
+    r = np.arange(phases + 1)[:, None]
+    jj = np.arange(taps)[None, :]
+    s_req = (jj - center - r / phases) * ts  # (phases+1, taps)
+    idx = np.rint(s_req / ds).astype(np.int64) % n_f
+    vals = p[idx]
+    return PulseTable(re=np.ascontiguousarray(vals.real, dtype=np.float32),
+                      im=np.ascontiguousarray(vals.imag, dtype=np.float32),
+                      center=center, phases=phases, sample_period_s=ts,
+                      carrier_hz=chain.carrier_hz)
