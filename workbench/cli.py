@@ -12,7 +12,7 @@ from .errors import WorkbenchError
 
 #: Subcommand modules under ``workbench.commands``, in ``--help`` order. A
 #: module that is not there yet is skipped, so a partial install still runs.
-COMMANDS = ("view", "rays", "simulate", "locate", "emulate", "record")
+COMMANDS = ("view", "rays", "simulate", "locate", "evaluate", "emulate", "record")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -214,6 +214,12 @@ class Locator:
                                   band_hz=0.4 * scene.signal.adc_rate_hz / coarse_dec)
         self.table = build_pulse_table(self.chain)
         self.table_coarse = build_pulse_table(self.coarse)
+        # Correlation length of the signature's noise in samples: the matched filter's
+        # output noise has the pulse's autocorrelation rho, and a sum of K squared
+        # correlated residuals carries about K / sum_k rho_k^2 degrees of freedom
+        # (Bartlett).
+        p2 = self.table.re[0].astype(float) ** 2 + self.table.im[0].astype(float) ** 2
+        self._pulse_width = float(np.sum(p2) / np.max(p2))
         self.model = RayModel.build(scene, max_distance=opt.max_distance_m)
         axis = opt.receiver_axis if opt.receiver_axis is not None else scene.receiver_axis
         v = np.asarray(axis, dtype=float)
@@ -433,11 +439,18 @@ class Locator:
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         order = np.argsort(chi)
         b = int(order[0])
-        k_samples = ctx.s.size
+        # Likelihood ratio between modes. chi is chi^2 per sample; neighbouring samples
+        # are correlated over the pulse's width, so K samples carry about K / width
+        # independent ones; and where even the best fit is worse than the noise and
+        # the stated model uncertainty explain (chi[b] > 1), the model is misspecified
+        # and chi^2 differences are scaled down by that dispersion (quasi-likelihood).
+        k_eff = ctx.s.size / self._pulse_width
+        dispersion = max(1.0, float(chi[b]))
         alternatives = []
         for j in order[1:]:
             far = np.linalg.norm(xs[j] - xs[b]) > opt.separation_m
-            if far and (chi[j] - chi[b]) * k_samples < 2.0 * np.log(opt.ambiguity_evidence):
+            delta = (chi[j] - chi[b]) * k_eff / dispersion
+            if far and delta < 2.0 * np.log(opt.ambiguity_evidence):
                 alternatives.append(xs[j])
         status: Status = "ambiguous" if alternatives else "ok"
         msg = (f"{len(alternatives)} other position(s) fit as well (likelihood ratio < "
@@ -470,35 +483,52 @@ class Locator:
         x, c, _ = self._pattern(model, np.asarray(x0, dtype=float), float(c0), ctx_coarse, metric,
                                 h=step_m, h_min=1e-3, hc=c_step, coherent=False,
                                 table=self.table_coarse)
-        g = np.arange(-3, 4) * 2e-3
-        offs = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+        # Coherent stage: line scans at 1 mm along x, y and z over +-25 mm (the
+        # ripples come from pairs of rays from opposite walls, so they run along
+        # the axes), two sweeps, then a pattern search down to 0.2 mm.
         size = np.asarray(self.scene.room.size_m)
-        pts = np.clip(x + offs, 1e-3, size - 1e-3)
-        vals = self._scores(model, pts, np.full(len(pts), c), ctx, self.table, metric)
-        j = int(np.argmax(vals))
-        return self._pattern(model, pts[j], c, ctx, metric, h=1e-3, h_min=2e-4,
-                             hc=c_step / 8, coherent=True, table=self.table)
+        steps = np.arange(-25, 26) * 1e-3
+        for _ in range(2):
+            for axis in range(3):
+                pts = np.repeat(x[None], steps.size, axis=0)
+                pts[:, axis] += steps
+                pts = np.clip(pts, 1e-3, size - 1e-3)
+                vals = self._scores(model, pts, np.full(len(pts), c), ctx, self.table, metric)
+                x = pts[int(np.argmax(vals))]
+        return self._pattern(model, x, c, ctx, metric, h=1e-3, h_min=2e-4, hc=c_step / 8,
+                             coherent=True, table=self.table, reach_m=0.01)
 
     def _pattern(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int,
-                 *, h: float, h_min: float, hc: float, coherent: bool, table: PulseTable
-                 ) -> tuple[np.ndarray, float, float]:
-        """Shrinking 3x3x3 pattern search over position, alternating with a sound-speed step."""
+                 *, h: float, h_min: float, hc: float, coherent: bool, table: PulseTable,
+                 reach_m: float | None = None) -> tuple[np.ndarray, float, float]:
+        """Shrinking 3x3x3 pattern search over position, alternating with a sound-speed step.
+
+        The search stays within ``reach_m`` of its start (a mode is refined, not
+        replaced by another one: those are the other modes' business) and the
+        sound speed within three standard uncertainties of the scene's.
+        """
         size = np.asarray(self.scene.room.size_m)
         offs = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * 3), indexing="ij"),
                         axis=-1).reshape(-1, 3)
         centre_idx = 13  # the (0, 0, 0) offset
+        start = x.copy()
+        reach = 4 * h if reach_m is None else reach_m
+        c_nom = self.model.speed_m_s
+        c_lo, c_hi = c_nom * (1 - 3 * self._u_speed), c_nom * (1 + 3 * self._u_speed)
         best = float(self._scores(model, x[None], np.array([c]), ctx, table, metric,
                                   coherent=coherent)[0])
         for _ in range(60):
             pts = np.clip(x + h * offs, 1e-3, size - 1e-3)
+            near = np.linalg.norm(pts - start, axis=1) <= reach
             vals = self._scores(model, pts, np.full(len(pts), c), ctx, table, metric,
                                 coherent=coherent)
+            vals[~near] = -np.inf
             j = int(np.argmax(vals))
             moved = j != centre_idx and vals[j] > best
             if moved:
                 x, best = pts[j], float(vals[j])
             if hc > 0:
-                cc = np.array([c * (1 - hc), c * (1 + hc)])
+                cc = np.clip(np.array([c * (1 - hc), c * (1 + hc)]), c_lo, c_hi)
                 cv = self._scores(model, np.repeat(x[None], 2, axis=0), cc, ctx, table,
                                   metric, coherent=coherent)
                 k = int(np.argmax(cv))

@@ -1,0 +1,199 @@
+"""The locator: metrics against slow references, LoS detection, ambiguity, bad captures."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from workbench.dsp.chain import compensation
+from workbench.dsp.expected import expected_baseband
+from workbench.errors import ParameterError
+from workbench.match import METRICS, LocateOptions, Locator
+from workbench.match.candidates import sphere_grid, to_angles
+from workbench.match.los import detect_los
+from workbench.physics.rays import arrivals
+from workbench.physics.synth import synthesise_capture
+
+PAPER_RX = np.array([2.60, 1.70, 1.27])
+
+
+@pytest.fixture(scope="module")
+def locator(office):
+    return Locator(office)
+
+
+@pytest.fixture(scope="module")
+def paper_capture(office):
+    return synthesise_capture(office, PAPER_RX, snr_db=30.0, rng=np.random.default_rng(12))
+
+
+def slow_expected(office, x, t, chain):
+    """Exact (frequency-domain) compensated envelope of a pose at times t."""
+    arr = arrivals(office, x)
+    n = 12500
+    z = expected_baseband(arr.delay_s, arr.amplitude, chain=chain, n_samples=n)
+    t_all = np.arange(z.size) * chain.decimation / chain.adc_rate_hz
+    env = np.abs(z) * compensation(t_all, chain=chain)
+    k0 = int(round(t[0] / (t_all[1] - t_all[0])))
+    return env[k0:k0 + t.size]
+
+
+def slow_metric(name, s, e, w, lag):
+    k = s.size
+    core = e[lag:lag + k]
+    if name == "wls":
+        sws, swe, wee = np.sum(w * s * s), np.sum(w * s * core), np.sum(w * core * core)
+        return -(sws - swe**2 / wee) / k if swe > 0 else -sws / k
+    if name in ("m1", "m2"):
+        g = 1 / np.sqrt(np.mean(core**2))
+        d = s - g * core
+        return -np.mean(np.abs(d)) if name == "m1" else -np.mean(d**2)
+    lags = [0] if name == "ncc" else range(-lag, lag + 1)
+    return max(np.dot(s, e[lag + ell:lag + ell + k])
+               / np.sqrt(np.dot(s, s) * np.dot(e[lag + ell:lag + ell + k], e[lag + ell:lag + ell + k]))
+               for ell in lags)
+
+
+@pytest.mark.parametrize("metric", sorted(METRICS))
+def test_kernel_metrics_match_slow_reference(office, paper_capture, metric):
+    loc = Locator(office, LocateOptions(metric=metric, refine=False))
+    res = loc.locate(paper_capture)
+    ctx = res.context
+    assert ctx is not None
+    t = ctx.t_origin_s + np.arange(ctx.comp.size) * ctx.sample_period_s
+    rng = np.random.default_rng(1)
+    pts = PAPER_RX + rng.normal(scale=0.05, size=(4, 3))
+    fast = loc._scores(loc.model, pts, np.full(4, loc.model.speed_m_s), ctx, loc.table,
+                       METRICS[metric])
+    for p, f in zip(pts, fast, strict=True):
+        e = slow_expected(office, p, t, loc.chain)
+        ref = slow_metric(metric, ctx.s, e, ctx.w, ctx.lag)
+        assert f == pytest.approx(ref, rel=2e-3, abs=1e-4)
+
+
+def test_predict_equals_exact_expected_signature(office, locator):
+    from workbench.dsp.expected import expected_signature
+
+    for x in ([2.6, 1.7, 1.27], [0.4, 6.9, 0.5], [3.5, 3.0, 2.6]):
+        fast = locator.predict(x)
+        exact = expected_signature(office, x, chain=locator.chain, n_samples=12500)
+        assert np.sqrt(np.mean((fast.values - exact.values) ** 2)) < 1e-3
+
+
+def test_locates_the_papers_position(locator, paper_capture):
+    res = locator.locate(paper_capture)
+    assert res.status == "ok"
+    assert res.d_los_m == pytest.approx(2.881, abs=0.01)
+    assert np.linalg.norm(res.position_m - PAPER_RX) < 0.05
+    # the grid is the paper's: about 11-13k candidates on this sphere
+    assert 11000 <= res.n_candidates <= 14000
+    assert res.match.shape == (res.n_candidates,)
+    assert set(res.timings_s) >= {"signature", "grid", "refine", "total"}
+
+
+def test_noise_free_refinement_beats_the_grid(office, locator):
+    """Refinement lands closer than the 5 cm grid. (Issue 3 asks for 5 mm: not reached yet.)"""
+    errs = []
+    for x in ([2.6, 1.7, 1.27], [1.9, 4.4, 1.1], [3.1, 6.2, 1.5]):
+        y = synthesise_capture(office, x, snr_db=None, rng=0)
+        res = locator.locate(y)
+        errs.append(np.linalg.norm(res.position_m - np.asarray(x)))
+    assert max(errs) < 0.03
+
+
+def test_gain_does_not_matter(office, locator):
+    a = synthesise_capture(office, PAPER_RX, snr_db=30, rng=5, headroom=0.8)
+    b = synthesise_capture(office, PAPER_RX, snr_db=30, rng=5, headroom=0.2)
+    ra, rb = locator.locate(a), locator.locate(b)
+    assert np.linalg.norm(ra.position_m - rb.position_m) < 0.03
+
+
+def test_noise_only_capture_is_no_los(locator):
+    y = np.random.default_rng(0).normal(0, 20, 12500).round().astype(np.int16)
+    res = locator.locate(y)
+    assert res.status == "no_los" and res.position_m is None and "line of sight" in res.message
+
+
+def test_weak_los_is_found_before_a_stronger_reflection(office, locator):
+    """Receiver facing away: the LoS arrives off-axis, weaker than later on-axis reflections."""
+    x = np.array([2.0, 6.5, 1.2])
+    axis = np.array([0.0, 1.0, 0.0])  # pointing away from the base station
+    arr = arrivals(office, x, receiver_axis=axis)
+    assert arr.amplitude[0] < 0.2 * arr.amplitude[1:].max()  # the LoS is far from the strongest ray
+    y = synthesise_capture(office, x, receiver_axis=axis, snr_db=30, rng=2)
+    sig_res = Locator(office, LocateOptions(receiver_axis=(0.0, 1.0, 0.0))).locate(y)
+    assert sig_res.d_los_m == pytest.approx(arr.distance_m[0], abs=0.02)
+
+
+def test_los_detector_threshold_and_hypotheses():
+    t = np.arange(2000) / 50000
+    env = np.full(2000, 0.5)
+    env[300:305] = [2, 4, 6, 4, 2]  # weak first arrival, just above threshold
+    env[600:605] = [20, 40, 60, 40, 20]
+    hyps = detect_los(env, t, sigma_z=1.0, speed_m_s=343.0, false_alarm=1e-3)
+    assert [round(h.time_s * 50000) for h in hyps] == [302, 602]
+    assert detect_los(np.full(2000, 0.5), t, sigma_z=1.0, speed_m_s=343.0) == []
+
+
+def test_mirror_symmetric_room_is_ambiguous(office):
+    """Base station on the plane x = Lx/2, axes symmetric in x: (x, y, z) and (Lx - x, y, z) match equally."""
+    lx = office.room.size_m[0]
+    sym = office.replace(base_position_m=(lx / 2, 0.04, 2.95))
+    x = np.array([lx / 2 + 0.9, 2.5, 1.3])
+    y = synthesise_capture(sym, x, snr_db=30, rng=3)
+    res = Locator(sym).locate(y)
+    assert res.status == "ambiguous"
+    cands = [res.position_m, *res.alternatives_m]
+    mirror = x * [-1, 1, 1] + [lx, 0, 0]
+    assert min(np.linalg.norm(c - x) for c in cands) < 0.1
+    assert min(np.linalg.norm(c - mirror) for c in cands) < 0.1
+
+
+@pytest.mark.parametrize(("kind", "reason"), [
+    ("rate", "sample rate"), ("clipped", "clipped"), ("empty", "empty"),
+    ("short", "too short"), ("constant", "constant"),
+])
+def test_bad_captures(locator, paper_capture, kind, reason):
+    y, rate = paper_capture, 250000
+    if kind == "rate":
+        rate = 200000
+    elif kind == "clipped":
+        y = np.clip(paper_capture.astype(np.int32) * 8, -2047, 2047).astype(np.int16)
+    elif kind == "empty":
+        y = np.zeros(0, np.int16)
+    elif kind == "short":
+        y = paper_capture[:200]
+    elif kind == "constant":
+        y = np.full(12500, 7, np.int16)
+    res = locator.locate(y, sample_rate_hz=rate)
+    assert res.status == "bad_capture" and reason in res.message
+
+
+def test_options_are_validated(office):
+    with pytest.raises(ParameterError, match="unknown metric"):
+        LocateOptions(metric="best").validated()
+    with pytest.raises(ParameterError):
+        LocateOptions(window_m=(5.0, 2.0)).validated()
+    with pytest.raises(ParameterError):
+        Locator(office, LocateOptions(grid_step_rad=-1.0))
+
+
+def test_sphere_grid_round_trip_and_exclusions():
+    c = np.array([0.95, 0.04, 2.95])
+    g = sphere_grid(c, 2.89, (3.73, 7.70, 2.97))
+    th, ph, r = to_angles(c, g.positions)
+    np.testing.assert_allclose(r, 2.89)
+    np.testing.assert_allclose(ph, g.phi, atol=1e-9)
+    off_pole = np.cos(g.phi) > 1e-3  # azimuth is undefined at the poles
+    wrap = np.angle(np.exp(1j * (th - g.theta)))
+    np.testing.assert_allclose(wrap[off_pole], 0.0, atol=1e-6)
+    low = sphere_grid(c, 2.89, (3.73, 7.70, 2.97), max_height_m=2.5)
+    assert len(low) < len(g) and low.positions[:, 2].max() <= 2.5
+    metres = sphere_grid(c, 2.89, (3.73, 7.70, 2.97), step_m=0.1)
+    assert metres.step_rad == pytest.approx(0.1 / 2.89)
+
+
+def test_with_options_keeps_scene(office, locator):
+    other = locator.with_options(metric="ncc")
+    assert other.scene is office and other.options.metric == "ncc"
+    assert dataclasses.replace(other.options, metric="wls") == locator.options
