@@ -220,6 +220,7 @@ class Locator:
         # (Bartlett).
         p2 = self.table.re[0].astype(float) ** 2 + self.table.im[0].astype(float) ** 2
         self._pulse_width = float(np.sum(p2) / np.max(p2))
+        self._rise_s = _half_rise(self.table)
         self.model = RayModel.build(scene, max_distance=opt.max_distance_m)
         axis = opt.receiver_axis if opt.receiver_axis is not None else scene.receiver_axis
         v = np.asarray(axis, dtype=float)
@@ -353,7 +354,7 @@ class Locator:
             hyps = detect_los(sig.envelope, sig.time_s, sigma_z=sigma_z,
                               speed_m_s=self.chain.speed_m_s,
                               false_alarm=self.options.false_alarm,
-                              pulse_samples=self.table.center)
+                              pulse_samples=self.table.center, rise_s=self._rise_s)
             if not hyps:
                 return LocateResult(status="no_los", message="no arrival above the noise "
                                     "threshold: no credible line of sight", signature=sig,
@@ -550,6 +551,20 @@ def _total(timings: dict[str, float], t_start: float) -> dict[str, float]:
     out = dict(timings)
     out["total"] = time.perf_counter() - t_start
     return out
+
+
+def _half_rise(table: PulseTable) -> float:
+    """Time from half maximum to maximum on the leading side of one ray's envelope, s."""
+    # rows r = phases-1 .. 0, interleaved per tap, make one grid of step ts / phases
+    step = table.sample_period_s / table.phases
+    fine = np.abs((table.re[:-1][::-1] + 1j * table.im[:-1][::-1]).T.reshape(-1))
+    k = int(np.argmax(fine))
+    half = 0.5 * fine[k]
+    j = k
+    while j > 0 and fine[j - 1] > half:
+        j -= 1
+    frac = (half - fine[j - 1]) / (fine[j] - fine[j - 1]) if j > 0 else 0.0
+    return float((k - (j - 1 + frac)) * step)
 
 
 def _modes(grid: SphereGrid, match: np.ndarray, *, n: int, separation_m: float) -> list[int]:

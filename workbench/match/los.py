@@ -15,12 +15,15 @@ fragile, and this detector handles both:
   P(|z| > T) = exp(-T^2 / sigma_z^2), so over K samples a false alarm
   probability P_fa needs T = sigma_z sqrt(ln(K / P_fa)).
 
-The arrival time is the first local maximum after the threshold crossing,
-refined by parabolic interpolation (the matched-filter envelope of one ray
-peaks exactly at its arrival). When early reflections overlap the LoS (a base
-station centimetres under the ceiling makes the LoS, ceiling and wall paths
-arrive within a few centimetres) that peak is biased; the locator therefore
-treats the radius as a free parameter in its refinement. A weak first peak
+The arrival time comes from the *leading edge* of the first peak: the time at
+which the envelope rises through half of that peak, plus the known half-rise
+time of one ray's pulse (``rise_s``). The peak itself (parabolic
+interpolation) is used when no rise time is given. When early reflections
+overlap the LoS (a base station centimetres under the ceiling makes the LoS,
+ceiling and wall paths arrive within a few centimetres) the blended peak sits
+at the strongest of them, centimetres late, while the leading edge still
+belongs to the first; the locator also treats the radius as a free parameter
+in its refinement. A weak first peak
 may be a noise spike or the LoS itself: then a second hypothesis, the next
 clear peak, is offered too.
 """
@@ -75,12 +78,15 @@ def detect_los(
     pulse_samples: int = 20,
     weak_snr_factor: float = 2.0,
     min_gap_m: float = 0.1,
+    rise_s: float | None = None,
 ) -> list[LosHypothesis]:
     """LoS hypotheses from an (uncompensated) envelope, most likely first; [] when none.
 
     envelope, time_s : (K,) matched-filter envelope |z| and its times.
     sigma_z : RMS of the noise's complex baseband (same units as envelope).
     pulse_samples : how far after the crossing the first peak may lie.
+    rise_s : time from half maximum to maximum of one ray's envelope; when
+        given, the arrival is timed on the leading edge (module docstring).
     weak_snr_factor : a first peak below this many thresholds is "weak" and
         gets the next peak as a second hypothesis.
     """
@@ -96,6 +102,14 @@ def detect_los(
     k = _peak_after(env, int(above[0]), pulse_samples)
     while True:
         t = float(time_s[k]) + _interpolate(env, k) * dt
+        if rise_s is not None:
+            half = 0.5 * env[k]
+            j = k
+            while j > 0 and env[j - 1] > half:
+                j -= 1
+            if j > 0:
+                frac = (half - env[j - 1]) / (env[j] - env[j - 1])
+                t = min(t, float(time_s[j - 1]) + frac * dt + rise_s)
         out.append(LosHypothesis(time_s=t, distance_m=t * speed_m_s, peak=float(env[k]),
                                  snr=float(env[k] / sigma_z) if sigma_z > 0 else float("inf")))
         if len(out) >= 2 or env[k] >= weak_snr_factor * thr:

@@ -1,0 +1,77 @@
+"""Benchmark of the locator: speed on the paper's grid, and accuracy on synthetic sets.
+
+    python benchmarks/bench_locate.py [--quick]
+
+Speed: one capture at the paper's Fig. 2 position (d_LoS = 2.88 m, ~13k
+candidates on the 0.017 rad grid), located end to end (median of repeats), with
+the stage breakdown; the fast expected signature of one pose; and, as the
+baseline measured in the same run, the exact frequency-domain expected
+signature per candidate (the paper's FFT method), extrapolated to the grid.
+
+Accuracy: sets of 20 random positions at heights 1.0-1.6 m, SNR 24-30 dB,
+unknown gain, exact model ("clean") and with the issue's model mismatch
+(1.5 C, +15 % RH, +1 cm room, floor Gamma 0.7, transmitter resonance +1 %,
+receiver tilted 3 deg). Seeds 1-2 were used while developing; seeds 101-103
+were held out and run only for this table.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _timing import median_ms  # noqa: E402
+
+from workbench.dsp.expected import expected_signature  # noqa: E402
+from workbench.match import Locator  # noqa: E402
+from workbench.match.evaluate import MISMATCH, evaluate, make_set, summary  # noqa: E402
+from workbench.physics.synth import synthesise_capture  # noqa: E402
+from workbench.scene import load_scene  # noqa: E402
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    scene = load_scene("dijk2003-office")
+    loc = Locator(scene)
+    rx = np.array([2.60, 1.70, 1.27])
+    caps = [synthesise_capture(scene, rx, snr_db=27.0, rng=i) for i in range(8)]
+    loc.locate(caps[0])  # compile
+    res = [loc.locate(c) for c in caps]
+    stages = {k: np.median([r.timings_s[k] for r in res]) * 1e3 for k in res[0].timings_s}
+    t_loc, t90 = median_ms(lambda: loc.locate(caps[1]), repeat=9 if quick else 21)
+    t_pred, _ = median_ms(lambda: loc.predict(rx), repeat=51)
+    t_exact, _ = median_ms(lambda: expected_signature(scene, rx, chain=loc.chain, n_samples=12500,
+                                                      model=loc.model), repeat=11)
+    n = res[0].n_candidates
+    print(f"# locator benchmark ({os.cpu_count()} cores)")
+    print(f"locate one capture, {n} candidates   : median {t_loc:7.1f} ms (p90 {t90:.1f})")
+    print("  stages (median ms)                : "
+          + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()))
+    print(f"expected signature, one pose (fast) : median {t_pred:7.3f} ms")
+    print(f"expected signature, one pose (exact): median {t_exact:7.3f} ms  (baseline)")
+    print(f"baseline for the grid, {n} x exact  : {n * t_exact / 1e3:7.1f} s = "
+          f"{n * t_exact / t_loc:.0f} x the whole locate")
+    print()
+    print("# accuracy, 20 positions per set, SNR 24-30 dB, heights 1.0-1.6 m")
+    print(f"{'set':<22} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>7} {'max_cm':>7} "
+          f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
+    seeds = [1, 101] if quick else [1, 2, 101, 102, 103]
+    for seed in seeds:
+        for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
+            t = time.perf_counter()
+            ev = evaluate(scene, make_set(scene, 20, seed=seed, perturb=perturb), locator=loc)
+            s = summary(ev)
+            tag = f"{name} seed {seed}" + (" (held out)" if seed > 100 else "")
+            print(f"{tag:<22} {s['ok']:>3} {s['ambiguous']:>4} {s['median_error_m'] * 100:9.2f} "
+                  f"{s['p90_error_m'] * 100:7.2f} {s['max_error_m'] * 100:7.1f} "
+                  f"{s['max_error_ok_m'] * 100:9.1f} {s['over_30cm_ok']:>7} "
+                  f"{s['median_elapsed_ms']:6.0f}", flush=True)
+            del t
+
+
+if __name__ == "__main__":
+    main()
