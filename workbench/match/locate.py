@@ -506,7 +506,10 @@ class Locator:
 
         The search stays within ``reach_m`` of its start (a mode is refined, not
         replaced by another one: those are the other modes' business) and the
-        sound speed within three standard uncertainties of the scene's.
+        sound speed within three standard uncertainties of the scene's. With the
+        wls metric the sound speed also carries its Gaussian prior (the scene's
+        temperature, +-``temperature_uncertainty_c``), in the same chi^2 units
+        as the fit (per sample, with the samples' correlation length).
         """
         size = np.asarray(self.scene.room.size_m)
         offs = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * 3), indexing="ij"),
@@ -516,13 +519,19 @@ class Locator:
         reach = 4 * h if reach_m is None else reach_m
         c_nom = self.model.speed_m_s
         c_lo, c_hi = c_nom * (1 - 3 * self._u_speed), c_nom * (1 + 3 * self._u_speed)
+        def prior(speed: np.ndarray | float) -> np.ndarray | float:
+            if metric != K.WLS or self._u_speed == 0:
+                return 0.0 * np.asarray(speed)
+            z = (np.asarray(speed) / c_nom - 1.0) / self._u_speed
+            return z * z * self._pulse_width / ctx.s.size
+
         best = float(self._scores(model, x[None], np.array([c]), ctx, table, metric,
-                                  coherent=coherent)[0])
+                                  coherent=coherent)[0] - prior(c))
         for _ in range(60):
             pts = np.clip(x + h * offs, 1e-3, size - 1e-3)
             near = np.linalg.norm(pts - start, axis=1) <= reach
             vals = self._scores(model, pts, np.full(len(pts), c), ctx, table, metric,
-                                coherent=coherent)
+                                coherent=coherent) - prior(c)
             vals[~near] = -np.inf
             j = int(np.argmax(vals))
             moved = j != centre_idx and vals[j] > best
@@ -531,7 +540,7 @@ class Locator:
             if hc > 0:
                 cc = np.clip(np.array([c * (1 - hc), c * (1 + hc)]), c_lo, c_hi)
                 cv = self._scores(model, np.repeat(x[None], 2, axis=0), cc, ctx, table,
-                                  metric, coherent=coherent)
+                                  metric, coherent=coherent) - prior(cc)
                 k = int(np.argmax(cv))
                 if cv[k] > best:
                     c, best, moved = float(cc[k]), float(cv[k]), True
