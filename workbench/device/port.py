@@ -204,6 +204,10 @@ class SerialPort:
         except (ValueError, serial.SerialException, OSError) as exc:
             raise DeviceError(f"cannot open {url}: {exc}") from None
         self._url = url
+        self._fd: int | None = None
+        if type(self._port) is serial.Serial:  # a posix port: write its fd, non-blocking
+            self._fd = self._port.fileno()
+            os.set_blocking(self._fd, False)
 
     @property
     def path(self) -> str:
@@ -224,6 +228,13 @@ class SerialPort:
         select.select([], [fd], [], max(timeout, 0.0))
 
     def write(self, data: memoryview) -> int:
+        if self._fd is not None:  # pyserial's write blocks on a full port even with timeout 0
+            try:
+                return os.write(self._fd, data)
+            except BlockingIOError:
+                return 0
+            except OSError as exc:
+                raise DeviceError(f"cannot write to {self._url}: {exc.strerror or exc}") from None
         try:
             n = self._port.write(data)
         except serial.SerialTimeoutException:
