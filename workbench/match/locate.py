@@ -213,7 +213,9 @@ class Locator:
         self.coarse = build_chain(scene, decimation=coarse_dec,
                                   band_hz=0.4 * scene.signal.adc_rate_hz / coarse_dec)
         self.table = build_pulse_table(self.chain)
-        self.table_coarse = build_pulse_table(self.coarse)
+        # The grid stage only ranks candidates: its pulse is cut at 1e-3 of its peak
+        # (27 taps instead of 49), the refinement uses the full one.
+        self.table_coarse = build_pulse_table(self.coarse, tolerance=1e-3)
         # Correlation length of the signature's noise in samples: the matched filter's
         # output noise has the pulse's autocorrelation rho, and a sum of K squared
         # correlated residuals carries about K / sum_k rho_k^2 degrees of freedom
@@ -428,15 +430,22 @@ class Locator:
         for i in modes:
             x0 = grid.positions[i]
             if opt.refine:
-                x, c, val = self._refine(model, x0, c0, ctx, ctx_c, metric,
-                                         step_m=grid.step_rad * grid.radius_m)
+                x, c, val = self._refine_robust(model, x0, c0, ctx_c, metric,
+                                                step_m=grid.step_rad * grid.radius_m)
             else:
                 x, c, val = x0, c0, float(match[i])
             refined.append((x, c, val))
-        # Compare the modes by their WLS chi^2 over the full-rate window.
+        # Compare the modes on an equal footing: WLS chi^2 over the full-rate window at
+        # their phase-robust optimum; then polish the best one on the coherent model.
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
         chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
+        if opt.refine:
+            b0 = int(np.argmin(chi))
+            x, c, val = self._polish(model, xs[b0], float(cs[b0]), ctx, metric)
+            xs[b0], cs[b0] = x, c
+            refined[b0] = (x, c, val)
+            chi[b0] = -self._scores(model, x[None], np.array([c]), ctx, self.table, K.WLS)[0]
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         order = np.argsort(chi)
         b = int(order[0])
@@ -464,29 +473,31 @@ class Locator:
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
             metric=opt.metric)
 
-    def _refine(self, model: RayModel, x0: np.ndarray, c0: float, ctx: MatchContext,
-                ctx_coarse: MatchContext, metric: int, *, step_m: float
-                ) -> tuple[np.ndarray, float, float]:
-        """Refine one mode beyond the grid; returns (position, sound speed, match value).
+    def _refine_robust(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
+                       metric: int, *, step_m: float) -> tuple[np.ndarray, float, float]:
+        """Stage 1 of the refinement beyond the grid: (position, sound speed, match value).
 
-        The coherent match landscape ripples at the millimetre scale: near a
-        ceiling-mounted base station the LoS and the ceiling and wall paths
-        overlap, and their carrier phases turn over once per wavelength
-        (8.6 mm) of path difference. A local search on it stalls in the first
-        ripple. So the search runs in two stages: first on the phase-robust
-        envelope (powers of overlapping rays add, as when their relative phase
-        is unknown), which is smooth, over position and sound speed from the
-        grid spacing down to 1 mm, on the coarse signature; then on the
-        coherent model at the full rate, a dense 2 mm scan of +-6 mm around that
-        point and a final pattern search to 0.2 mm.
+        The coherent match landscape ripples at the millimetre scale: rays from
+        opposite walls that overlap in time turn their relative carrier phase
+        over every half wavelength (4.3 mm) of receiver movement. A local search
+        on it stalls in the first ripple. So the modes are first refined on the
+        phase-robust envelope (powers of overlapping rays add, as when their
+        relative phase is unknown), which is smooth, over position and sound
+        speed from the grid spacing down to 1 mm, on the coarse signature.
         """
         c_step = 0.004 if self.options.estimate_speed else 0.0
-        x, c, _ = self._pattern(model, np.asarray(x0, dtype=float), float(c0), ctx_coarse, metric,
-                                h=step_m, h_min=1e-3, hc=c_step, coherent=False,
-                                table=self.table_coarse)
-        # Coherent stage: line scans at 1 mm along x, y and z over +-25 mm (the
-        # ripples come from pairs of rays from opposite walls, so they run along
-        # the axes), two sweeps, then a pattern search down to 0.2 mm.
+        return self._pattern(model, np.asarray(x0, dtype=float), float(c0), ctx_coarse, metric,
+                             h=step_m, h_min=1e-3, hc=c_step, coherent=False,
+                             table=self.table_coarse)
+
+    def _polish(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int
+                ) -> tuple[np.ndarray, float, float]:
+        """Stage 2: the coherent model at the full rate, from the stage-1 optimum.
+
+        Line scans at 1 mm along x, y and z over +-25 mm (the ripples come from
+        pairs of rays from opposite walls, so they run along the axes), two
+        sweeps, then a pattern search down to 0.2 mm.
+        """
         size = np.asarray(self.scene.room.size_m)
         steps = np.arange(-25, 26) * 1e-3
         for _ in range(2):
@@ -496,7 +507,8 @@ class Locator:
                 pts = np.clip(pts, 1e-3, size - 1e-3)
                 vals = self._scores(model, pts, np.full(len(pts), c), ctx, self.table, metric)
                 x = pts[int(np.argmax(vals))]
-        return self._pattern(model, x, c, ctx, metric, h=1e-3, h_min=2e-4, hc=c_step / 8,
+        c_step = 0.0005 if self.options.estimate_speed else 0.0
+        return self._pattern(model, x, c, ctx, metric, h=1e-3, h_min=2e-4, hc=c_step,
                              coherent=True, table=self.table, reach_m=0.01)
 
     def _pattern(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int,
