@@ -15,20 +15,18 @@ import math
 import os
 import threading
 import time
-from collections.abc import Container, Iterator, Sequence
-from types import TracebackType
-from typing import Self
+from collections.abc import Container, Sequence
 
 from ..errors import ParameterError
 from .decoder import DecodeStats
 from .errors import CaptureError
 from .frame import AnnotationFrame, CaptureFrame, Frame, read_usig
-from .source import SourceState, SourceStats
+from .source import SourceBase, SourceState, SourceStats
 
 __all__ = ["ReplaySource"]
 
 
-class ReplaySource:
+class ReplaySource(SourceBase):
     """Frames of a ``.usig`` recording (or of a sequence of frames).
 
     ``rate_hz`` is the capture rate to replay at (e.g. the device's 10 Hz);
@@ -199,22 +197,6 @@ class ReplaySource:
                 self._index += 1
                 self._delivered += 1
                 return frame
-
-    def __iter__(self) -> Iterator[Frame]:
-        while (frame := self.get(None)) is not None:
-            yield frame
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def __repr__(self) -> str:
         return f"ReplaySource({self._name!r}, state={self._state.value})"

@@ -15,9 +15,8 @@ it was away show up as ``stats.decoder.seq_gaps``.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Container, Iterator
-from types import TracebackType
-from typing import Any, Self
+from collections.abc import Callable, Container
+from typing import Any
 
 import serial
 
@@ -25,7 +24,7 @@ from ..errors import ParameterError
 from .decoder import StreamDecoder
 from .errors import CaptureError
 from .frame import Frame
-from .source import FrameQueue, SourceState, SourceStats
+from .source import FrameQueue, SourceBase, SourceState, SourceStats
 
 __all__ = ["SerialSource"]
 
@@ -38,7 +37,7 @@ def _positive(name: str, value: float) -> float:
     return float(value)
 
 
-class SerialSource:
+class SerialSource(SourceBase):
     """Frames from a serial port, read on a background thread.
 
     ``on_bytes`` is called on the reader thread with every raw chunk, before it
@@ -144,10 +143,6 @@ class SerialSource:
                 self._delivered += 1
         return frame
 
-    def __iter__(self) -> Iterator[Frame]:
-        while (frame := self.get(None)) is not None:
-            yield frame
-
     def wait_for_state(
         self, states: SourceState | Container[SourceState], timeout: float | None = None
     ) -> bool:
@@ -155,18 +150,6 @@ class SerialSource:
         wanted = (states,) if isinstance(states, SourceState) else states
         with self._lock:
             return self._lock.wait_for(lambda: self._state in wanted, timeout)
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def __repr__(self) -> str:
         return f"SerialSource({self._url!r}, baudrate={self._baud}, state={self._state.value})"

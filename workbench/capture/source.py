@@ -21,7 +21,7 @@ from ..errors import ParameterError
 from .decoder import DecodeStats
 from .frame import AnnotationFrame, CaptureFrame, Frame
 
-__all__ = ["SourceState", "SourceStats", "CaptureSource", "FrameQueue", "paired"]
+__all__ = ["SourceState", "SourceStats", "CaptureSource", "SourceBase", "FrameQueue", "paired"]
 
 
 class SourceState(Enum):
@@ -83,6 +83,38 @@ class CaptureSource(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+class SourceBase:
+    """What every source shares: iteration over :meth:`get` and use as a context manager.
+
+    Subclasses provide ``start``, ``stop`` and ``get``.
+    """
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        raise NotImplementedError
+
+    def get(self, timeout: float | None = None) -> Frame | None:
+        raise NotImplementedError
+
+    def __iter__(self) -> Iterator[Frame]:
+        while (frame := self.get(None)) is not None:
+            yield frame
+
+    def __enter__(self) -> Self:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
 
 
 class FrameQueue:

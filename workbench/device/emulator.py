@@ -21,10 +21,9 @@ import math
 import os
 import threading
 import time
-from collections.abc import Container, Iterator
+from collections.abc import Container
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -39,6 +38,7 @@ from ..capture import (
     SourceStats,
 )
 from ..capture.errors import CaptureError
+from ..capture.source import SourceBase
 from ..physics.rays import RayModel
 from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from ..physics.transducer import ray_waveform
@@ -328,7 +328,7 @@ class Emulator:
         return f"Emulator({st.scene.name!r}, receiver={where}, rate_hz={self._rate}, seq={self._seq})"
 
 
-class EmulatorSource:
+class EmulatorSource(SourceBase):
     """An :class:`Emulator` as a :class:`~workbench.capture.CaptureSource`, in-process.
 
     A background thread makes one capture every ``1 / rate_hz`` seconds (a
@@ -446,28 +446,12 @@ class EmulatorSource:
                 self._delivered += 1
         return frame
 
-    def __iter__(self) -> Iterator[Frame]:
-        while (frame := self.get(None)) is not None:
-            yield frame
-
     def wait_for_state(
         self, states: SourceState | Container[SourceState], timeout: float | None = None
     ) -> bool:
         wanted = (states,) if isinstance(states, SourceState) else states
         with self._cond:
             return self._cond.wait_for(lambda: self._state in wanted, timeout)
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def __repr__(self) -> str:
         return f"EmulatorSource({self._emulator!r}, state={self._state.value})"
