@@ -21,18 +21,20 @@ import numpy as np
 WLS, M1, M2, NCC, XSPEC = 0, 1, 2, 3, 4
 
 
-@numba.njit(fastmath=True, cache=True)
+@numba.njit(fastmath=True, cache=True, error_model="numpy")
 def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
-              zr: np.ndarray, zi: np.ndarray, coherent: bool) -> None:
+              zr: np.ndarray, zi: np.ndarray, coherent: bool, interp: bool) -> None:
     """Add every ray of one candidate into the complex buffer z (sample k at t_origin + k ts).
 
     coherent=False adds powers instead (zr += |a p|^2, zi = 0): the envelope
-    expected when the rays' relative carrier phases are unknown.
+    expected when the rays' relative carrier phases are unknown. interp=False
+    reads the nearest of the table's sub-sample phases instead of
+    interpolating between two (the grid stage: half the work, an error of at
+    most half a phase step).
     """
     n_buf = zr.shape[0]
     taps = tab_re.shape[1]
-    two_pi_fc = 2.0 * math.pi * fc
     for k in range(n_buf):
         zr[k] = 0.0
         zi[k] = 0.0
@@ -46,15 +48,26 @@ def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, 
             continue
         k_int = math.floor(u)
         f = (u - k_int) * phases
-        r0 = min(int(f), phases - 1)
-        fr = np.float32(f - r0)
-        ph = two_pi_fc * tau
-        cr = np.float32(a * math.cos(ph))
-        ci = np.float32(-a * math.sin(ph))
+        if interp:
+            r0 = min(int(f), phases - 1)
+            fr = np.float32(f - r0)
+        else:  # nearest phase: one table row, no interpolation
+            r0 = min(int(f + 0.5), phases)
+            fr = np.float32(0.0)
+        cyc = fc * tau  # carrier cycles; reduce to [0, 1) in float64, then float32 trig
+        ph = np.float32(2.0 * math.pi * (cyc - math.floor(cyc)))
+        cr = np.float32(a) * math.cos(ph)
+        ci = -np.float32(a) * math.sin(ph)
         k0 = int(k_int) - center
         j_lo = max(0, -k0)
         j_hi = min(taps, n_buf - k0)
-        if coherent:
+        if coherent and not interp:
+            for j in range(j_lo, j_hi):
+                pr = tab_re[r0, j]
+                pi = tab_im[r0, j]
+                zr[k0 + j] += cr * pr - ci * pi
+                zi[k0 + j] += cr * pi + ci * pr
+        elif coherent:
             for j in range(j_lo, j_hi):
                 pr = tab_re[r0, j] + fr * (tab_re[r0 + 1, j] - tab_re[r0, j])
                 pi = tab_im[r0, j] + fr * (tab_im[r0 + 1, j] - tab_im[r0, j])
@@ -62,13 +75,14 @@ def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, 
                 zi[k0 + j] += cr * pi + ci * pr
         else:
             a2 = np.float32(a * a)
+            r1 = min(r0 + 1, phases)
             for j in range(j_lo, j_hi):
-                pr = tab_re[r0, j] + fr * (tab_re[r0 + 1, j] - tab_re[r0, j])
-                pi = tab_im[r0, j] + fr * (tab_im[r0 + 1, j] - tab_im[r0, j])
+                pr = tab_re[r0, j] + fr * (tab_re[r1, j] - tab_re[r0, j])
+                pi = tab_im[r0, j] + fr * (tab_im[r1, j] - tab_im[r0, j])
                 zr[k0 + j] += a2 * (pr * pr + pi * pi)
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True)
+@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
 def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
               comp: np.ndarray, out: np.ndarray) -> None:
@@ -83,12 +97,12 @@ def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: fl
         zr = np.empty(n_k, dtype=np.float32)
         zi = np.empty(n_k, dtype=np.float32)
         _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  zr, zi, True)
+                  zr, zi, True, True)
         for k in range(n_k):
             out[p, k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
 
 
-@numba.njit(fastmath=True, cache=True)
+@numba.njit(fastmath=True, cache=True, error_model="numpy")
 def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -> float:
     """Match value of one expected envelope e (length K + 2 lag) against s (K,)."""
     n_k = s.shape[0]
@@ -135,11 +149,11 @@ def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -
     return best
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True)
+@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
 def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
            tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
            comp: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int,
-           coherent: bool, out: np.ndarray) -> None:
+           coherent: bool, interp: bool, out: np.ndarray) -> None:
     """Match value of every candidate; the expected envelope spans K + 2 lag samples.
 
     comp : (K + 2 lag,) compensation over the extended window (t_origin is its
@@ -151,7 +165,7 @@ def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float
         zr = np.empty(n_buf, dtype=np.float32)
         zi = np.empty(n_buf, dtype=np.float32)
         _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  zr, zi, coherent)
+                  zr, zi, coherent, interp)
         e = np.empty(n_buf, dtype=np.float64)
         if coherent:
             for k in range(n_buf):

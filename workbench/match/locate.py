@@ -214,8 +214,9 @@ class Locator:
                                   band_hz=0.4 * scene.signal.adc_rate_hz / coarse_dec)
         self.table = build_pulse_table(self.chain)
         # The grid stage only ranks candidates: its pulse is cut at 1e-3 of its peak
-        # (27 taps instead of 49), the refinement uses the full one.
-        self.table_coarse = build_pulse_table(self.coarse, tolerance=1e-3)
+        # (27 taps instead of 49) and read at the nearest of 64 sub-sample phases;
+        # the refinement uses the full, interpolated one.
+        self.table_coarse = build_pulse_table(self.coarse, tolerance=1e-3, phases=64)
         # Correlation length of the signature's noise in samples: the matched filter's
         # output noise has the pulse's autocorrelation rho, and a sum of K squared
         # correlated residuals carries about K / sum_k rho_k^2 degrees of freedom
@@ -271,7 +272,7 @@ class Locator:
 
     def _scores(self, model: RayModel, x: np.ndarray, speeds: np.ndarray, ctx: MatchContext,
                 table: PulseTable, metric: int, axis: np.ndarray | None = None,
-                chunk: int = 4096, coherent: bool = True) -> np.ndarray:
+                chunk: int = 4096, coherent: bool = True, interp: bool = True) -> np.ndarray:
         out = np.empty(x.shape[0])
         ax = self.receiver_axis if axis is None else axis
         for i in range(0, x.shape[0], chunk):
@@ -279,7 +280,7 @@ class Locator:
             K.scores(rays.distance, rays.amplitude, 1.0 / speeds[i:i + chunk], ctx.t_origin_s,
                      ctx.sample_period_s, table.re, table.im, table.center, table.phases,
                      table.carrier_hz, ctx.comp, ctx.s, ctx.w, metric, ctx.lag, coherent,
-                     out[i:i + chunk])
+                     interp, out[i:i + chunk])
         return out
 
     # -- measurement side -------------------------------------------------------------
@@ -422,7 +423,7 @@ class Locator:
         t = time.perf_counter()
         c0 = model.speed_m_s
         match = self._scores(model, grid.positions, np.full(len(grid), c0), ctx_c,
-                             self.table_coarse, metric)
+                             self.table_coarse, metric, interp=False)
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
         modes = _modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m)

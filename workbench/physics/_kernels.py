@@ -21,7 +21,7 @@ import numpy as np
 N_BEAM = 16
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True)
+@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
 def rays_kernel(
     x: np.ndarray,  # (P, 3) float32 receivers
     v: np.ndarray,  # (P, 3) float32 receiver axes
