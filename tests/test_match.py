@@ -92,7 +92,7 @@ def test_locates_the_papers_position(locator, paper_capture):
 
 
 def test_noise_free_refinement_beats_the_grid(office, locator):
-    """Refinement lands closer than the 5 cm grid. (Issue 3 asks for 5 mm: not reached yet.)"""
+    """Refinement lands closer than the 5 cm grid. (Issue 3 asks for 5 mm everywhere: not yet.)"""
     errs = []
     for x in ([2.6, 1.7, 1.27], [1.9, 4.4, 1.1], [3.1, 6.2, 1.5]):
         y = synthesise_capture(office, x, snr_db=None, rng=0)

@@ -24,11 +24,10 @@ WLS, M1, M2, NCC, XSPEC = 0, 1, 2, 3, 4
 @numba.njit(fastmath=True, cache=True, error_model="numpy")
 def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
-              zr: np.ndarray, zi: np.ndarray, coherent: bool, interp: bool) -> None:
+              zr: np.ndarray, zi: np.ndarray, interp: bool) -> None:
     """Add every ray of one candidate into the complex buffer z (sample k at t_origin + k ts).
 
-    coherent=False adds powers instead (zr += |a p|^2, zi = 0): the envelope
-    expected when the rays' relative carrier phases are unknown. interp=False
+    interp=False
     reads the nearest of the table's sub-sample phases instead of
     interpolating between two (the grid stage: half the work, an error of at
     most half a phase step).
@@ -61,25 +60,18 @@ def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, 
         k0 = int(k_int) - center
         j_lo = max(0, -k0)
         j_hi = min(taps, n_buf - k0)
-        if coherent and not interp:
+        if not interp:
             for j in range(j_lo, j_hi):
                 pr = tab_re[r0, j]
                 pi = tab_im[r0, j]
                 zr[k0 + j] += cr * pr - ci * pi
                 zi[k0 + j] += cr * pi + ci * pr
-        elif coherent:
+        else:
             for j in range(j_lo, j_hi):
                 pr = tab_re[r0, j] + fr * (tab_re[r0 + 1, j] - tab_re[r0, j])
                 pi = tab_im[r0, j] + fr * (tab_im[r0 + 1, j] - tab_im[r0, j])
                 zr[k0 + j] += cr * pr - ci * pi
                 zi[k0 + j] += cr * pi + ci * pr
-        else:
-            a2 = np.float32(a * a)
-            r1 = min(r0 + 1, phases)
-            for j in range(j_lo, j_hi):
-                pr = tab_re[r0, j] + fr * (tab_re[r1, j] - tab_re[r0, j])
-                pi = tab_im[r0, j] + fr * (tab_im[r1, j] - tab_im[r0, j])
-                zr[k0 + j] += a2 * (pr * pr + pi * pi)
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
@@ -97,7 +89,7 @@ def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: fl
         zr = np.empty(n_k, dtype=np.float32)
         zi = np.empty(n_k, dtype=np.float32)
         _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  zr, zi, True, True)
+                  zr, zi, True)
         for k in range(n_k):
             out[p, k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
 
@@ -153,7 +145,7 @@ def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -
 def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
            tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
            comp: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int,
-           coherent: bool, interp: bool, out: np.ndarray) -> None:
+           interp: bool, out: np.ndarray) -> None:
     """Match value of every candidate; the expected envelope spans K + 2 lag samples.
 
     comp : (K + 2 lag,) compensation over the extended window (t_origin is its
@@ -165,12 +157,8 @@ def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float
         zr = np.empty(n_buf, dtype=np.float32)
         zi = np.empty(n_buf, dtype=np.float32)
         _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  zr, zi, coherent, interp)
+                  zr, zi, interp)
         e = np.empty(n_buf, dtype=np.float64)
-        if coherent:
-            for k in range(n_buf):
-                e[k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
-        else:
-            for k in range(n_buf):
-                e[k] = math.sqrt(max(zr[k], 0.0)) * comp[k]
+        for k in range(n_buf):
+            e[k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
         out[p] = _score(e, s, w, metric, lag)

@@ -69,7 +69,7 @@ from ..physics.air import speed_of_sound
 from ..physics.rays import RayModel
 from ..scene import Scene
 from . import _kernels as K
-from .candidates import SphereGrid, sphere_grid
+from .candidates import SphereGrid, sphere_grid, to_angles
 from .los import LosHypothesis, detect_los
 from .pulse import PulseTable, build_pulse_table
 
@@ -272,15 +272,15 @@ class Locator:
 
     def _scores(self, model: RayModel, x: np.ndarray, speeds: np.ndarray, ctx: MatchContext,
                 table: PulseTable, metric: int, axis: np.ndarray | None = None,
-                chunk: int = 4096, coherent: bool = True, interp: bool = True) -> np.ndarray:
+                chunk: int = 4096, interp: bool = True) -> np.ndarray:
         out = np.empty(x.shape[0])
         ax = self.receiver_axis if axis is None else axis
         for i in range(0, x.shape[0], chunk):
             rays = model.rays(x[i:i + chunk], receiver_axis=ax)
             K.scores(rays.distance, rays.amplitude, 1.0 / speeds[i:i + chunk], ctx.t_origin_s,
                      ctx.sample_period_s, table.re, table.im, table.center, table.phases,
-                     table.carrier_hz, ctx.comp, ctx.s, ctx.w, metric, ctx.lag, coherent,
-                     interp, out[i:i + chunk])
+                     table.carrier_hz, ctx.comp, ctx.s, ctx.w, metric, ctx.lag, interp,
+                     out[i:i + chunk])
         return out
 
     # -- measurement side -------------------------------------------------------------
@@ -431,13 +431,12 @@ class Locator:
         for i in modes:
             x0 = grid.positions[i]
             if opt.refine:
-                x, c, val = self._refine_robust(model, x0, c0, ctx_c, metric,
-                                                step_m=grid.step_rad * grid.radius_m)
+                x, c, val = self._refine_scan(model, x0, c0, ctx_c, metric, grid=grid)
             else:
                 x, c, val = x0, c0, float(match[i])
             refined.append((x, c, val))
         # Compare the modes on an equal footing: WLS chi^2 over the full-rate window at
-        # their phase-robust optimum; then polish the best one on the coherent model.
+        # their scanned optimum; then polish the best one at the full rate.
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
         chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
@@ -474,46 +473,52 @@ class Locator:
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
             metric=opt.metric)
 
-    def _refine_robust(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
-                       metric: int, *, step_m: float) -> tuple[np.ndarray, float, float]:
-        """Stage 1 of the refinement beyond the grid: (position, sound speed, match value).
+    def _refine_scan(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
+                     metric: int, *, grid: SphereGrid, spacing_m: float = 3e-3
+                     ) -> tuple[np.ndarray, float, float]:
+        """Stage 1 of the refinement beyond the grid: a dense scan around one mode.
 
         The coherent match landscape ripples at the millimetre scale: rays from
         opposite walls that overlap in time turn their relative carrier phase
-        over every half wavelength (4.3 mm) of receiver movement. A local search
-        on it stalls in the first ripple. So the modes are first refined on the
-        phase-robust envelope (powers of overlapping rays add, as when their
-        relative phase is unknown), which is smooth, over position and sound
-        speed from the grid spacing down to 1 mm, on the coarse signature.
+        over every half wavelength (4.3 mm) of receiver movement, so a local
+        search from a grid point stalls in the first ripple, and the
+        phase-robust (incoherent) envelope is smooth but biased by centimetres
+        (measured: its optimum 6-11 cm from the truth where the coherent one is
+        at the truth). The LoS radius is known to millimetres (leading-edge
+        timing), so the scan runs on the sphere: every ``spacing_m`` (below the
+        ripple period) over +-1.5 grid steps about the mode, on the coarse
+        signature with the coherent model. The polish then climbs the ripple it
+        lands on.
         """
-        c_step = 0.004 if self.options.estimate_speed else 0.0
-        return self._pattern(model, np.asarray(x0, dtype=float), float(c0), ctx_coarse, metric,
-                             h=step_m, h_min=1e-3, hc=c_step, coherent=False,
-                             table=self.table_coarse)
+        centre = np.asarray(self.scene.base_position_m)
+        th0, ph0, r = to_angles(centre, x0)
+        span = 1.5 * grid.step_rad
+        da = spacing_m / float(r)
+        a = np.arange(-span, span + 1e-12, da)
+        th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
+        th, ph = th_g.ravel(), ph_g.ravel()
+        pts = centre + float(r) * np.stack([np.cos(ph) * np.cos(th), np.cos(ph) * np.sin(th),
+                                            np.sin(ph)], axis=1)
+        size = np.asarray(self.scene.room.size_m)
+        pts = pts[np.all((pts > 0) & (pts < size), axis=1)]
+        vals = self._scores(model, pts, np.full(len(pts), c0), ctx_coarse, self.table_coarse,
+                            metric, interp=False)
+        j = int(np.argmax(vals))
+        return pts[j], float(c0), float(vals[j])
 
     def _polish(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int
                 ) -> tuple[np.ndarray, float, float]:
-        """Stage 2: the coherent model at the full rate, from the stage-1 optimum.
+        """Stage 2: the coherent model at the full rate, from the stage-1 point.
 
-        Line scans at 1 mm along x, y and z over +-25 mm (the ripples come from
-        pairs of rays from opposite walls, so they run along the axes), two
-        sweeps, then a pattern search down to 0.2 mm.
+        A pattern search over position (from 1.5 mm down to 0.2 mm, within 1 cm)
+        and, with its prior, the sound speed.
         """
-        size = np.asarray(self.scene.room.size_m)
-        steps = np.arange(-25, 26) * 1e-3
-        for _ in range(2):
-            for axis in range(3):
-                pts = np.repeat(x[None], steps.size, axis=0)
-                pts[:, axis] += steps
-                pts = np.clip(pts, 1e-3, size - 1e-3)
-                vals = self._scores(model, pts, np.full(len(pts), c), ctx, self.table, metric)
-                x = pts[int(np.argmax(vals))]
         c_step = 0.0005 if self.options.estimate_speed else 0.0
-        return self._pattern(model, x, c, ctx, metric, h=1e-3, h_min=2e-4, hc=c_step,
-                             coherent=True, table=self.table, reach_m=0.01)
+        return self._pattern(model, x, c, ctx, metric, h=1.5e-3, h_min=2e-4, hc=c_step,
+                             table=self.table, reach_m=0.01)
 
     def _pattern(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int,
-                 *, h: float, h_min: float, hc: float, coherent: bool, table: PulseTable,
+                 *, h: float, h_min: float, hc: float, table: PulseTable,
                  reach_m: float | None = None) -> tuple[np.ndarray, float, float]:
         """Shrinking 3x3x3 pattern search over position, alternating with a sound-speed step.
 
@@ -539,12 +544,11 @@ class Locator:
             return z * z * self._pulse_width / ctx.s.size
 
         best = float(self._scores(model, x[None], np.array([c]), ctx, table, metric,
-                                  coherent=coherent)[0] - prior(c))
+)[0] - prior(c))
         for _ in range(60):
             pts = np.clip(x + h * offs, 1e-3, size - 1e-3)
             near = np.linalg.norm(pts - start, axis=1) <= reach
-            vals = self._scores(model, pts, np.full(len(pts), c), ctx, table, metric,
-                                coherent=coherent) - prior(c)
+            vals = self._scores(model, pts, np.full(len(pts), c), ctx, table, metric) - prior(c)
             vals[~near] = -np.inf
             j = int(np.argmax(vals))
             moved = j != centre_idx and vals[j] > best
@@ -553,7 +557,7 @@ class Locator:
             if hc > 0:
                 cc = np.clip(np.array([c * (1 - hc), c * (1 + hc)]), c_lo, c_hi)
                 cv = self._scores(model, np.repeat(x[None], 2, axis=0), cc, ctx, table,
-                                  metric, coherent=coherent) - prior(cc)
+                                  metric) - prior(cc)
                 k = int(np.argmax(cv))
                 if cv[k] > best:
                     c, best, moved = float(cc[k]), float(cv[k]), True
