@@ -486,13 +486,13 @@ class Locator:
         (measured: its optimum 6-11 cm from the truth where the coherent one is
         at the truth). The LoS radius is known to millimetres (leading-edge
         timing), so the scan runs on the sphere: every ``spacing_m`` (below the
-        ripple period) over +-1.5 grid steps about the mode, on the coarse
+        ripple period) over +-1 grid step about the mode, on the coarse
         signature with the coherent model. The polish then climbs the ripple it
         lands on.
         """
         centre = np.asarray(self.scene.base_position_m)
         th0, ph0, r = to_angles(centre, x0)
-        span = 1.5 * grid.step_rad
+        span = 1.0 * grid.step_rad
         da = spacing_m / float(r)
         a = np.arange(-span, span + 1e-12, da)
         th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
