@@ -79,9 +79,10 @@ def perturbed_scene(scene: Scene, perturb: Mapping[str, float]) -> Scene:
 
 
 def _tilted(axis: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarray:
+    """The axis tilted by ``deg`` in a random direction (the draw is made even for 0)."""
+    r = rng.normal(size=3)
     if deg == 0:
         return axis
-    r = rng.normal(size=3)
     r -= r.dot(axis) * axis
     r /= np.linalg.norm(r)
     t = np.radians(deg)
@@ -91,7 +92,11 @@ def _tilted(axis: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarra
 def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (24.0, 30.0),
              heights_m: tuple[float, float] = (1.0, 1.6), perturb: Mapping[str, float] | None = None,
              margin_m: float = 0.2, n_samples: int = 12500) -> list[SyntheticCapture]:
-    """n captures at uniform random positions (heights in ``heights_m``), unknown gain."""
+    """n captures at uniform random positions (heights in ``heights_m``), unknown gain.
+
+    The random draws do not depend on the perturbation: one seed gives the same
+    positions, SNRs, gains and noise with and without it.
+    """
     perturb = dict(perturb or {})
     world = perturbed_scene(scene, perturb)
     rng = np.random.default_rng(seed)
