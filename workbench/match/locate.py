@@ -12,10 +12,10 @@ Algorithm for one capture:
    rays and the tabulated baseband pulse (:mod:`workbench.match.pulse`), is
    compared with the measurement in a compiled loop (:mod:`._kernels`). This
    grid stage runs on a coarse signature (4x lower rate, narrower low-pass).
-5. **Refinement** beyond the grid: the best well-separated modes are refined
-   at the full signature rate by a shrinking pattern search over position
-   (radius included: the envelope peak of an LoS overlapped by early
-   reflections is biased) and, jointly, the speed of sound.
+5. **Refinement** beyond the grid: each of the best well-separated modes is
+   scanned densely (3 mm) on the sphere, the modes are compared at full rate,
+   and the best is polished by a shrinking pattern search over position
+   (radius included) and, with its prior, the speed of sound.
 6. **Decision**: the best refined mode is the estimate; another mode whose
    fit is not clearly worse (likelihood ratio below ``ambiguity_evidence``)
    makes the result ``ambiguous`` and is listed as an alternative.
