@@ -15,7 +15,7 @@ it was away show up as ``stats.decoder.seq_gaps``.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Container
+from collections.abc import Callable
 from typing import Any
 
 import serial
@@ -23,8 +23,7 @@ import serial
 from ..errors import ParameterError
 from .decoder import StreamDecoder
 from .errors import CaptureError
-from .frame import Frame
-from .source import FrameQueue, SourceBase, SourceState, SourceStats
+from .source import FrameQueue, QueuedSource, SourceState, SourceStats
 
 __all__ = ["SerialSource"]
 
@@ -37,7 +36,7 @@ def _positive(name: str, value: float) -> float:
     return float(value)
 
 
-class SerialSource(SourceBase):
+class SerialSource(QueuedSource):
     """Frames from a serial port, read on a background thread.
 
     ``on_bytes`` is called on the reader thread with every raw chunk, before it
@@ -74,7 +73,7 @@ class SerialSource(SourceBase):
         self._on_state = on_state
         self._decoder = StreamDecoder(max_frame_bytes=max_frame_bytes)
         self._queue = FrameQueue(max_queue)
-        self._lock = threading.Condition()
+        self._cond = threading.Condition()
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
         self._port: serial.SerialBase | None = None
@@ -96,7 +95,7 @@ class SerialSource(SourceBase):
 
     @property
     def stats(self) -> SourceStats:
-        with self._lock:
+        with self._cond:
             return SourceStats(
                 state=self._state,
                 decoder=self._decoder_stats,
@@ -110,7 +109,7 @@ class SerialSource(SourceBase):
 
     def start(self) -> None:
         """Start the reader thread (idempotent). A stopped source cannot restart."""
-        with self._lock:
+        with self._cond:
             if self._thread is not None:
                 return
             if self._state is SourceState.CLOSED:
@@ -123,7 +122,7 @@ class SerialSource(SourceBase):
     def stop(self, timeout: float = 5.0) -> None:
         """Stop reading and close the port; queued frames stay available to :meth:`get`."""
         self._stop_event.set()
-        with self._lock:
+        with self._cond:
             port = self._port
         if port is not None:
             try:
@@ -136,32 +135,17 @@ class SerialSource(SourceBase):
         self._set_state(SourceState.CLOSED)
         self._queue.close()
 
-    def get(self, timeout: float | None = None) -> Frame | None:
-        frame = self._queue.get(timeout)
-        if frame is not None:
-            with self._lock:
-                self._delivered += 1
-        return frame
-
-    def wait_for_state(
-        self, states: SourceState | Container[SourceState], timeout: float | None = None
-    ) -> bool:
-        """Block until the state is (one of) ``states``; False on timeout."""
-        wanted = (states,) if isinstance(states, SourceState) else states
-        with self._lock:
-            return self._lock.wait_for(lambda: self._state in wanted, timeout)
-
     def __repr__(self) -> str:
         return f"SerialSource({self._url!r}, baudrate={self._baud}, state={self._state.value})"
 
     # ------------------------------------------------------------------ reader thread
 
     def _set_state(self, state: SourceState) -> None:
-        with self._lock:
+        with self._cond:
             if self._state is state or self._state is SourceState.CLOSED:
                 return
             self._state = state
-            self._lock.notify_all()
+            self._cond.notify_all()
         if self._on_state is not None:
             try:
                 self._on_state(state)
@@ -169,7 +153,7 @@ class SerialSource(SourceBase):
                 self._error(f"on_state callback failed: {exc!r}")
 
     def _error(self, message: str) -> None:
-        with self._lock:
+        with self._cond:
             self._last_error = message
 
     def _run(self) -> None:
@@ -191,7 +175,7 @@ class SerialSource(SourceBase):
                         return
                     delay = min(2 * delay, self._max_backoff)
                     continue
-                with self._lock:
+                with self._cond:
                     self._port = port
                     if connected_before:
                         self._reconnects += 1
@@ -201,14 +185,14 @@ class SerialSource(SourceBase):
                 try:
                     ok = self._pump(port)
                 finally:
-                    with self._lock:
+                    with self._cond:
                         self._port = None
                     try:
                         port.close()
                     except Exception:  # the device is gone already
                         pass
                     self._decoder.reset()
-                    with self._lock:
+                    with self._cond:
                         self._decoder_stats = self._decoder.stats
                 if not ok or self._stop_event.is_set():
                     return
@@ -238,7 +222,7 @@ class SerialSource(SourceBase):
                     self._error(f"on_bytes callback failed: {exc}")
                     return False
             frames = decoder.feed(data)
-            with self._lock:
+            with self._cond:
                 self._decoder_stats = decoder.stats
             for frame in frames:
                 self._queue.put(frame)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Container, Iterable, Iterator
 from dataclasses import dataclass
 from enum import Enum
 from types import TracebackType
@@ -21,7 +21,8 @@ from ..errors import ParameterError
 from .decoder import DecodeStats
 from .frame import AnnotationFrame, CaptureFrame, Frame
 
-__all__ = ["SourceState", "SourceStats", "CaptureSource", "SourceBase", "FrameQueue", "paired"]
+__all__ = ["SourceState", "SourceStats", "CaptureSource", "SourceBase", "QueuedSource",
+           "FrameQueue", "paired"]
 
 
 class SourceState(Enum):
@@ -115,6 +116,34 @@ class SourceBase:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+
+
+class QueuedSource(SourceBase):
+    """A source whose producer thread fills a :class:`FrameQueue`.
+
+    Subclasses set ``_queue`` (FrameQueue), ``_cond`` (threading.Condition
+    guarding ``_state`` and ``_delivered``), ``_state`` and ``_delivered``.
+    """
+
+    _queue: FrameQueue
+    _cond: threading.Condition
+    _state: SourceState
+    _delivered: int
+
+    def get(self, timeout: float | None = None) -> Frame | None:
+        frame = self._queue.get(timeout)
+        if frame is not None:
+            with self._cond:
+                self._delivered += 1
+        return frame
+
+    def wait_for_state(
+        self, states: SourceState | Container[SourceState], timeout: float | None = None
+    ) -> bool:
+        """Block until the state is (one of) ``states``; False on timeout."""
+        wanted = (states,) if isinstance(states, SourceState) else states
+        with self._cond:
+            return self._cond.wait_for(lambda: self._state in wanted, timeout)
 
 
 class FrameQueue:

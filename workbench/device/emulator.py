@@ -21,7 +21,6 @@ import math
 import os
 import threading
 import time
-from collections.abc import Container
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,13 +31,12 @@ from ..capture import (
     AnnotationFrame,
     CaptureFrame,
     DecodeStats,
-    Frame,
     FrameQueue,
     SourceState,
     SourceStats,
 )
 from ..capture.errors import CaptureError
-from ..capture.source import SourceBase
+from ..capture.source import QueuedSource
 from ..physics.rays import RayModel
 from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from ..physics.transducer import ray_waveform
@@ -328,7 +326,7 @@ class Emulator:
         return f"Emulator({st.scene.name!r}, receiver={where}, rate_hz={self._rate}, seq={self._seq})"
 
 
-class EmulatorSource(SourceBase):
+class EmulatorSource(QueuedSource):
     """An :class:`Emulator` as a :class:`~workbench.capture.CaptureSource`, in-process.
 
     A background thread makes one capture every ``1 / rate_hz`` seconds (a
@@ -438,20 +436,6 @@ class EmulatorSource(SourceBase):
     def running(self) -> bool:
         """True while the producer thread is alive."""
         return self._thread is not None and self._thread.is_alive()
-
-    def get(self, timeout: float | None = None) -> Frame | None:
-        frame = self._queue.get(timeout)
-        if frame is not None:
-            with self._cond:
-                self._delivered += 1
-        return frame
-
-    def wait_for_state(
-        self, states: SourceState | Container[SourceState], timeout: float | None = None
-    ) -> bool:
-        wanted = (states,) if isinstance(states, SourceState) else states
-        with self._cond:
-            return self._cond.wait_for(lambda: self._state in wanted, timeout)
 
     def __repr__(self) -> str:
         return f"EmulatorSource({self._emulator!r}, state={self._state.value})"
