@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -62,7 +61,6 @@ def main() -> None:
     seeds = [1, 101] if quick else [1, 2, 101, 102, 103]
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
-            t = time.perf_counter()
             ev = evaluate(scene, make_set(scene, 20, seed=seed, perturb=perturb), locator=loc)
             s = summary(ev)
             tag = f"{name} seed {seed}" + (" (held out)" if seed > 100 else "")
@@ -70,7 +68,6 @@ def main() -> None:
                   f"{s['p90_error_m'] * 100:7.2f} {s['max_error_m'] * 100:7.1f} "
                   f"{s['max_error_ok_m'] * 100:9.1f} {s['over_30cm_ok']:>7} "
                   f"{s['median_elapsed_ms']:6.0f}", flush=True)
-            del t
 
 
 if __name__ == "__main__":

@@ -65,7 +65,6 @@ from ..dsp.chain import (
     signature_time,
 )
 from ..errors import ParameterError
-from ..physics.air import speed_of_sound
 from ..physics.rays import RayModel
 from ..scene import Scene
 from . import _kernels as K
@@ -611,7 +610,3 @@ def locate(scene: Scene, samples: ArrayLike, *, t0_s: float = 0.0,
     """One-shot convenience: ``Locator(scene, options).locate(samples, t0_s=t0_s)``."""
     return Locator(scene, options).locate(samples, t0_s=t0_s, **kwargs)
 
-
-def default_speed(scene: Scene) -> float:
-    """The scene's sound speed (m/s), for callers that show it."""
-    return float(speed_of_sound(scene.air.temperature_c))
