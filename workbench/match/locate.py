@@ -245,18 +245,13 @@ class Locator:
         axis = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
         rays = self.model.rays(x, receiver_axis=axis)
         t = signature_time(n_samples, t0_s=t0_s, chain=self.chain)
-        env = self._envelopes(rays.distance, rays.amplitude, np.array([self.model.speed_m_s]),
-                              t, self.chain, self.table)
-        comp = compensation(t, chain=self.chain)
-        return finish(env[0] / comp, t, chain=self.chain)
-
-    def _envelopes(self, dist: np.ndarray, amp: np.ndarray, speeds: np.ndarray, t: np.ndarray,
-                   chain: Chain, table: PulseTable) -> np.ndarray:
-        comp = compensation(t, chain=chain)
-        out = np.empty((dist.shape[0], t.size))
-        K.envelopes(dist, amp, 1.0 / speeds, float(t[0]), float(table.sample_period_s), table.re,
-                    table.im, table.center, table.phases, table.carrier_hz, comp, out)
-        return out
+        # the kernel's compensation is switched off (ones): finish() applies it
+        env = np.empty((1, t.size))
+        tab = self.table
+        K.envelopes(rays.distance, rays.amplitude, np.array([1.0 / self.model.speed_m_s]),
+                    float(t[0]), float(tab.sample_period_s), tab.re, tab.im, tab.center,
+                    tab.phases, tab.carrier_hz, np.ones(t.size), env)
+        return finish(env[0], t, chain=self.chain)
 
     def score(self, result: LocateResult, position_m: ArrayLike, *,
               receiver_axis: ArrayLike | None = None) -> float:
@@ -362,13 +357,10 @@ class Locator:
                                     "threshold: no credible line of sight", signature=sig,
                                     noise_std=sigma_raw, metric=self.options.metric,
                                     timings_s=_total(timings, t_start))
-            best: LocateResult | None = None
-            for hyp in hyps:
-                res = self._search(sig, sig_c, sigma_z, sigma_zc, hyp, hyps, sigma_raw, timings)
-                if best is None or (res.chi2 is not None and best.chi2 is not None
-                                    and res.chi2 < best.chi2) or best.chi2 is None:
-                    best = res
-            assert best is not None  # hyps is not empty: the loop ran
+            # every LoS hypothesis is searched; the best fit wins (no fit: last resort)
+            results = [self._search(sig, sig_c, sigma_z, sigma_zc, hyp, hyps, sigma_raw, timings)
+                       for hyp in hyps]
+            best = min(results, key=lambda r: np.inf if r.chi2 is None else r.chi2)
             return dataclasses.replace(best, timings_s=_total(timings, t_start))
         except _BadCapture as exc:
             return LocateResult(status="bad_capture", message=str(exc), metric=self.options.metric,

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 from ..errors import ParameterError
 from ..scene import Scene
 from .air import absorption_db_per_m, speed_of_sound
-from .beampattern import BeamSeries, ka_of
+from .beampattern import BeamSeries, beampattern, ka_of
 from .images import ImageSources, image_sources_for_box
 
 __all__ = ["RayModel", "RayBatch", "Arrivals", "arrivals"]
@@ -172,8 +172,6 @@ def arrivals(
     line, the viewer and as the reference the fast :meth:`RayModel.rays` is
     tested against.
     """
-    from .beampattern import beampattern
-
     m = model or RayModel.build(scene, max_distance=max_distance)
     x = np.asarray(receiver, dtype=float).reshape(3)
     v = m.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float).reshape(3)
