@@ -91,14 +91,38 @@ def test_locates_the_papers_position(locator, paper_capture):
     assert set(res.timings_s) >= {"signature", "grid", "refine", "total"}
 
 
-def test_noise_free_refinement_beats_the_grid(office, locator):
-    """Refinement lands closer than the 5 cm grid. (Issue 3 asks for 5 mm everywhere: not yet.)"""
-    errs = []
+def test_noise_free_refined_estimate_within_5_mm(office, locator):
+    """Issue 3: on a noise-free capture the refined estimate lands within 5 mm.
+
+    Three fixed positions (near, middle and far from the base station). On 16
+    random noise-free positions 13 land within 5 mm and 3 do not (11-18 mm):
+    the README's accuracy section reports that distribution.
+    """
     for x in ([2.6, 1.7, 1.27], [1.9, 4.4, 1.1], [3.1, 6.2, 1.5]):
         y = synthesise_capture(office, x, snr_db=None, rng=0)
         res = locator.locate(y)
-        errs.append(np.linalg.norm(res.position_m - np.asarray(x)))
-    assert max(errs) < 0.03
+        assert res.status == "ok"
+        assert np.linalg.norm(res.position_m - np.asarray(x)) < 0.005
+
+
+def test_long_los_radius_is_corrected_by_the_modelled_bias(office, locator):
+    """Regression: at (0.32, 6.13, 1.48) rays 9 mm and 95 mm behind the LoS made the
+    leading edge 21 mm long and the sphere scan ran on a radius 21 mm long. (The
+    estimate there is still 16 mm off, along the sphere: one of the README's misses.)"""
+    x = np.array([0.3164804, 6.13072177, 1.47824166])
+    true_d = float(np.linalg.norm(x - np.asarray(office.base_position_m)))
+    res = locator.locate(synthesise_capture(office, x, snr_db=None, rng=2))
+    assert res.d_los_m - true_d > 0.015  # the detector's bias is real ...
+    assert locator._los_bias(x) == pytest.approx(res.d_los_m - true_d, abs=0.002)  # ... and modelled
+    est_d = float(np.linalg.norm(res.position_m - np.asarray(office.base_position_m)))
+    assert est_d == pytest.approx(true_d, abs=0.005)  # 21 mm before the correction
+
+
+def test_noise_floor_is_at_least_the_quantisation(office, locator):
+    """Regression: a noise-free capture is zero for most samples, so the out-of-band
+    estimate gave 0.17 counts; rounding alone has 1/sqrt(12) = 0.29."""
+    res = locator.locate(synthesise_capture(office, PAPER_RX, snr_db=None, rng=0))
+    assert res.noise_std >= np.sqrt(1 / 12) - 1e-12
 
 
 def test_gain_does_not_matter(office, locator):

@@ -79,6 +79,9 @@ METRICS: dict[str, int] = {"wls": K.WLS, "m1": K.M1, "m2": K.M2, "ncc": K.NCC, "
 
 Status = Literal["ok", "no_los", "ambiguous", "bad_capture"]
 
+#: Standard deviation of rounding to whole ADC counts, counts.
+_QUANTISATION_STD = float(np.sqrt(1.0 / 12.0))
+
 
 @dataclass(frozen=True)
 class LocateOptions:
@@ -110,8 +113,8 @@ class LocateOptions:
     geometry_uncertainty_m: float = 0.01
     false_alarm: float = 1e-3
     ambiguity_evidence: float = 100.0
-    separation_m: float = 0.25
-    n_modes: int = 3
+    separation_m: float = 0.5
+    n_modes: int = 4
     xspec_lag: int = 2
     coarse_factor: int = 4
     max_distance_m: float = 15.0
@@ -300,6 +303,10 @@ class Locator:
         comp = compensation(sig.time_s[ka - lag:kb + lag], chain=chain)
         sigma_k = sigma_z * comp[lag:lag + s.size] / (float(sig.scale) * rms)
         ds = np.gradient(s, chain.decimation / chain.adc_rate_hz)
+        # The measured envelope |e + n| is biased up where the echo e is not well above
+        # the noise: E|e + n|^2 = e^2 + sigma^2 (Rician). The model predicts e, so the
+        # measurement is compared in its power-debiased form sqrt(max(s^2 - sigma^2, 0)).
+        s = np.sqrt(np.maximum(s * s - sigma_k * sigma_k, 0.0))
         delay_unc = (d[ka:kb] * self._u_speed + opt.geometry_uncertainty_m) / c
         var = 0.5 * sigma_k**2 + (opt.amplitude_uncertainty * s) ** 2 + (delay_unc * ds) ** 2
         var = np.maximum(var, 1e-12)
@@ -345,6 +352,10 @@ class Locator:
                 sigma_raw = raw_noise_std(y, chain=self.chain)
             except ParameterError:
                 sigma_raw = 0.0
+            # Rounding to whole ADC counts adds an error of variance 1/12 count^2 that
+            # the out-of-band estimate misses where the signal is below one count
+            # (runs of exact zeros): it is the noise floor of any capture.
+            sigma_raw = max(sigma_raw, _QUANTISATION_STD)
             sigma_z = baseband_noise_std(sigma_raw, chain=self.chain, n_samples=y.size)
             sigma_zc = baseband_noise_std(sigma_raw, chain=self.coarse, n_samples=y.size)
             timings["signature"] = time.perf_counter() - t_start
@@ -467,35 +478,65 @@ class Locator:
     def _refine_scan(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
                      metric: int, *, grid: SphereGrid, spacing_m: float = 3e-3
                      ) -> tuple[np.ndarray, float, float]:
-        """Stage 1 of the refinement beyond the grid: a dense scan around one mode.
+        """Stage 1 of the refinement beyond the grid: dense scans around one mode.
 
-        The coherent match landscape ripples at the millimetre scale: rays from
-        opposite walls that overlap in time turn their relative carrier phase
-        over every half wavelength (4.3 mm) of receiver movement, so a local
-        search from a grid point stalls in the first ripple, and the
-        phase-robust (incoherent) envelope is smooth but biased by centimetres
-        (measured: its optimum 6-11 cm from the truth where the coherent one is
-        at the truth). The LoS radius is known to millimetres (leading-edge
-        timing), so the scan runs on the sphere: every ``spacing_m`` (below the
-        ripple period) over +-1 grid step about the mode, on the coarse
-        signature with the coherent model. The polish then climbs the ripple it
-        lands on.
+        The coherent match landscape ripples at the millimetre scale: rays that
+        overlap in time turn their relative carrier phase over every half
+        wavelength (4.3 mm) of receiver movement, so a local search from a grid
+        point stalls in the first ripple, and the phase-robust (incoherent)
+        envelope is smooth but biased by centimetres (measured: its optimum
+        6-11 cm from the truth where the coherent one is at the truth). So the
+        refinement scans, every ``spacing_m`` (below the ripple period), on the
+        coarse signature with the coherent model, and the polish climbs the
+        ripple it lands on.
+
+        The scan runs on the sphere of the LoS radius, so the radius must be
+        right to a millimetre or two: a radius 4 mm long moves the best point of
+        the sphere by 1-2 cm. The leading-edge radius is biased where other rays
+        overlap the LoS (a base station 2 cm under the ceiling makes the LoS and
+        its ceiling image a pair a few millimetres to centimetres apart, always).
+        That bias is known from the model: the detector is run on the expected
+        signature at the mode, and its excess over the mode's true distance is
+        subtracted from the measured radius (:meth:`_los_bias`). Then a scan over
+        +-1 grid step on the corrected sphere, and, since the bias depends on
+        where on the sphere one is, a second correction at the scan's optimum
+        and a scan of +-15 mm at half the spacing.
         """
         centre = np.asarray(self.scene.base_position_m)
-        th0, ph0, r = to_angles(centre, x0)
-        span = 1.0 * grid.step_rad
-        da = spacing_m / float(r)
-        a = np.arange(-span, span + 1e-12, da)
-        th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
-        th, ph = th_g.ravel(), ph_g.ravel()
-        pts = centre + float(r) * np.stack([np.cos(ph) * np.cos(th), np.cos(ph) * np.sin(th),
-                                            np.sin(ph)], axis=1)
         size = np.asarray(self.scene.room.size_m)
-        pts = pts[np.all((pts > 0) & (pts < size), axis=1)]
-        vals = self._scores(model, pts, np.full(len(pts), c0), ctx_coarse, self.table_coarse,
-                            metric, interp=False)
-        j = int(np.argmax(vals))
-        return pts[j], float(c0), float(vals[j])
+        r_meas = float(np.linalg.norm(x0 - centre))
+
+        def scan(x: np.ndarray, span_m: float, step_m: float) -> tuple[np.ndarray, float]:
+            th0, ph0, r0 = to_angles(centre, x)
+            r = r_meas - self._los_bias(x)
+            a = np.arange(-span_m, span_m + 1e-12, step_m) / float(r0)
+            th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
+            th, ph = th_g.ravel(), ph_g.ravel()
+            pts = centre + r * np.stack([np.cos(ph) * np.cos(th), np.cos(ph) * np.sin(th),
+                                         np.sin(ph)], axis=1)
+            pts = pts[np.all((pts > 0) & (pts < size), axis=1)]
+            if len(pts) == 0:
+                return x, -np.inf
+            vals = self._scores(model, pts, np.full(len(pts), c0), ctx_coarse, self.table_coarse,
+                                metric, interp=False)
+            j = int(np.argmax(vals))
+            return pts[j], float(vals[j])
+
+        x, _ = scan(x0, grid.step_rad * r_meas, spacing_m)
+        x, val = scan(x, 5.0 * spacing_m, 0.5 * spacing_m)
+        return x, float(c0), val
+
+    def _los_bias(self, x: np.ndarray) -> float:
+        """Excess of the detected LoS distance over the true one at x, per the model, m."""
+        p = self.predict(x)
+        peak = float(np.max(p.envelope))
+        hyps = detect_los(p.envelope, p.time_s, sigma_z=1e-3 * peak,
+                          speed_m_s=self.chain.speed_m_s, false_alarm=self.options.false_alarm,
+                          pulse_samples=self.table.center, rise_s=self._rise_s)
+        if not hyps:
+            return 0.0
+        d = float(np.linalg.norm(x - np.asarray(self.scene.base_position_m)))
+        return hyps[0].distance_m - d
 
     def _polish(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int
                 ) -> tuple[np.ndarray, float, float]:
