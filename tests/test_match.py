@@ -71,6 +71,23 @@ def test_kernel_metrics_match_slow_reference(office, paper_capture, metric):
         assert f == pytest.approx(ref, rel=2e-3, abs=1e-4)
 
 
+def test_grid_path_nearest_phase_and_carrier_lookup_agree_with_interpolation(paper_capture,
+                                                                            locator):
+    """The grid stage reads the nearest of 32 pulse phases and the carrier from a
+    16k-entry table; over 64 poses its match values stay within 1 % of the
+    interpolating, trigonometric path (measured: 0.2 %) and rank them alike."""
+    res = locator.locate(paper_capture)
+    pts = PAPER_RX + np.random.default_rng(1).normal(scale=0.05, size=(64, 3))
+    speeds = np.full(64, locator.model.speed_m_s)
+    for name in ("wls", "ncc"):
+        a = locator._scores(locator.model, pts, speeds, res.context, locator.table,
+                            METRICS[name], interp=True)
+        b = locator._scores(locator.model, pts, speeds, res.context, locator.table,
+                            METRICS[name], interp=False)
+        np.testing.assert_allclose(b, a, rtol=1e-2)
+        assert np.corrcoef(a, b)[0, 1] > 0.9999
+
+
 def test_predict_equals_exact_expected_signature(office, locator):
     from workbench.dsp.expected import expected_signature
 
@@ -95,7 +112,7 @@ def test_noise_free_refined_estimate_within_5_mm(office, locator):
     """Issue 3: on a noise-free capture the refined estimate lands within 5 mm.
 
     Three fixed positions (near, middle and far from the base station). On 16
-    random noise-free positions 13 land within 5 mm and 3 do not (11-18 mm):
+    random noise-free positions 15 land within 5 mm and one does not (11 mm):
     the README's accuracy section reports that distribution.
     """
     for x in ([2.6, 1.7, 1.27], [1.9, 4.4, 1.1], [3.1, 6.2, 1.5]):
@@ -107,15 +124,14 @@ def test_noise_free_refined_estimate_within_5_mm(office, locator):
 
 def test_long_los_radius_is_corrected_by_the_modelled_bias(office, locator):
     """Regression: at (0.32, 6.13, 1.48) rays 9 mm and 95 mm behind the LoS made the
-    leading edge 21 mm long and the sphere scan ran on a radius 21 mm long. (The
-    estimate there is still 16 mm off, along the sphere: one of the README's misses.)"""
+    leading edge 21 mm long, the sphere scan ran on a radius 21 mm long and the
+    estimate missed by 26 mm."""
     x = np.array([0.3164804, 6.13072177, 1.47824166])
     true_d = float(np.linalg.norm(x - np.asarray(office.base_position_m)))
     res = locator.locate(synthesise_capture(office, x, snr_db=None, rng=2))
     assert res.d_los_m - true_d > 0.015  # the detector's bias is real ...
     assert locator._los_bias(x) == pytest.approx(res.d_los_m - true_d, abs=0.002)  # ... and modelled
-    est_d = float(np.linalg.norm(res.position_m - np.asarray(office.base_position_m)))
-    assert est_d == pytest.approx(true_d, abs=0.005)  # 21 mm before the correction
+    assert np.linalg.norm(res.position_m - x) < 0.005
 
 
 def test_noise_floor_is_at_least_the_quantisation(office, locator):

@@ -5,9 +5,8 @@ built ray by ray from the polyphase pulse table (:mod:`workbench.match.pulse`),
 turned into a compensated envelope, and compared with the measured signature
 by the selected metric, all inside one parallel loop, so no
 (candidates x samples) array is ever stored, let alone (candidates x samples x
-rays). The slow numpy references of every metric are in
-:mod:`workbench.match.metrics`; ``tests/test_match_metrics.py`` checks these
-kernels against them.
+rays). ``tests/test_match.py`` checks every metric against a slow numpy
+reference on the exact (frequency-domain) expected signature.
 """
 
 from __future__ import annotations
@@ -17,67 +16,84 @@ import math
 import numba
 import numpy as np
 
-#: Metric ids shared with :mod:`workbench.match.metrics`.
+#: Metric ids (see :data:`workbench.match.locate.METRICS`).
 WLS, M1, M2, NCC, XSPEC = 0, 1, 2, 3, 4
 
 
 @numba.njit(fastmath=True, cache=True, error_model="numpy")
 def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
-              zr: np.ndarray, zi: np.ndarray, interp: bool) -> None:
-    """Add every ray of one candidate into the complex buffer z (sample k at t_origin + k ts).
+              cis_re: np.ndarray, cis_im: np.ndarray, zr: np.ndarray, zi: np.ndarray,
+              interp: bool) -> None:
+    """Add every ray of one candidate into the complex buffer z.
 
-    interp=False
-    reads the nearest of the table's sub-sample phases instead of
-    interpolating between two (the grid stage: half the work, an error of at
-    most half a phase step).
+    z = zr + j zi is padded by ``taps`` on both sides: window sample k (at
+    t_origin + k ts) is z[k + taps], so every ray writes whole table rows with
+    no bounds arithmetic and the tap loop compiles to vector instructions.
+
+    interp=True interpolates the pulse linearly between the two nearest of the
+    table's sub-sample phases and takes the carrier phase exp(-2 pi j fc tau)
+    from float32 trigonometry (the refinement). interp=False (the grid stage
+    and the scans: about half the work) reads the nearest phase row, an error
+    of at most half a phase step, and the carrier from the lookup table cis
+    (L entries, an error of at most pi / L rad).
     """
-    n_buf = zr.shape[0]
     taps = tab_re.shape[1]
-    for k in range(n_buf):
-        zr[k] = 0.0
-        zi[k] = 0.0
+    n_buf = zr.shape[0] - 2 * taps
+    n_cis = cis_re.shape[0]
+    zr[:] = 0.0
+    zi[:] = 0.0
     for m in range(dist.shape[0]):
         a = amp[m]
         if a == 0.0:
             continue
         tau = dist[m] * inv_c
         u = (tau - t_origin) / ts
-        if u < -taps or u > n_buf + taps:
+        if u < -2 * taps or u > n_buf + 2 * taps:
             continue
         k_int = math.floor(u)
+        # the ray touches window samples k_int - center .. k_int - center + taps - 1
+        if k_int < center - taps + 1 or k_int > n_buf - 1 + center:
+            continue
         f = (u - k_int) * phases
+        cyc = fc * tau  # carrier cycles, reduced to [0, 1) in float64
+        frac = cyc - math.floor(cyc)
+        k0 = int(k_int) - center + taps
         if interp:
             r0 = min(int(f), phases - 1)
             fr = np.float32(f - r0)
-        else:  # nearest phase: one table row, no interpolation
-            r0 = min(int(f + 0.5), phases)
-            fr = np.float32(0.0)
-        cyc = fc * tau  # carrier cycles; reduce to [0, 1) in float64, then float32 trig
-        ph = np.float32(2.0 * math.pi * (cyc - math.floor(cyc)))
-        cr = np.float32(a) * math.cos(ph)
-        ci = -np.float32(a) * math.sin(ph)
-        k0 = int(k_int) - center
-        j_lo = max(0, -k0)
-        j_hi = min(taps, n_buf - k0)
-        if not interp:
-            for j in range(j_lo, j_hi):
-                pr = tab_re[r0, j]
-                pi = tab_im[r0, j]
-                zr[k0 + j] += cr * pr - ci * pi
-                zi[k0 + j] += cr * pi + ci * pr
+            ph = np.float32(2.0 * math.pi * frac)
+            cr = np.float32(a) * math.cos(ph)
+            ci = -np.float32(a) * math.sin(ph)
+            z_r = zr[k0:k0 + taps]
+            z_i = zi[k0:k0 + taps]
+            p0r, p1r = tab_re[r0], tab_re[r0 + 1]
+            p0i, p1i = tab_im[r0], tab_im[r0 + 1]
+            for j in range(taps):
+                pr = p0r[j] + fr * (p1r[j] - p0r[j])
+                pi = p0i[j] + fr * (p1i[j] - p0i[j])
+                z_r[j] += cr * pr - ci * pi
+                z_i[j] += cr * pi + ci * pr
         else:
-            for j in range(j_lo, j_hi):
-                pr = tab_re[r0, j] + fr * (tab_re[r0 + 1, j] - tab_re[r0, j])
-                pi = tab_im[r0, j] + fr * (tab_im[r0 + 1, j] - tab_im[r0, j])
-                zr[k0 + j] += cr * pr - ci * pi
-                zi[k0 + j] += cr * pi + ci * pr
+            r0 = min(int(f + 0.5), phases)
+            i = min(int(frac * n_cis), n_cis - 1)
+            cr = np.float32(a) * cis_re[i]
+            ci = np.float32(a) * cis_im[i]
+            z_r = zr[k0:k0 + taps]
+            z_i = zi[k0:k0 + taps]
+            pr_row = tab_re[r0]
+            pi_row = tab_im[r0]
+            for j in range(taps):
+                pr = pr_row[j]
+                pi = pi_row[j]
+                z_r[j] += cr * pr - ci * pi
+                z_i[j] += cr * pi + ci * pr
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
 def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
-              comp: np.ndarray, out: np.ndarray) -> None:
+              cis_re: np.ndarray, cis_im: np.ndarray, comp: np.ndarray, out: np.ndarray) -> None:
     """Compensated expected envelopes: out[p, k] = |z_p(t_k)| comp[k].
 
     dist, amp : (P, M) rays; inv_c : (P,) 1 / sound speed per candidate;
@@ -85,13 +101,14 @@ def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: fl
     """
     n_p = dist.shape[0]
     n_k = out.shape[1]
+    taps = tab_re.shape[1]
     for p in numba.prange(n_p):
-        zr = np.empty(n_k, dtype=np.float32)
-        zi = np.empty(n_k, dtype=np.float32)
+        zr = np.empty(n_k + 2 * taps, dtype=np.float32)
+        zi = np.empty(n_k + 2 * taps, dtype=np.float32)
         _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  zr, zi, True)
+                  cis_re, cis_im, zr, zi, True)
         for k in range(n_k):
-            out[p, k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
+            out[p, k] = math.sqrt(zr[k + taps] ** 2 + zi[k + taps] ** 2) * comp[k]
 
 
 @numba.njit(fastmath=True, cache=True, error_model="numpy")
@@ -144,6 +161,7 @@ def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
 def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
            tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
+           cis_re: np.ndarray, cis_im: np.ndarray,
            comp: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int,
            interp: bool, out: np.ndarray) -> None:
     """Match value of every candidate; the expected envelope spans K + 2 lag samples.
@@ -153,12 +171,13 @@ def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float
     """
     n_p = dist.shape[0]
     n_buf = comp.shape[0]
+    taps = tab_re.shape[1]
     for p in numba.prange(n_p):
-        zr = np.empty(n_buf, dtype=np.float32)
-        zi = np.empty(n_buf, dtype=np.float32)
+        zr = np.empty(n_buf + 2 * taps, dtype=np.float32)
+        zi = np.empty(n_buf + 2 * taps, dtype=np.float32)
         _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  zr, zi, interp)
+                  cis_re, cis_im, zr, zi, interp)
         e = np.empty(n_buf, dtype=np.float64)
         for k in range(n_buf):
-            e[k] = math.sqrt(zr[k] * zr[k] + zi[k] * zi[k]) * comp[k]
+            e[k] = math.sqrt(zr[k + taps] ** 2 + zi[k + taps] ** 2) * comp[k]
         out[p] = _score(e, s, w, metric, lag)

@@ -72,18 +72,21 @@ def sphere_grid(
     size = np.asarray(room_size, dtype=float)
     theta = -np.pi + step * np.arange(int(np.ceil(2 * np.pi / step)))
     phi = -np.pi / 2 + step * np.arange(int(np.floor(np.pi / step)) + 1)
-    it, ip = np.meshgrid(np.arange(theta.size), np.arange(phi.size), indexing="ij")
-    th, ph = theta[it].ravel(), phi[ip].ravel()
-    pos = c + radius_m * np.stack([np.cos(ph) * np.cos(th), np.cos(ph) * np.sin(th), np.sin(ph)],
-                                  axis=1)
-    keep = np.all((pos > 0) & (pos < size), axis=1)
+    # trigonometry on the axes only, then (theta, phi) outer products
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    x = c[0] + radius_m * np.outer(ct, cp)
+    y = c[1] + radius_m * np.outer(st, cp)
+    z = np.broadcast_to(c[2] + radius_m * sp, x.shape)
+    keep = (x > 0) & (x < size[0]) & (y > 0) & (y < size[1]) & (z > 0) & (z < size[2])
     if min_height_m is not None:
-        keep &= pos[:, 2] >= min_height_m
+        keep &= z >= min_height_m
     if max_height_m is not None:
-        keep &= pos[:, 2] <= max_height_m
-    idx = np.stack([it.ravel(), ip.ravel()], axis=1)[keep]
-    return SphereGrid(positions=pos[keep], theta=th[keep], phi=ph[keep], index=idx,
-                      shape=(theta.size, phi.size), step_rad=step, radius_m=float(radius_m))
+        keep &= z <= max_height_m
+    it, ip = np.nonzero(keep)  # row-major: theta-major order, as before
+    pos = np.stack([x[it, ip], y[it, ip], z[it, ip]], axis=1)
+    return SphereGrid(positions=pos, theta=theta[it], phi=phi[ip],
+                      index=np.stack([it, ip], axis=1), shape=(theta.size, phi.size),
+                      step_rad=step, radius_m=float(radius_m))
 
 
 def to_angles(center: ArrayLike, points: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

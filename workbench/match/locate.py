@@ -253,7 +253,7 @@ class Locator:
         tab = self.table
         K.envelopes(rays.distance, rays.amplitude, np.array([1.0 / self.model.speed_m_s]),
                     float(t[0]), float(tab.sample_period_s), tab.re, tab.im, tab.center,
-                    tab.phases, tab.carrier_hz, np.ones(t.size), env)
+                    tab.phases, tab.carrier_hz, tab.cis_re, tab.cis_im, np.ones(t.size), env)
         return finish(env[0], t, chain=self.chain)
 
     def score(self, result: LocateResult, position_m: ArrayLike, *,
@@ -276,8 +276,8 @@ class Locator:
             rays = model.rays(x[i:i + chunk], receiver_axis=ax)
             K.scores(rays.distance, rays.amplitude, 1.0 / speeds[i:i + chunk], ctx.t_origin_s,
                      ctx.sample_period_s, table.re, table.im, table.center, table.phases,
-                     table.carrier_hz, ctx.comp, ctx.s, ctx.w, metric, ctx.lag, interp,
-                     out[i:i + chunk])
+                     table.carrier_hz, table.cis_re, table.cis_im, ctx.comp, ctx.s, ctx.w,
+                     metric, ctx.lag, interp, out[i:i + chunk])
         return out
 
     # -- measurement side -------------------------------------------------------------
@@ -498,9 +498,12 @@ class Locator:
         That bias is known from the model: the detector is run on the expected
         signature at the mode, and its excess over the mode's true distance is
         subtracted from the measured radius (:meth:`_los_bias`). Then a scan over
-        +-1 grid step on the corrected sphere, and, since the bias depends on
-        where on the sphere one is, a second correction at the scan's optimum
-        and a scan of +-15 mm at half the spacing.
+        +-3/4 grid step on the corrected sphere (the truth is within half a step
+        of its nearest grid point, and the scan's edge allows for the mode being
+        a neighbour of that point), and, since the bias depends on where on the
+        sphere one is, a second correction at the scan's optimum and a scan of
+        +-5 spacings at half the spacing, repeated (at most three times) until
+        the optimum moves less than one of those half spacings.
         """
         centre = np.asarray(self.scene.base_position_m)
         size = np.asarray(self.scene.room.size_m)
@@ -522,20 +525,28 @@ class Locator:
             j = int(np.argmax(vals))
             return pts[j], float(vals[j])
 
-        x, _ = scan(x0, grid.step_rad * r_meas, spacing_m)
-        x, val = scan(x, 5.0 * spacing_m, 0.5 * spacing_m)
+        x, _ = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m)
+        for _ in range(3):  # the bias and the scan's optimum to a common fixed point
+            x_new, val = scan(x, 5.0 * spacing_m, 0.5 * spacing_m)
+            moved = float(np.linalg.norm(x_new - x))
+            x = x_new
+            if moved < 0.5 * spacing_m:
+                break
         return x, float(c0), val
 
     def _los_bias(self, x: np.ndarray) -> float:
         """Excess of the detected LoS distance over the true one at x, per the model, m."""
-        p = self.predict(x)
+        d = float(np.linalg.norm(x - np.asarray(self.scene.base_position_m)))
+        # the first peak is all the detector reads: predict up to 1 m past the LoS
+        fs = self.scene.signal.adc_rate_hz
+        p = self.predict(x, n_samples=int((d + 1.0) / self.chain.speed_m_s * fs)
+                         + self.chain.template.size)
         peak = float(np.max(p.envelope))
         hyps = detect_los(p.envelope, p.time_s, sigma_z=1e-3 * peak,
                           speed_m_s=self.chain.speed_m_s, false_alarm=self.options.false_alarm,
                           pulse_samples=self.table.center, rise_s=self._rise_s)
         if not hyps:
             return 0.0
-        d = float(np.linalg.norm(x - np.asarray(self.scene.base_position_m)))
         return hyps[0].distance_m - d
 
     def _polish(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int

@@ -44,17 +44,22 @@ class PulseTable:
     phases: int
     sample_period_s: float
     carrier_hz: float
+    #: exp(-2 pi j (i + 1/2) / L), i = 0..L-1: the carrier phase by lookup (float32).
+    cis_re: np.ndarray
+    cis_im: np.ndarray
 
     @property
     def taps(self) -> int:
         return int(self.re.shape[1])
 
 
-def build_pulse_table(chain: Chain, *, phases: int = 32, tolerance: float = 1e-5) -> PulseTable:
+def build_pulse_table(chain: Chain, *, phases: int = 32, tolerance: float = 1e-5,
+                      cis_size: int = 1 << 14) -> PulseTable:
     """Tabulate the chain's baseband pulse (see module docstring).
 
     tolerance : the table covers the span where |p| exceeds this fraction of
         its peak.
+    cis_size : entries of the carrier-phase lookup table (error <= pi / size rad).
     """
     fs = chain.adc_rate_hz
     dec = chain.decimation
@@ -92,7 +97,9 @@ def build_pulse_table(chain: Chain, *, phases: int = 32, tolerance: float = 1e-5
     s_req = (jj - center - r / phases) * ts  # (phases+1, taps)
     idx = np.rint(s_req / ds).astype(np.int64) % n_f
     vals = p[idx]
+    cis = -2.0 * np.pi * (np.arange(cis_size) + 0.5) / cis_size
     return PulseTable(re=np.ascontiguousarray(vals.real, dtype=np.float32),
                       im=np.ascontiguousarray(vals.imag, dtype=np.float32),
                       center=center, phases=phases, sample_period_s=ts,
-                      carrier_hz=chain.carrier_hz)
+                      carrier_hz=chain.carrier_hz,
+                      cis_re=np.cos(cis).astype(np.float32), cis_im=np.sin(cis).astype(np.float32))
