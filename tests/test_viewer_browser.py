@@ -171,6 +171,14 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
     assert wait_for(lambda: viewer.session is not None
                     and viewer.session.chain.speed_m_s > c0 + 5, 60)
     assert viewer.wait_idle(60)
+    # and back: the capture was simulated at the scene's temperature, so the model
+    # (and the screenshot) should use it again
+    t_scene = viewer.scene.air.temperature_c
+    field.fill(f"{t_scene:g}")
+    field.press("Enter")
+    assert wait_for(lambda: viewer.session is not None
+                    and abs(viewer.session.chain.speed_m_s - c0) < 1e-6, 60)
+    assert viewer.wait_idle(60)
 
     # drag the receiver gizmo: the predicted signature follows
     page.get_by_role("tab", name="Receiver").click()
@@ -187,6 +195,11 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
     assert not np.allclose(after.predicted.values, before.predicted.values)
     np.testing.assert_allclose(after.position_m, viewer.h_receiver.position, atol=1e-6)
 
+    # viser's notice that WebGL runs in software (SwiftShader here) would cover the
+    # README screenshot: close it
+    close = page.locator("#webgl-software-rendering .mantine-Notification-closeButton")
+    if close.count():
+        close.first.click()
     time.sleep(1.0)  # let the last handle updates render
     SCREENSHOT.parent.mkdir(exist_ok=True)
     page.screenshot(path=str(SCREENSHOT))
