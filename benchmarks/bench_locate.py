@@ -12,7 +12,10 @@ Accuracy: sets of 20 random positions at heights 1.0-1.6 m, SNR 24-30 dB,
 unknown gain, exact model ("clean") and with the issue's model mismatch
 (1.5 C, +15 % RH, +1 cm room, floor Gamma 0.7, transmitter resonance +1 %,
 receiver tilted 3 deg). Seeds 1-2 were used while developing; seeds 101-103
-were held out and run only for this table.
+were held out until the first version of this table (they have been run with
+every version since, and nothing was tuned on them); seeds 201-203 were added
+when the sphere scans got their LoS-bias correction and were never run before
+that table.
 """
 
 from __future__ import annotations
@@ -58,7 +61,7 @@ def main() -> None:
     print("# accuracy, 20 positions per set, SNR 24-30 dB, heights 1.0-1.6 m")
     print(f"{'set':<22} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>7} {'max_cm':>7} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
-    seeds = [1, 101] if quick else [1, 2, 101, 102, 103]
+    seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203]
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
             ev = evaluate(scene, make_set(scene, 20, seed=seed, perturb=perturb), locator=loc)

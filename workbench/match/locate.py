@@ -502,16 +502,21 @@ class Locator:
         of its nearest grid point, and the scan's edge allows for the mode being
         a neighbour of that point), and, since the bias depends on where on the
         sphere one is, a second correction at the scan's optimum and a scan of
-        +-5 spacings at half the spacing, repeated (at most three times) until
-        the optimum moves less than one of those half spacings.
+        +-5 spacings at half the spacing about it. That is repeated about each
+        new optimum (at most twice more) while the optimum moves and the fit
+        improves by more than 2 in chi^2 (a likelihood ratio of e, counting
+        independent samples as the ambiguity test does): noise alone seldom
+        gains that much, so it does not walk the estimate from ripple to ripple,
+        while a scan that started on a wrong radius does move on.
         """
         centre = np.asarray(self.scene.base_position_m)
         size = np.asarray(self.scene.room.size_m)
         r_meas = float(np.linalg.norm(x0 - centre))
 
-        def scan(x: np.ndarray, span_m: float, step_m: float) -> tuple[np.ndarray, float]:
+        def scan(x: np.ndarray, span_m: float, step_m: float, bias_at: np.ndarray
+                 ) -> tuple[np.ndarray, float]:
             th0, ph0, r0 = to_angles(centre, x)
-            r = r_meas - self._los_bias(x)
+            r = r_meas - self._los_bias(bias_at)
             a = np.arange(-span_m, span_m + 1e-12, step_m) / float(r0)
             th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
             th, ph = th_g.ravel(), ph_g.ravel()
@@ -525,13 +530,17 @@ class Locator:
             j = int(np.argmax(vals))
             return pts[j], float(vals[j])
 
-        x, _ = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m)
-        for _ in range(3):  # the bias and the scan's optimum to a common fixed point
-            x_new, val = scan(x, 5.0 * spacing_m, 0.5 * spacing_m)
+        x1, _ = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m, bias_at=x0)
+        x, val = scan(x1, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x1)
+        k_eff = ctx_coarse.s.size * self.coarse.decimation / (self._pulse_width
+                                                              * self.chain.decimation)
+        for _ in range(2):  # the bias and the scan's optimum to a common fixed point
+            x_new, v_new = scan(x, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x)
+            gain = (v_new - val) * k_eff  # chi^2 units, per independent sample
             moved = float(np.linalg.norm(x_new - x))
-            x = x_new
-            if moved < 0.5 * spacing_m:
+            if moved < 0.5 * spacing_m or gain < 2.0:
                 break
+            x, val = x_new, v_new
         return x, float(c0), val
 
     def _los_bias(self, x: np.ndarray) -> float:
