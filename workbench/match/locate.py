@@ -13,9 +13,11 @@ Algorithm for one capture:
    compared with the measurement in a compiled loop (:mod:`._kernels`). This
    grid stage runs on a coarse signature (4x lower rate, narrower low-pass).
 5. **Refinement** beyond the grid: each of the best well-separated modes is
-   scanned densely (3 mm) on the sphere, the modes are compared at full rate,
-   and the best is polished by a shrinking pattern search over position
-   (radius included) and, with its prior, the speed of sound.
+   scanned densely (3 mm, then 1.5 mm) on the sphere whose radius is the LoS
+   distance corrected by the detector's modelled bias (:meth:`Locator._refine_scan`),
+   the modes are compared at full rate, and the best is polished by a
+   shrinking pattern search over position (radius included) and, with its
+   prior, the speed of sound.
 6. **Decision**: the best refined mode is the estimate; another mode whose
    fit is not clearly worse (likelihood ratio below ``ambiguity_evidence``)
    makes the result ``ambiguous`` and is listed as an alternative.
@@ -38,9 +40,16 @@ amplitude uncertainty of the model (``amplitude_uncertainty``), and
 delta_k = (r_k u_c + u_g) / c the timing uncertainty of a peak at path length
 r_k from the sound-speed uncertainty u_c (from ``temperature_uncertainty_c``)
 and the geometric uncertainty u_g (``geometry_uncertainty_m``). The value is
--chi^2 / K. No threshold is fitted to data: the window end follows from the
-measured noise (samples where the compensated noise exceeds the early echo
-level carry no information), and the ambiguity test is a likelihood ratio.
+-chi^2 / K. The measured s_k is power-debiased, sqrt(max(s_k^2 - sigma_n,k^2, 0)),
+since a noisy envelope has E|e + n|^2 = e^2 + sigma^2 and the model predicts e;
+and sigma_n is never below the ADC's rounding noise, 1/sqrt(12) counts.
+
+No threshold is fitted to data: the window end follows from the measured
+noise (samples where the compensated noise exceeds the early echo level carry
+no information), and the ambiguity test is a likelihood ratio. (One choice was
+made after seeing development set 1 and is flagged as such: four modes at
+least 0.5 m apart, where three at 0.25 m missed the true region of one
+capture under model mismatch.)
 """
 
 from __future__ import annotations
