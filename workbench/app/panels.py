@@ -58,7 +58,7 @@ class Panels:
         with tabs.add_tab("Match map"):
             self.g_capture = gui.add_markdown("no capture yet")
             self.g_heatmap = gui.add_image(np.full((90, 180, 3), 150, np.uint8),
-                                           label="match over (theta, phi)", format="png")
+                                           label="match over (theta, phi)", format="jpeg")
             self.g_legend = gui.add_image(state.legend_image(width=180, height=10),
                                           label="colour scale", format="png")
             self.g_legend_text = gui.add_markdown("low (left) to high (right)")

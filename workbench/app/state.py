@@ -24,6 +24,7 @@ __all__ = [
     "order_colors",
     "size_classes",
     "los_sphere",
+    "unit_icosphere",
     "paint_sphere",
     "mesh_glb",
     "heatmap_grid",
@@ -146,24 +147,32 @@ def size_classes(amplitude: ArrayLike, *, n_classes: int = 4,
 # the LoS sphere and its heat map
 
 
+def unit_icosphere(subdivisions: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and faces (F, 3) of trimesh's icosphere of radius 1."""
+    import trimesh
+
+    ico = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    return np.asarray(ico.vertices, dtype=float), np.asarray(ico.faces, dtype=np.int64)
+
+
 def los_sphere(center: ArrayLike, radius: float, size: ArrayLike, *,
-               subdivisions: int = 4) -> tuple[np.ndarray, np.ndarray]:
+               subdivisions: int = 4, unit: tuple[np.ndarray, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """The part of the sphere |x - center| = radius inside the room, as a triangle mesh.
 
     An icosphere cut exactly by the six wall planes (trimesh's
     ``slice_faces_plane``, no caps). Returns vertices (V, 3) m and faces (F, 3) int; both empty when
-    no part of the sphere is inside the room.
+    no part of the sphere is inside the room. ``unit``: a :func:`unit_icosphere`
+    computed once by the caller (building it is half the work).
     """
-    import trimesh
     from trimesh.intersections import slice_faces_plane
 
     c = _vec3("center", center)
     s = _vec3("size", size)
     if not (np.isfinite(radius) and radius > 0):
         raise ParameterError(f"radius must be positive, got {radius!r}")
-    ico = trimesh.creation.icosphere(subdivisions=subdivisions, radius=float(radius))
-    vertices = np.asarray(ico.vertices, dtype=float) + c
-    faces = np.asarray(ico.faces, dtype=np.int64)
+    unit_v, faces = unit if unit is not None else unit_icosphere(subdivisions)
+    vertices = float(radius) * unit_v + c
     for k in range(3):
         for origin, sign in ((0.0, 1.0), (s[k], -1.0)):
             if len(faces) == 0:

@@ -70,6 +70,7 @@ class Viewer:
         self.sphere_mesh: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)),
                                                           np.zeros((0, 3), np.int64))
         self.sphere_values: np.ndarray | None = None
+        self._unit_sphere: tuple[np.ndarray, np.ndarray] | None = None
         self.sphere_radius = 0.0
         self._stop = threading.Event()
         self._reader: threading.Thread | None = None
@@ -292,8 +293,10 @@ class Viewer:
                       match: np.ndarray | None = None, vmin: float | None = None,
                       vmax: float | None = None, step_rad: float = 0.017) -> None:
         """The LoS sphere of ``radius``, painted with the candidates' match values if given."""
+        if self._unit_sphere is None:
+            self._unit_sphere = state.unit_icosphere(5)
         v, f = state.los_sphere(self.scene.base_position_m, radius, self.scene.room.size_m,
-                                subdivisions=5)
+                                unit=self._unit_sphere)
         values = None
         if cand is not None and match is not None and cand.size:
             values = state.paint_sphere(v, self.scene.base_position_m, cand, match,
