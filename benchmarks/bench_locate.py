@@ -14,8 +14,10 @@ unknown gain, exact model ("clean") and with the issue's model mismatch
 receiver tilted 3 deg). Seeds 1-2 were used while developing; seeds 101-103
 were held out until the first version of this table (they have been run with
 every version since, and nothing was tuned on them); seeds 201-203 were added
-when the sphere scans got their LoS-bias correction and were never run before
-that table.
+when the sphere scans got their LoS-bias correction (one capture of mismatch
+set 203, reported ok 1.59 m off, was then investigated and led to the wide
+second-opinion scans: that set is no longer held out); seeds 301-303 were added
+with that change and never run before its table.
 """
 
 from __future__ import annotations
@@ -61,12 +63,13 @@ def main() -> None:
     print("# accuracy, 20 positions per set, SNR 24-30 dB, heights 1.0-1.6 m")
     print(f"{'set':<22} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>7} {'max_cm':>7} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
-    seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203]
+    seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203, 301, 302, 303]
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
             ev = evaluate(scene, make_set(scene, 20, seed=seed, perturb=perturb), locator=loc)
             s = summary(ev)
-            tag = f"{name} seed {seed}" + (" (held out)" if seed > 100 else "")
+            seen = seed < 100 or (seed == 203 and name == "mismatch")
+            tag = f"{name} seed {seed}" + ("" if seen else " (held out)")
             print(f"{tag:<22} {s['ok']:>3} {s['ambiguous']:>4} {s['median_error_m'] * 100:9.2f} "
                   f"{s['p90_error_m'] * 100:7.2f} {s['max_error_m'] * 100:7.1f} "
                   f"{s['max_error_ok_m'] * 100:9.1f} {s['over_30cm_ok']:>7} "

@@ -1,6 +1,7 @@
 """The locator: metrics against slow references, LoS detection, ambiguity, bad captures."""
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -132,6 +133,30 @@ def test_long_los_radius_is_corrected_by_the_modelled_bias(office, locator):
     assert res.d_los_m - true_d > 0.015  # the detector's bias is real ...
     assert locator._los_bias(x) == pytest.approx(res.d_los_m - true_d, abs=0.002)  # ... and modelled
     assert np.linalg.norm(res.position_m - x) < 0.005
+
+
+def test_misfit_gets_a_second_opinion_from_wider_scans(office, locator):
+    """Regression: capture 0 of mismatch set 203 was reported ok 1.59 m off, on the
+    floor. Its true region was the third mode, but the mode's grid point lay 15 cm
+    from the truth, outside the scans; even the best fit had chi^2 1.29 per sample
+    (worse than noise and stated model errors explain), which now triggers the wide
+    scans of every mode."""
+    from workbench.match.evaluate import MISMATCH, make_set
+
+    cap = make_set(office, 1, seed=203, perturb=MISMATCH)[0]
+    res = locator.locate(cap.samples)
+    assert res.position_m is not None
+    assert np.linalg.norm(res.position_m - cap.truth_m) < 0.15
+    # the narrow pass alone does not find it (the test would otherwise prove nothing)
+    narrow = Locator(office)
+    narrow._refine_scan = functools.partial(_narrow_only, narrow._refine_scan)  # type: ignore
+    res_n = narrow.locate(cap.samples)
+    assert np.linalg.norm(res_n.position_m - cap.truth_m) > 1.0
+
+
+def _narrow_only(refine, *args, **kwargs):
+    kwargs["wide"] = False
+    return refine(*args, **kwargs)
 
 
 def test_noise_floor_is_at_least_the_quantisation(office, locator):

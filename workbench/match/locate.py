@@ -438,25 +438,41 @@ class Locator:
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
         modes = _modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m)
-        refined = []
-        for i in modes:
-            x0 = grid.positions[i]
+
+        def refine_modes(wide: bool) -> tuple[list[tuple[np.ndarray, float, float]], np.ndarray]:
+            refined = []
+            for i in modes:
+                x0 = grid.positions[i]
+                if opt.refine:
+                    refined.append(self._refine_scan(model, x0, c0, ctx_c, metric, grid=grid,
+                                                     wide=wide))
+                else:
+                    refined.append((x0, c0, float(match[i])))
+            # Compare the modes on an equal footing: WLS chi^2 over the full-rate window
+            # at their scanned optimum; then polish the best one at the full rate.
+            xs = np.array([r[0] for r in refined])
+            cs = np.array([r[1] for r in refined])
+            chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
             if opt.refine:
-                x, c, val = self._refine_scan(model, x0, c0, ctx_c, metric, grid=grid)
-            else:
-                x, c, val = x0, c0, float(match[i])
-            refined.append((x, c, val))
-        # Compare the modes on an equal footing: WLS chi^2 over the full-rate window at
-        # their scanned optimum; then polish the best one at the full rate.
+                b0 = int(np.argmin(chi))
+                x, c, val = self._polish(model, xs[b0], float(cs[b0]), ctx, metric)
+                refined[b0] = (x, c, val)
+                chi[b0] = -self._scores(model, x[None], np.array([c]), ctx, self.table,
+                                        K.WLS)[0]
+            return refined, chi
+
+        refined, chi = refine_modes(wide=False)
+        if opt.refine and float(np.min(chi)) > 1.0:
+            # Even the best fit is worse than the noise and the stated model errors
+            # explain: the model is off, its landscape is shifted, and a mode's true
+            # optimum may lie outside the scans about its grid point. Second opinion:
+            # every mode again with the wide scans; per mode the better fit is kept.
+            wider, chi_w = refine_modes(wide=True)
+            for j in range(len(modes)):
+                if chi_w[j] < chi[j]:
+                    refined[j], chi[j] = wider[j], chi_w[j]
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
-        chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
-        if opt.refine:
-            b0 = int(np.argmin(chi))
-            x, c, val = self._polish(model, xs[b0], float(cs[b0]), ctx, metric)
-            xs[b0], cs[b0] = x, c
-            refined[b0] = (x, c, val)
-            chi[b0] = -self._scores(model, x[None], np.array([c]), ctx, self.table, K.WLS)[0]
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         order = np.argsort(chi)
         b = int(order[0])
@@ -485,8 +501,8 @@ class Locator:
             metric=opt.metric)
 
     def _refine_scan(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
-                     metric: int, *, grid: SphereGrid, spacing_m: float = 3e-3
-                     ) -> tuple[np.ndarray, float, float]:
+                     metric: int, *, grid: SphereGrid, spacing_m: float = 3e-3,
+                     wide: bool = False) -> tuple[np.ndarray, float, float]:
         """Stage 1 of the refinement beyond the grid: dense scans around one mode.
 
         The coherent match landscape ripples at the millimetre scale: rays that
@@ -522,8 +538,8 @@ class Locator:
         size = np.asarray(self.scene.room.size_m)
         r_meas = float(np.linalg.norm(x0 - centre))
 
-        def scan(x: np.ndarray, span_m: float, step_m: float, bias_at: np.ndarray
-                 ) -> tuple[np.ndarray, float]:
+        def scan(x: np.ndarray, span_m: float, step_m: float, bias_at: np.ndarray,
+                 top: int = 1) -> list[tuple[np.ndarray, float]]:
             th0, ph0, r0 = to_angles(centre, x)
             r = r_meas - self._los_bias(bias_at)
             a = np.arange(-span_m, span_m + 1e-12, step_m) / float(r0)
@@ -533,18 +549,28 @@ class Locator:
                                          np.sin(ph)], axis=1)
             pts = pts[np.all((pts > 0) & (pts < size), axis=1)]
             if len(pts) == 0:
-                return x, -np.inf
+                return [(x, -np.inf)]
             vals = self._scores(model, pts, np.full(len(pts), c0), ctx_coarse, self.table_coarse,
                                 metric, interp=False)
-            j = int(np.argmax(vals))
-            return pts[j], float(vals[j])
+            out: list[tuple[np.ndarray, float]] = []
+            for j in np.argsort(-vals):  # the best `top`, at least 1.5 steps apart
+                if all(np.linalg.norm(pts[j] - q) > 1.5 * step_m for q, _ in out):
+                    out.append((pts[j], float(vals[j])))
+                    if len(out) >= top:
+                        break
+            return out
 
-        x1, _ = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m, bias_at=x0)
-        x, val = scan(x1, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x1)
+        if not wide:
+            x1 = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m, bias_at=x0)[0][0]
+        else:  # +-2.5 grid steps every 2 spacings; the best 4 again every spacing
+            starts = scan(x0, 2.5 * grid.step_rad * r_meas, 2.0 * spacing_m, bias_at=x0, top=4)
+            local = [scan(p, 3.0 * spacing_m, spacing_m, bias_at=p)[0] for p, _ in starts]
+            x1 = max(local, key=lambda t: t[1])[0]
+        x, val = scan(x1, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x1)[0]
         k_eff = ctx_coarse.s.size * self.coarse.decimation / (self._pulse_width
                                                               * self.chain.decimation)
         for _ in range(2):  # the bias and the scan's optimum to a common fixed point
-            x_new, v_new = scan(x, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x)
+            x_new, v_new = scan(x, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x)[0]
             gain = (v_new - val) * k_eff  # chi^2 units, per independent sample
             moved = float(np.linalg.norm(x_new - x))
             if moved < 0.5 * spacing_m or gain < 2.0:
