@@ -17,7 +17,9 @@ every version since, and nothing was tuned on them); seeds 201-203 were added
 when the sphere scans got their LoS-bias correction (one capture of mismatch
 set 203, reported ok 1.59 m off, was then investigated and led to the wide
 second-opinion scans: that set is no longer held out); seeds 301-303 were added
-with that change and never run before its table.
+with that change; their clean medians (1.0-1.15 cm) were seen before the
+model-error stage was developed, on the development sets only; seeds 401-403
+were added with that stage and never run before its table.
 """
 
 from __future__ import annotations
@@ -63,7 +65,8 @@ def main() -> None:
     print("# accuracy, 20 positions per set, SNR 24-30 dB, heights 1.0-1.6 m")
     print(f"{'set':<22} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>7} {'max_cm':>7} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
-    seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203, 301, 302, 303]
+    seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203, 301, 302, 303,
+                                    401, 402, 403]
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
             ev = evaluate(scene, make_set(scene, 20, seed=seed, perturb=perturb), locator=loc)

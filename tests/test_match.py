@@ -112,15 +112,22 @@ def test_locates_the_papers_position(locator, paper_capture):
 def test_noise_free_refined_estimate_within_5_mm(office, locator):
     """Issue 3: on a noise-free capture the refined estimate lands within 5 mm.
 
-    Three fixed positions (near, middle and far from the base station). On 16
-    random noise-free positions 15 land within 5 mm and one does not (11 mm):
-    the README's accuracy section reports that distribution.
+    Three fixed positions (near, middle and far from the base station) and 16
+    random ones at receiver heights 1.0-1.6 m (measured: median 0.2 mm, worst
+    2.5 mm).
     """
-    for x in ([2.6, 1.7, 1.27], [1.9, 4.4, 1.1], [3.1, 6.2, 1.5]):
-        y = synthesise_capture(office, x, snr_db=None, rng=0)
-        res = locator.locate(y)
+    rng = np.random.default_rng(7)
+    size = np.asarray(office.room.size_m)
+    fixed = [np.array(x) for x in ([2.6, 1.7, 1.27], [1.9, 4.4, 1.1], [3.1, 6.2, 1.5])]
+    rand = [np.array([rng.uniform(0.3, size[0] - 0.3), rng.uniform(0.3, size[1] - 0.3),
+                      rng.uniform(1.0, 1.6)]) for _ in range(16)]
+    errors = []
+    for i, x in enumerate(fixed + rand):
+        res = locator.locate(synthesise_capture(office, x, snr_db=None,
+                                                rng=0 if i < 3 else i - 3))
         assert res.status == "ok"
-        assert np.linalg.norm(res.position_m - np.asarray(x)) < 0.005
+        errors.append(float(np.linalg.norm(res.position_m - x)))
+    assert max(errors) < 0.005, np.round(np.array(errors) * 1000, 1)
 
 
 def test_long_los_radius_is_corrected_by_the_modelled_bias(office, locator):
@@ -155,7 +162,8 @@ def test_misfit_gets_a_second_opinion_from_wider_scans(office, locator):
 
 
 def _narrow_only(refine, *args, **kwargs):
-    kwargs["wide"] = False
+    if kwargs.get("start") == "wide":
+        kwargs["start"] = "narrow"
     return refine(*args, **kwargs)
 
 

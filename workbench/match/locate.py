@@ -18,7 +18,12 @@ Algorithm for one capture:
    the modes are compared at full rate, and the best is polished by a
    shrinking pattern search over position (radius included) and, with its
    prior, the speed of sound.
-6. **Decision**: the best refined mode is the estimate; another mode whose
+6. **Model error** (wls): how much of the stated model uncertainty the
+   capture needs is estimated from its residuals at the estimate, and the
+   estimate is refined once more with those weights (:meth:`Locator._sharpen`).
+   A capture whose best fit is worse than its weights explain (chi^2 > 1 per
+   sample) gets a second opinion first: every mode scanned again, wider.
+7. **Decision**: the best refined mode is the estimate; another mode whose
    fit is not clearly worse (likelihood ratio below ``ambiguity_evidence``)
    makes the result ``ambiguous`` and is listed as an alternative.
 
@@ -105,6 +110,11 @@ class LocateOptions:
         to where the capture's noise after compensation exceeds its early echo
         level, at most ``max_window_m`` (for m1/m2 None means the paper's 0-10 m).
     min_height_m, max_height_m : explicit exclusions of candidates.
+    amplitude_uncertainty, temperature_uncertainty_c, geometry_uncertainty_m :
+        the model's stated uncertainties (wls weights, sound-speed prior).
+    estimate_model_error : estimate from each capture's residuals how much of
+        the stated model uncertainty it needs, and refine the estimate again
+        with those weights (``Locator._sharpen``).
     """
 
     metric: str = "wls"
@@ -116,6 +126,7 @@ class LocateOptions:
     max_height_m: float | None = None
     receiver_axis: tuple[float, float, float] | None = None
     refine: bool = True
+    estimate_model_error: bool = True
     estimate_speed: bool = True
     amplitude_uncertainty: float = 0.1
     temperature_uncertainty_c: float = 1.0
@@ -167,6 +178,16 @@ class MatchContext:
     w: np.ndarray  # (K,) WLS weights
     lag: int
     window_m: tuple[float, float]
+    # The terms of each sample's error variance (module docstring): noise, amplitude
+    # per unit eps^2, and timing; w = 1 / (noise + eps^2 amp + lam^2 timing).
+    var_noise: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    var_amp: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    var_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def reweighted(self, eps2: float, lam2: float) -> MatchContext:
+        """The same window, weights with the amplitude term eps^2 and the timing term x lam^2."""
+        var = np.maximum(self.var_noise + eps2 * self.var_amp + lam2 * self.var_time, 1e-12)
+        return dataclasses.replace(self, w=np.ascontiguousarray(1.0 / var))
 
 
 @dataclass(frozen=True)
@@ -317,13 +338,13 @@ class Locator:
         # measurement is compared in its power-debiased form sqrt(max(s^2 - sigma^2, 0)).
         s = np.sqrt(np.maximum(s * s - sigma_k * sigma_k, 0.0))
         delay_unc = (d[ka:kb] * self._u_speed + opt.geometry_uncertainty_m) / c
-        var = 0.5 * sigma_k**2 + (opt.amplitude_uncertainty * s) ** 2 + (delay_unc * ds) ** 2
-        var = np.maximum(var, 1e-12)
-        return MatchContext(t_origin_s=float(sig.time_s[ka - lag]),
-                            sample_period_s=chain.decimation / chain.adc_rate_hz,
-                            comp=np.ascontiguousarray(comp), s=np.ascontiguousarray(s),
-                            w=np.ascontiguousarray(1.0 / var), lag=lag,
-                            window_m=(float(d[ka]), float(d[kb - 1])))
+        ctx = MatchContext(t_origin_s=float(sig.time_s[ka - lag]),
+                           sample_period_s=chain.decimation / chain.adc_rate_hz,
+                           comp=np.ascontiguousarray(comp), s=np.ascontiguousarray(s),
+                           w=np.zeros(0), lag=lag, window_m=(float(d[ka]), float(d[kb - 1])),
+                           var_noise=0.5 * sigma_k**2, var_amp=s * s,
+                           var_time=(delay_unc * ds) ** 2)
+        return ctx.reweighted(opt.amplitude_uncertainty**2, 1.0)
 
     def _window(self, sig: Signature, sigma_z: float, d_los: float, chain: Chain
                 ) -> tuple[float, float]:
@@ -445,7 +466,8 @@ class Locator:
                 x0 = grid.positions[i]
                 if opt.refine:
                     refined.append(self._refine_scan(model, x0, c0, ctx_c, metric, grid=grid,
-                                                     wide=wide))
+                                                     r_los=hyp.distance_m,
+                                                     start="wide" if wide else "narrow"))
                 else:
                     refined.append((x0, c0, float(match[i])))
             # Compare the modes on an equal footing: WLS chi^2 over the full-rate window
@@ -455,7 +477,7 @@ class Locator:
             chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
             if opt.refine:
                 b0 = int(np.argmin(chi))
-                x, c, val = self._polish(model, xs[b0], float(cs[b0]), ctx, metric)
+                x, c, val = self._polish(model, xs[b0], float(cs[b0]), ctx_c, metric)
                 refined[b0] = (x, c, val)
                 chi[b0] = -self._scores(model, x[None], np.array([c]), ctx, self.table,
                                         K.WLS)[0]
@@ -473,6 +495,15 @@ class Locator:
                     refined[j], chi[j] = wider[j], chi_w[j]
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
+        if opt.refine and metric == K.WLS and opt.estimate_model_error:
+            b = int(np.argmin(chi))
+            sharp = self._sharpen(model, xs[b], float(cs[b]), c0, ctx_c, grid=grid,
+                                  r_los=hyp.distance_m)
+            if sharp is not None:
+                xs[b], cs[b] = sharp[0], sharp[1]
+                refined[b] = sharp
+                chi[b] = -self._scores(model, xs[b][None], cs[b:b + 1], ctx, self.table,
+                                       K.WLS)[0]
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         order = np.argsort(chi)
         b = int(order[0])
@@ -500,9 +531,67 @@ class Locator:
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
             metric=opt.metric)
 
+    def _sharpen(self, model: RayModel, x: np.ndarray, c: float, c0: float,
+                 ctx_coarse: MatchContext, *, grid: SphereGrid, r_los: float
+                 ) -> tuple[np.ndarray, float, float] | None:
+        """Stage 3: estimate how wrong the model is at the estimate, and refine with that.
+
+        The stated model uncertainties (``amplitude_uncertainty``, and the timing
+        term from ``temperature_uncertainty_c`` and ``geometry_uncertainty_m``)
+        make the fit robust where the model is wrong; where it is right they hide
+        what the data say: 1 cm of path uncertainty makes the carrier phase of
+        every ray uncertain, so the fit hardly tells neighbouring ripples of the
+        landscape (4.3 mm apart) from each other, and noise picks one. So the two
+        scales eps^2 and lam^2 of var_k = noise_k + eps^2 s_k^2 + lam^2
+        (delta_k s'_k)^2 are estimated by maximum likelihood from the residuals at
+        the estimate (:meth:`_error_scales`; at most the stated values), and the
+        estimate is refined again with those weights: the fine scans about it,
+        then the polish. A clean capture ends with weights near the noise alone
+        (measured on development sets: median error 8.7 -> 5.9 and 6.5 -> 4.0 mm;
+        noise-free, 16 of 16 positions within 5 mm instead of 15); a capture the
+        model does not explain keeps the stated weights, and the stage is skipped
+        when both estimated scales are above 0.8 of the stated ones (it would
+        change little).
+        """
+        eps2, lam2 = self._error_scales(model, x, c, ctx_coarse, self.table_coarse)
+        if eps2 >= 0.8 * self.options.amplitude_uncertainty**2 and lam2 >= 0.8:
+            return None
+        sharp = ctx_coarse.reweighted(eps2, lam2)
+        x1, c1, _ = self._refine_scan(model, x, c0, sharp, K.WLS, grid=grid, r_los=r_los,
+                                      start="fine")
+        return self._polish(model, x1, c1, sharp, K.WLS, h=0.75e-3, reach_m=3e-3)
+
+    def _error_scales(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext,
+                      table: PulseTable) -> tuple[float, float]:
+        """Maximum-likelihood scales (eps^2, lam^2) of the model-error terms at (x, c).
+
+        The Gaussian likelihood of the residuals with a free gain, over a grid of
+        fractions (0 to 1, eight values each) of the stated eps^2 and of the
+        stated timing term; see the ``Locator`` notes on stage 3.
+        """
+        rays = model.rays(x[None], receiver_axis=self.receiver_axis)
+        e = np.empty((1, ctx.comp.size))
+        K.envelopes(rays.distance, rays.amplitude, np.array([1.0 / c]), ctx.t_origin_s,
+                    ctx.sample_period_s, table.re, table.im, table.center, table.phases,
+                    table.carrier_hz, table.cis_re, table.cis_im, ctx.comp, e)
+        e0 = e[0, ctx.lag:ctx.lag + ctx.s.size]
+        frac = np.array([0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.6, 1.0])
+        fa, fl = (g.ravel() for g in np.meshgrid(frac, frac, indexing="ij"))
+        eps2 = fa * self.options.amplitude_uncertainty ** 2
+        var = np.maximum(ctx.var_noise + eps2[:, None] * ctx.var_amp
+                         + fl[:, None] * ctx.var_time, 1e-12)
+        w = 1.0 / var
+        wee = np.sum(w * e0 * e0, axis=1)
+        g = np.where(wee > 0, np.sum(w * ctx.s * e0, axis=1) / np.where(wee > 0, wee, 1.0), 0.0)
+        r = ctx.s - g[:, None] * e0
+        nll = np.sum(r * r * w + np.log(var), axis=1)
+        k = int(np.argmin(nll))
+        return float(eps2[k]), float(fl[k])
+
     def _refine_scan(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
-                     metric: int, *, grid: SphereGrid, spacing_m: float = 3e-3,
-                     wide: bool = False) -> tuple[np.ndarray, float, float]:
+                     metric: int, *, grid: SphereGrid, r_los: float, spacing_m: float = 3e-3,
+                     start: Literal["narrow", "wide", "fine"] = "narrow"
+                     ) -> tuple[np.ndarray, float, float]:
         """Stage 1 of the refinement beyond the grid: dense scans around one mode.
 
         The coherent match landscape ripples at the millimetre scale: rays that
@@ -536,7 +625,7 @@ class Locator:
         """
         centre = np.asarray(self.scene.base_position_m)
         size = np.asarray(self.scene.room.size_m)
-        r_meas = float(np.linalg.norm(x0 - centre))
+        r_meas = float(r_los)
 
         def scan(x: np.ndarray, span_m: float, step_m: float, bias_at: np.ndarray,
                  top: int = 1) -> list[tuple[np.ndarray, float]]:
@@ -560,7 +649,9 @@ class Locator:
                         break
             return out
 
-        if not wide:
+        if start == "fine":  # x0 is an estimate already: the fine scans only
+            x1 = x0
+        elif start == "narrow":
             x1 = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m, bias_at=x0)[0][0]
         else:  # +-2.5 grid steps every 2 spacings; the best 4 again every spacing
             starts = scan(x0, 2.5 * grid.step_rad * r_meas, 2.0 * spacing_m, bias_at=x0, top=4)
@@ -593,16 +684,19 @@ class Locator:
             return 0.0
         return hyps[0].distance_m - d
 
-    def _polish(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int
-                ) -> tuple[np.ndarray, float, float]:
-        """Stage 2: the coherent model at the full rate, from the stage-1 point.
+    def _polish(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int,
+                *, h: float = 1.5e-3, reach_m: float = 0.01) -> tuple[np.ndarray, float, float]:
+        """Stage 2: the coherent model from the stage-1 point, on the coarse signature.
 
-        A pattern search over position (from 1.5 mm down to 0.2 mm, within 1 cm)
-        and, with its prior, the sound speed.
+        A pattern search over position (from ``h`` down to 0.2 mm, within
+        ``reach_m``) and, with its prior, the sound speed. The pulse table is
+        interpolated; the coarse signature (4x decimated) holds the transducers'
+        whole band, and on the development sets the full rate (16x the work)
+        gave no better estimates.
         """
         c_step = 0.0005 if self.options.estimate_speed else 0.0
-        return self._pattern(model, x, c, ctx, metric, h=1.5e-3, h_min=2e-4, hc=c_step,
-                             table=self.table, reach_m=0.01)
+        return self._pattern(model, x, c, ctx, metric, h=h, h_min=2e-4, hc=c_step,
+                             table=self.table_coarse, reach_m=reach_m)
 
     def _pattern(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext, metric: int,
                  *, h: float, h_min: float, hc: float, table: PulseTable,
@@ -630,24 +724,27 @@ class Locator:
             z = (np.asarray(speed) / c_nom - 1.0) / self._u_speed
             return z * z * self._pulse_width / ctx.s.size
 
-        best = float(self._scores(model, x[None], np.array([c]), ctx, table, metric,
-)[0] - prior(c))
+        best = float(self._scores(model, x[None], np.array([c]), ctx, table, metric)[0]
+                     - prior(c))
         for _ in range(60):
+            # one call: the 27 positions at speed c, and x at the two neighbouring speeds
             pts = np.clip(x + h * offs, 1e-3, size - 1e-3)
-            near = np.linalg.norm(pts - start, axis=1) <= reach
-            vals = self._scores(model, pts, np.full(len(pts), c), ctx, table, metric) - prior(c)
-            vals[~near] = -np.inf
+            cc = np.clip(np.array([c * (1 - hc), c * (1 + hc)]), c_lo, c_hi)
+            speeds = np.concatenate([np.full(len(pts), c), cc])
+            vals = self._scores(model, np.concatenate([pts, [x, x]]), speeds, ctx, table,
+                                metric) - prior(speeds)
+            vals[:len(pts)][np.linalg.norm(pts - start, axis=1) > reach] = -np.inf
+            vals[centre_idx] = -np.inf
+            if hc == 0:
+                vals[len(pts):] = -np.inf
             j = int(np.argmax(vals))
-            moved = j != centre_idx and vals[j] > best
+            moved = bool(vals[j] > best)
             if moved:
-                x, best = pts[j], float(vals[j])
-            if hc > 0:
-                cc = np.clip(np.array([c * (1 - hc), c * (1 + hc)]), c_lo, c_hi)
-                cv = self._scores(model, np.repeat(x[None], 2, axis=0), cc, ctx, table,
-                                  metric) - prior(cc)
-                k = int(np.argmax(cv))
-                if cv[k] > best:
-                    c, best, moved = float(cc[k]), float(cv[k]), True
+                best = float(vals[j])
+                if j < len(pts):
+                    x = pts[j]
+                else:
+                    c = float(speeds[j])
             if not moved:
                 h *= 0.5
                 hc *= 0.5
