@@ -41,6 +41,7 @@ def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, 
     taps = tab_re.shape[1]
     n_buf = zr.shape[0] - 2 * taps
     n_cis = cis_re.shape[0]
+    inv_ts = 1.0 / ts
     zr[:] = 0.0
     zi[:] = 0.0
     for m in range(dist.shape[0]):
@@ -48,7 +49,7 @@ def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, 
         if a == 0.0:
             continue
         tau = dist[m] * inv_c
-        u = (tau - t_origin) / ts
+        u = (tau - t_origin) * inv_ts
         if u < -2 * taps or u > n_buf + 2 * taps:
             continue
         k_int = math.floor(u)
@@ -172,12 +173,14 @@ def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float
     n_p = dist.shape[0]
     n_buf = comp.shape[0]
     taps = tab_re.shape[1]
-    for p in numba.prange(n_p):
+    block = 64  # candidates per parallel task: the buffers are allocated once per block
+    for b in numba.prange((n_p + block - 1) // block):
         zr = np.empty(n_buf + 2 * taps, dtype=np.float32)
         zi = np.empty(n_buf + 2 * taps, dtype=np.float32)
-        _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases, fc,
-                  cis_re, cis_im, zr, zi, interp)
         e = np.empty(n_buf, dtype=np.float64)
-        for k in range(n_buf):
-            e[k] = math.sqrt(zr[k + taps] ** 2 + zi[k + taps] ** 2) * comp[k]
-        out[p] = _score(e, s, w, metric, lag)
+        for p in range(b * block, min(n_p, (b + 1) * block)):
+            _baseband(dist[p], amp[p], inv_c[p], t_origin, ts, tab_re, tab_im, center, phases,
+                      fc, cis_re, cis_im, zr, zi, interp)
+            for k in range(n_buf):
+                e[k] = math.sqrt(zr[k + taps] ** 2 + zi[k + taps] ** 2) * comp[k]
+            out[p] = _score(e, s, w, metric, lag)
