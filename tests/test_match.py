@@ -167,6 +167,18 @@ def _narrow_only(refine, *args, **kwargs):
     return refine(*args, **kwargs)
 
 
+def test_model_error_is_estimated_and_reported(office, locator, paper_capture):
+    """A capture of the exact model needs less than the stated uncertainties; with the
+    stage switched off the result reports the stated ones."""
+    res = locator.locate(paper_capture)
+    assert res.model_error is not None
+    eps, lam = res.model_error
+    assert 0.0 <= eps < locator.options.amplitude_uncertainty and 0.0 <= lam < 1.0
+    off = locator.with_options(estimate_model_error=False).locate(paper_capture)
+    assert off.model_error == (locator.options.amplitude_uncertainty, 1.0)
+    assert locator.with_options(metric="ncc").locate(paper_capture).model_error is None
+
+
 def test_noise_floor_is_at_least_the_quantisation(office, locator):
     """Regression: a noise-free capture is zero for most samples, so the out-of-band
     estimate gave 0.17 counts; rounding alone has 1/sqrt(12) = 0.29."""

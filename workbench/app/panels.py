@@ -220,6 +220,14 @@ class Panels:
             lines.append(f"truth {_fmt(cv.truth_m)} m"
                          + (f", error **{cv.error_m * 100:.1f} cm**"
                             if cv.error_m is not None else ""))
+        chi2 = getattr(res, "chi2", None)
+        if chi2 is not None:
+            fit = f"fit chi^2 {float(chi2):.2f} per sample"
+            me = getattr(res, "model_error", None)
+            if me is not None:
+                fit += (f"; fitted with amplitude error {me[0] * 100:.1f} %, "
+                        f"timing error x{me[1]:.2f} of the stated")
+            lines.append(fit)
         lines.append(f"located in {cv.seconds * 1e3:.0f} ms")
         text = "  \n".join(lines)
         self.g_status.content = text

@@ -198,7 +198,12 @@ class LocateResult:
     is better; the heat map). position_m: the refined estimate (None unless
     status is "ok" or "ambiguous"). alternatives_m: other modes that fit
     (nearly) as well. chi2: WLS chi^2 of the estimate over the window, per
-    sample. timings_s: seconds per stage and "total".
+    sample (with the stated model uncertainties: about 1 or less when the model
+    explains the capture). model_error: (relative amplitude uncertainty, scale of
+    the timing term) the estimate was finally fitted with, as estimated from the
+    capture's residuals (stage 3), or the stated ``(amplitude_uncertainty, 1.0)``
+    where that stage did not lower them; None for other metrics. timings_s:
+    seconds per stage and "total".
     """
 
     status: Status
@@ -209,6 +214,7 @@ class LocateResult:
     d_los_m: float | None = None
     match_value: float | None = None
     chi2: float | None = None
+    model_error: tuple[float, float] | None = None
     speed_m_s: float | None = None
     candidates_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -495,13 +501,16 @@ class Locator:
                     refined[j], chi[j] = wider[j], chi_w[j]
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
+        model_error = (opt.amplitude_uncertainty, 1.0) if metric == K.WLS else None
+        sharpened = -1
         if opt.refine and metric == K.WLS and opt.estimate_model_error:
             b = int(np.argmin(chi))
             sharp = self._sharpen(model, xs[b], float(cs[b]), c0, ctx_c, grid=grid,
                                   r_los=hyp.distance_m)
             if sharp is not None:
                 xs[b], cs[b] = sharp[0], sharp[1]
-                refined[b] = sharp
+                refined[b] = sharp[:3]
+                model_error, sharpened = sharp[3], b
                 chi[b] = -self._scores(model, xs[b][None], cs[b:b + 1], ctx, self.table,
                                        K.WLS)[0]
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
@@ -526,14 +535,16 @@ class Locator:
         return LocateResult(
             status=status, message=msg, position_m=xs[b], grid_position_m=grid.positions[modes[0]],
             alternatives_m=alternatives, d_los_m=hyp.distance_m, match_value=refined[b][2],
-            chi2=float(chi[b]), speed_m_s=float(cs[b]), candidates_m=grid.positions,
+            chi2=float(chi[b]),
+            model_error=model_error if sharpened in (-1, b) else (opt.amplitude_uncertainty, 1.0),
+            speed_m_s=float(cs[b]), candidates_m=grid.positions,
             theta=grid.theta, phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape,
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
             metric=opt.metric)
 
     def _sharpen(self, model: RayModel, x: np.ndarray, c: float, c0: float,
                  ctx_coarse: MatchContext, *, grid: SphereGrid, r_los: float
-                 ) -> tuple[np.ndarray, float, float] | None:
+                 ) -> tuple[np.ndarray, float, float, tuple[float, float]] | None:
         """Stage 3: estimate how wrong the model is at the estimate, and refine with that.
 
         The stated model uncertainties (``amplitude_uncertainty``, and the timing
@@ -559,7 +570,8 @@ class Locator:
         sharp = ctx_coarse.reweighted(eps2, lam2)
         x1, c1, _ = self._refine_scan(model, x, c0, sharp, K.WLS, grid=grid, r_los=r_los,
                                       start="fine")
-        return self._polish(model, x1, c1, sharp, K.WLS, h=0.75e-3, reach_m=3e-3)
+        x2, c2, val = self._polish(model, x1, c1, sharp, K.WLS, h=0.75e-3, reach_m=3e-3)
+        return x2, c2, val, (float(np.sqrt(eps2)), float(np.sqrt(lam2)))
 
     def _error_scales(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext,
                       table: PulseTable) -> tuple[float, float]:
