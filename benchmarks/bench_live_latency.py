@@ -2,6 +2,10 @@
 
     python benchmarks/bench_live_latency.py
 
+Two runs: 15 captures at 2 Hz for the latency, then 50 at 10 Hz (the emulator's
+default rate) to see whether every capture is located as it arrives or the
+source's bounded queue has to drop some.
+
 An in-process emulator writes annotation + capture frames to a real
 pseudo-terminal at 2 Hz; a SerialSource (pyserial) reads the other side and
 each capture is located as it arrives. Latency = estimate time - time the
@@ -23,7 +27,7 @@ from workbench.match import Locator
 from workbench.scene import load_scene
 
 
-def main(n: int = 15) -> None:
+def run(n: int, rate_hz: float) -> None:
     scene = load_scene("dijk2003-office")
     loc = Locator(scene)
     emu = Emulator(scene, receiver_m=(2.6, 1.7, 1.27), seed=1)
@@ -45,7 +49,7 @@ def main(n: int = 15) -> None:
                 k = os.write(master, view)
                 view = view[k:]
             written[cap.seq] = time.perf_counter()
-            time.sleep(0.5)
+            time.sleep(1.0 / rate_hz)
 
     th = threading.Thread(target=writer)
     th.start()
@@ -65,10 +69,17 @@ def main(n: int = 15) -> None:
             lat.append((done - written[fr.seq]) * 1e3)
             loc_ms.append((done - t) * 1e3)
     th.join()
+    stats = src.stats
     src.stop()
     os.close(master)
-    print(f"captures: {got}/{n}; last byte -> estimate: median {np.median(lat):.1f} ms "
+    print(f"{rate_hz:g} Hz: captures located {got}/{n}, dropped by the queue "
+          f"{stats.dropped_captures}; last byte -> estimate: median {np.median(lat):.1f} ms "
           f"(p90 {np.percentile(lat, 90):.1f}); of which locating: median {np.median(loc_ms):.1f} ms")
+
+
+def main() -> None:
+    run(15, 2.0)
+    run(50, 10.0)
 
 
 if __name__ == "__main__":
