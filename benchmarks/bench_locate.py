@@ -67,16 +67,29 @@ def main() -> None:
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
     seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203, 301, 302, 303,
                                     401, 402, 403]
+    pooled: dict[str, list[tuple[float, str]]] = {"clean": [], "mismatch": []}
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
             ev = evaluate(scene, make_set(scene, 20, seed=seed, perturb=perturb), locator=loc)
             s = summary(ev)
             seen = seed < 100 or (seed == 203 and name == "mismatch")
+            if not seen:
+                pooled[name] += list(zip(ev.errors_m.tolist(), ev.statuses, strict=True))
             tag = f"{name} seed {seed}" + ("" if seen else " (held out)")
             print(f"{tag:<22} {s['ok']:>3} {s['ambiguous']:>4} {s['median_error_m'] * 100:9.2f} "
                   f"{s['p90_error_m'] * 100:7.2f} {s['max_error_m'] * 100:7.1f} "
                   f"{s['max_error_ok_m'] * 100:9.1f} {s['over_30cm_ok']:>7} "
                   f"{s['median_elapsed_ms']:6.0f}", flush=True)
+    print()
+    print("# pooled over the held-out sets")
+    for name, rows in pooled.items():
+        e = np.array([r[0] for r in rows])
+        ok = np.array([r[1] == "ok" for r in rows])
+        e_loc = e[~np.isnan(e)]
+        if e_loc.size:
+            print(f"{name:<9} captures {len(rows)}, ok {ok.sum()}: median {np.median(e_loc) * 100:.2f} cm,"
+                  f" p90 {np.percentile(e_loc, 90) * 100:.2f} cm, ok > 30 cm: "
+                  f"{int(np.sum(e[ok] > 0.30))}")
 
 
 if __name__ == "__main__":
