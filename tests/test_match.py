@@ -154,10 +154,13 @@ def test_misfit_gets_a_second_opinion_from_wider_scans(office, locator):
     res = locator.locate(cap.samples)
     assert res.position_m is not None
     assert np.linalg.norm(res.position_m - cap.truth_m) < 0.15
-    # the narrow pass alone does not find it (the test would otherwise prove nothing)
-    narrow = Locator(office)
-    narrow._refine_scan = functools.partial(_narrow_only, narrow._refine_scan)  # type: ignore
-    res_n = narrow.locate(cap.samples)
+    # The near modes (added later) find it too; without them, the second opinion
+    # alone does, and the narrow pass alone does not (so the test proves something).
+    alone = Locator(office, LocateOptions(n_near_modes=0))
+    res_a = alone.locate(cap.samples)
+    assert np.linalg.norm(res_a.position_m - cap.truth_m) < 0.15
+    alone._refine_scan = functools.partial(_narrow_only, alone._refine_scan)  # type: ignore
+    res_n = alone.locate(cap.samples)
     assert np.linalg.norm(res_n.position_m - cap.truth_m) > 1.0
 
 
@@ -232,6 +235,25 @@ def test_mirror_symmetric_room_is_ambiguous(office):
     mirror = x * [-1, 1, 1] + [lx, 0, 0]
     assert min(np.linalg.norm(c - x) for c in cands) < 0.1
     assert min(np.linalg.norm(c - mirror) for c in cands) < 0.1
+
+
+@pytest.mark.parametrize("offset_m", [0.18, 0.37, 1.3])
+def test_mirror_near_the_symmetry_plane_is_ambiguous(office, offset_m):
+    """Regression: base station at the centre of a 5 x 4 x 2.8 m ceiling, pointing down.
+    A receiver 18 or 37 cm from the plane x = 2.5 m has its mirror 0.36-0.74 m away:
+    within one mode (0.5 m apart), or refined less well than the best mode, so it was
+    reported ok at the mirror, 0.36-0.75 m off."""
+    from workbench.scene import Room
+
+    room = Room(size_m=(5.0, 4.0, 2.8), reflection=(1.0,) * 6)
+    sym = office.replace(room=room, base_position_m=(2.5, 2.0, 2.75), base_axis=(0.0, 0.0, -1.0))
+    x = np.array([2.5 - offset_m, 0.33, 1.15])
+    mirror = np.array([2.5 + offset_m, 0.33, 1.15])
+    res = Locator(sym).locate(synthesise_capture(sym, x, snr_db=27, rng=7))
+    assert res.status == "ambiguous"
+    cands = [res.position_m, *res.alternatives_m]
+    assert min(np.linalg.norm(c - x) for c in cands) < 0.05
+    assert min(np.linalg.norm(c - mirror) for c in cands) < 0.05
 
 
 @pytest.mark.parametrize(("kind", "reason"), [

@@ -20,7 +20,7 @@ Algorithm for one capture:
    prior, the speed of sound.
 6. **Model error** (wls): how much of the stated model uncertainty the
    capture needs is estimated from its residuals at the estimate, and the
-   estimate is refined once more with those weights (:meth:`Locator._sharpen`).
+   estimate is refined once more with those weights (:meth:`Locator._refine_sharp`).
    A capture whose best fit is worse than its weights explain (chi^2 > 1 per
    sample) gets a second opinion first: every mode scanned again, wider.
 7. **Decision**: the best refined mode is the estimate; another mode whose
@@ -114,7 +114,7 @@ class LocateOptions:
         the model's stated uncertainties (wls weights, sound-speed prior).
     estimate_model_error : estimate from each capture's residuals how much of
         the stated model uncertainty it needs, and refine the estimate again
-        with those weights (``Locator._sharpen``).
+        with those weights (``Locator._refine_sharp``).
     """
 
     metric: str = "wls"
@@ -135,6 +135,7 @@ class LocateOptions:
     ambiguity_evidence: float = 100.0
     separation_m: float = 0.5
     n_modes: int = 4
+    n_near_modes: int = 2
     xspec_lag: int = 2
     coarse_factor: int = 4
     max_distance_m: float = 15.0
@@ -465,6 +466,11 @@ class Locator:
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
         modes = _modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m)
+        # and the best ones nearer than that but outside each other's scans (two grid
+        # steps): a receiver 5-25 cm from a symmetry plane of the room has its mirror
+        # image 10-50 cm away, inside one wide mode
+        near_m = 2.0 * grid.step_rad * hyp.distance_m
+        modes = _modes(grid, match, n=opt.n_near_modes, separation_m=near_m, picked=modes)
 
         def refine_modes(wide: bool) -> tuple[list[tuple[np.ndarray, float, float]], np.ndarray]:
             refined = []
@@ -476,18 +482,14 @@ class Locator:
                                                      start="wide" if wide else "narrow"))
                 else:
                     refined.append((x0, c0, float(match[i])))
-            # Compare the modes on an equal footing: WLS chi^2 over the full-rate window
-            # at their scanned optimum; then polish the best one at the full rate.
+            # Compare the modes on an equal footing: every one polished, then WLS chi^2
+            # over the full-rate window at its optimum. (Polishing only the best made a
+            # mirror mode of a symmetric room look worse than it is: missed ambiguity.)
+            if opt.refine:
+                refined = [self._polish(model, r[0], r[1], ctx_c, metric) for r in refined]
             xs = np.array([r[0] for r in refined])
             cs = np.array([r[1] for r in refined])
-            chi = -self._scores(model, xs, cs, ctx, self.table, K.WLS)
-            if opt.refine:
-                b0 = int(np.argmin(chi))
-                x, c, val = self._polish(model, xs[b0], float(cs[b0]), ctx_c, metric)
-                refined[b0] = (x, c, val)
-                chi[b0] = -self._scores(model, x[None], np.array([c]), ctx, self.table,
-                                        K.WLS)[0]
-            return refined, chi
+            return refined, -self._scores(model, xs, cs, ctx, self.table, K.WLS)
 
         refined, chi = refine_modes(wide=False)
         if opt.refine and float(np.min(chi)) > 1.0:
@@ -501,33 +503,51 @@ class Locator:
                     refined[j], chi[j] = wider[j], chi_w[j]
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
-        model_error = (opt.amplitude_uncertainty, 1.0) if metric == K.WLS else None
-        sharpened = -1
-        if opt.refine and metric == K.WLS and opt.estimate_model_error:
-            b = int(np.argmin(chi))
-            sharp = self._sharpen(model, xs[b], float(cs[b]), c0, ctx_c, grid=grid,
-                                  r_los=hyp.distance_m)
-            if sharp is not None:
-                xs[b], cs[b] = sharp[0], sharp[1]
-                refined[b] = sharp[:3]
-                model_error, sharpened = sharp[3], b
-                chi[b] = -self._scores(model, xs[b][None], cs[b:b + 1], ctx, self.table,
-                                       K.WLS)[0]
-        timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
-        order = np.argsort(chi)
-        b = int(order[0])
         # Likelihood ratio between modes. chi is chi^2 per sample; neighbouring samples
         # are correlated over the pulse's width, so K samples carry about K / width
         # independent ones; and where even the best fit is worse than the noise and
-        # the stated model uncertainty explain (chi[b] > 1), the model is misspecified
+        # the stated model uncertainty explain (chi > 1), the model is misspecified
         # and chi^2 differences are scaled down by that dispersion (quasi-likelihood).
         k_eff = ctx.s.size / self._pulse_width
+        evidence = 2.0 * np.log(opt.ambiguity_evidence)
+        model_error = (opt.amplitude_uncertainty, 1.0) if metric == K.WLS else None
+        sharp_x: dict[int, tuple[np.ndarray, float]] = {}
+        if opt.refine and metric == K.WLS and opt.estimate_model_error:
+            b = int(np.argmin(chi))
+            eps2, lam2 = self._error_scales(model, xs[b], float(cs[b]), ctx_c,
+                                            self.table_coarse)
+            # stage 3 (``_refine_sharp``), skipped when the capture needs nearly all
+            # of the stated uncertainty anyway (both scales above 0.8: little change)
+            if eps2 < 0.8 * opt.amplitude_uncertainty**2 or lam2 < 0.8:
+                model_error = (float(np.sqrt(eps2)), float(np.sqrt(lam2)))
+                sharp_c = ctx_c.reweighted(eps2, lam2)
+                for j in range(len(refined)):
+                    # every mode gets the same stage: skipping the modes that looked
+                    # clearly worse missed the mirror of an exactly symmetric room
+                    # (it had been caught on a ripple 1-3 cm from its optimum)
+                    xj, cj, vj = self._refine_sharp(model, xs[j], c0, sharp_c, grid=grid,
+                                                    r_los=hyp.distance_m)
+                    sharp_x[j] = (xj, cj)
+                    chi_j = float(-self._scores(model, xj[None], np.array([cj]), ctx,
+                                                self.table, K.WLS)[0])
+                    if chi_j < chi[j]:  # the decision keeps each mode's best robust fit
+                        chi[j] = chi_j
+                        refined[j] = (xj, cj, vj)
+        timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
+        order = np.argsort(chi)
+        b = int(order[0])
+        xs = np.array([r[0] for r in refined])
+        cs = np.array([r[1] for r in refined])
+        if b in sharp_x:  # the estimate is the sharpened optimum of the best mode
+            xs[b], cs[b] = sharp_x[b]
         dispersion = max(1.0, float(chi[b]))
-        alternatives = []
+        alternatives: list[np.ndarray] = []
         for j in order[1:]:
-            far = np.linalg.norm(xs[j] - xs[b]) > opt.separation_m
+            # a different position: away from the estimate and from the alternatives
+            # already listed (two modes can converge on one optimum)
+            far = all(np.linalg.norm(xs[j] - q) > near_m for q in [xs[b], *alternatives])
             delta = (chi[j] - chi[b]) * k_eff / dispersion
-            if far and delta < 2.0 * np.log(opt.ambiguity_evidence):
+            if far and delta < evidence:
                 alternatives.append(xs[j])
         status: Status = "ambiguous" if alternatives else "ok"
         msg = (f"{len(alternatives)} other position(s) fit as well (likelihood ratio < "
@@ -535,17 +555,17 @@ class Locator:
         return LocateResult(
             status=status, message=msg, position_m=xs[b], grid_position_m=grid.positions[modes[0]],
             alternatives_m=alternatives, d_los_m=hyp.distance_m, match_value=refined[b][2],
-            chi2=float(chi[b]),
-            model_error=model_error if sharpened in (-1, b) else (opt.amplitude_uncertainty, 1.0),
+            chi2=float(-self._scores(model, xs[b][None], cs[b:b + 1], ctx, self.table,
+                                     K.WLS)[0]),
+            model_error=model_error,
             speed_m_s=float(cs[b]), candidates_m=grid.positions,
             theta=grid.theta, phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape,
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
             metric=opt.metric)
 
-    def _sharpen(self, model: RayModel, x: np.ndarray, c: float, c0: float,
-                 ctx_coarse: MatchContext, *, grid: SphereGrid, r_los: float
-                 ) -> tuple[np.ndarray, float, float, tuple[float, float]] | None:
-        """Stage 3: estimate how wrong the model is at the estimate, and refine with that.
+    def _refine_sharp(self, model: RayModel, x: np.ndarray, c0: float, sharp: MatchContext,
+                      *, grid: SphereGrid, r_los: float) -> tuple[np.ndarray, float, float]:
+        """Stage 3: the fine scans and the polish again, with the capture's own model error.
 
         The stated model uncertainties (``amplitude_uncertainty``, and the timing
         term from ``temperature_uncertainty_c`` and ``geometry_uncertainty_m``)
@@ -555,23 +575,16 @@ class Locator:
         landscape (4.3 mm apart) from each other, and noise picks one. So the two
         scales eps^2 and lam^2 of var_k = noise_k + eps^2 s_k^2 + lam^2
         (delta_k s'_k)^2 are estimated by maximum likelihood from the residuals at
-        the estimate (:meth:`_error_scales`; at most the stated values), and the
-        estimate is refined again with those weights: the fine scans about it,
-        then the polish. A clean capture ends with weights near the noise alone
-        (measured on development sets: median error 8.7 -> 5.9 and 6.5 -> 4.0 mm;
-        noise-free, 16 of 16 positions within 5 mm instead of 15); a capture the
-        model does not explain keeps the stated weights, and the stage is skipped
-        when both estimated scales are above 0.8 of the stated ones (it would
-        change little).
+        the best mode (:meth:`_error_scales`; at most the stated values), and each
+        mode that matters to the decision is refined again with those weights
+        (``sharp``, on the coarse signature). Measured on development sets: clean
+        median errors 8.7 -> 5.9 and 6.5 -> 4.0 mm; noise-free, 16 of 16 random
+        positions within 5 mm instead of 15. A capture that the model does not
+        explain keeps (nearly) the stated weights.
         """
-        eps2, lam2 = self._error_scales(model, x, c, ctx_coarse, self.table_coarse)
-        if eps2 >= 0.8 * self.options.amplitude_uncertainty**2 and lam2 >= 0.8:
-            return None
-        sharp = ctx_coarse.reweighted(eps2, lam2)
         x1, c1, _ = self._refine_scan(model, x, c0, sharp, K.WLS, grid=grid, r_los=r_los,
                                       start="fine")
-        x2, c2, val = self._polish(model, x1, c1, sharp, K.WLS, h=0.75e-3, reach_m=3e-3)
-        return x2, c2, val, (float(np.sqrt(eps2)), float(np.sqrt(lam2)))
+        return self._polish(model, x1, c1, sharp, K.WLS, h=0.75e-3, reach_m=3e-3)
 
     def _error_scales(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext,
                       table: PulseTable) -> tuple[float, float]:
@@ -789,15 +802,18 @@ def _half_rise(table: PulseTable) -> float:
     return float((k - (j - 1 + frac)) * step)
 
 
-def _modes(grid: SphereGrid, match: np.ndarray, *, n: int, separation_m: float) -> list[int]:
-    """Indices of up to n best candidates, each at least separation_m from the others picked."""
+def _modes(grid: SphereGrid, match: np.ndarray, *, n: int, separation_m: float,
+           picked: list[int] | None = None) -> list[int]:
+    """Indices of up to n more of the best candidates, each at least separation_m from
+    the others picked (``picked``: already chosen, kept first)."""
     order = np.argsort(-match)
-    picked: list[int] = []
-    for i in order[: max(2000, n)]:
+    picked = list(picked or [])
+    n_total = len(picked) + n
+    for i in order[: max(2000, n_total)]:
         p = grid.positions[i]
         if all(np.linalg.norm(p - grid.positions[j]) >= separation_m for j in picked):
             picked.append(int(i))
-            if len(picked) >= n:
+            if len(picked) >= n_total:
                 break
     return picked
 
