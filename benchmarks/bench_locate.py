@@ -19,7 +19,13 @@ set 203, reported ok 1.59 m off, was then investigated and led to the wide
 second-opinion scans: that set is no longer held out); seeds 301-303 were added
 with that change; their clean medians (1.0-1.15 cm) were seen before the
 model-error stage was developed, on the development sets only; seeds 401-403
-were added with that stage and never run before its table.
+were added with that stage; seeds 501-503 with the near modes and the equal
+refinement of every mode, and never run before that table.
+
+Other rooms (not the paper's; seed 77, 20 positions each): a 5 x 4 x 2.8 m room
+with the base station at the centre of the ceiling pointing down (on two
+symmetry planes: mirror positions must come out "ambiguous"), and a 6 x 3.5 x
+3.2 m room with the base station in a corner pointing into the room.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from workbench.dsp.expected import expected_signature  # noqa: E402
 from workbench.match import Locator  # noqa: E402
 from workbench.match.evaluate import MISMATCH, evaluate, make_set, summary  # noqa: E402
 from workbench.physics.synth import synthesise_capture  # noqa: E402
-from workbench.scene import load_scene  # noqa: E402
+from workbench.scene import Room, load_scene  # noqa: E402
 
 
 def main() -> None:
@@ -66,7 +72,7 @@ def main() -> None:
     print(f"{'set':<22} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>7} {'max_cm':>7} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
     seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203, 301, 302, 303,
-                                    401, 402, 403]
+                                    401, 402, 403, 501, 502, 503]
     pooled: dict[str, list[tuple[float, str]]] = {"clean": [], "mismatch": []}
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
@@ -80,6 +86,25 @@ def main() -> None:
                   f"{s['p90_error_m'] * 100:7.2f} {s['max_error_m'] * 100:7.1f} "
                   f"{s['max_error_ok_m'] * 100:9.1f} {s['over_30cm_ok']:>7} "
                   f"{s['median_elapsed_ms']:6.0f}", flush=True)
+    print()
+    print("# other rooms, seed 77 (ok > 30 cm counts the captures reported ok that are wrong)")
+    rooms = {
+        "5x4x2.8, base at ceiling centre": scene.replace(
+            room=Room(size_m=(5.0, 4.0, 2.8), reflection=scene.room.reflection),
+            base_position_m=(2.5, 2.0, 2.75), base_axis=(0.0, 0.0, -1.0)),
+        "6x3.5x3.2, base in a corner": scene.replace(
+            room=Room(size_m=(6.0, 3.5, 3.2), reflection=(0.9, 0.9, 0.95, 0.9, 0.8, 1.0)),
+            base_position_m=(0.1, 0.1, 3.1), base_axis=(0.6, 0.6, -0.5)),
+    }
+    for rname, rscene in rooms.items():
+        rloc = Locator(rscene)
+        for name, perturb in (("clean", None), ("mismatch", MISMATCH)):
+            ev = evaluate(rscene, make_set(rscene, 20, seed=77, perturb=perturb), locator=rloc)
+            s = summary(ev)
+            print(f"{rname}, {name}: ok {s['ok']}, ambiguous {s['ambiguous']}, median "
+                  f"{s['median_error_m'] * 100:.2f} cm, max among ok "
+                  f"{s['max_error_ok_m'] * 100:.1f} cm, ok > 30 cm {s['over_30cm_ok']}, "
+                  f"{s['median_elapsed_ms']:.0f} ms", flush=True)
     print()
     print("# pooled over the held-out sets")
     for name, rows in pooled.items():
