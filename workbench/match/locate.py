@@ -20,7 +20,7 @@ Algorithm for one capture:
    prior, the speed of sound.
 6. **Model error** (wls): how much of the stated model uncertainty the
    capture needs is estimated from its residuals at the estimate, and the
-   estimate is refined once more with those weights (:meth:`Locator._refine_sharp`).
+   estimate is refined once more with those weights (:meth:`Locator._error_scales`).
    A capture whose best fit is worse than its weights explain (chi^2 > 1 per
    sample) gets a second opinion first: every mode scanned again, wider.
 7. **Decision**: the best refined mode is the estimate; another mode whose
@@ -114,7 +114,7 @@ class LocateOptions:
         the model's stated uncertainties (wls weights, sound-speed prior).
     estimate_model_error : estimate from each capture's residuals how much of
         the stated model uncertainty it needs, and refine the estimate again
-        with those weights (``Locator._refine_sharp``).
+        with those weights (``Locator._error_scales``).
     """
 
     metric: str = "wls"
@@ -472,37 +472,38 @@ class Locator:
         near_m = 2.0 * grid.step_rad * hyp.distance_m
         modes = _modes(grid, match, n=opt.n_near_modes, separation_m=near_m, picked=modes)
 
-        def refine_modes(wide: bool) -> tuple[list[tuple[np.ndarray, float, float]], np.ndarray]:
-            refined = []
-            for i in modes:
-                x0 = grid.positions[i]
-                if opt.refine:
-                    refined.append(self._refine_scan(model, x0, c0, ctx_c, metric, grid=grid,
-                                                     r_los=hyp.distance_m,
-                                                     start="wide" if wide else "narrow"))
-                else:
-                    refined.append((x0, c0, float(match[i])))
-            # Compare the modes on an equal footing: every one polished, then WLS chi^2
-            # over the full-rate window at its optimum. (Polishing only the best made a
-            # mirror mode of a symmetric room look worse than it is: missed ambiguity.)
-            if opt.refine:
-                refined = [self._polish(model, r[0], r[1], ctx_c, metric) for r in refined]
-            xs = np.array([r[0] for r in refined])
-            cs = np.array([r[1] for r in refined])
-            return refined, -self._scores(model, xs, cs, ctx, self.table, K.WLS)
+        def first_scans(wide: bool) -> list[tuple[np.ndarray, float, float]]:
+            if not opt.refine:
+                return [(grid.positions[i], c0, float(match[i])) for i in modes]
+            return [self._refine_scan(model, grid.positions[i], c0, ctx_c, metric, grid=grid,
+                                      r_los=hyp.distance_m, start="wide" if wide else "narrow",
+                                      fine=False) for i in modes]
 
-        refined, chi = refine_modes(wide=False)
+        def fit(pts: list[tuple[np.ndarray, float, float]]) -> np.ndarray:
+            """WLS chi^2 per sample over the full-rate window (stated uncertainties)."""
+            xs_ = np.array([r[0] for r in pts])
+            cs_ = np.array([r[1] for r in pts])
+            return -self._scores(model, xs_, cs_, ctx, self.table, K.WLS)
+
+        def finish_mode(x0: np.ndarray, weights: MatchContext, h: float, reach: float
+                        ) -> tuple[np.ndarray, float, float]:
+            x1, c1, _ = self._refine_scan(model, x0, c0, weights, metric, grid=grid,
+                                          r_los=hyp.distance_m, start="fine")
+            return self._polish(model, x1, c1, weights, metric, h=h, reach_m=reach)
+
+        # Stage 1, every mode: the scan about its grid point and its fit.
+        refined = first_scans(wide=False)
+        chi = fit(refined)
         if opt.refine and float(np.min(chi)) > 1.0:
             # Even the best fit is worse than the noise and the stated model errors
             # explain: the model is off, its landscape is shifted, and a mode's true
             # optimum may lie outside the scans about its grid point. Second opinion:
             # every mode again with the wide scans; per mode the better fit is kept.
-            wider, chi_w = refine_modes(wide=True)
+            wider = first_scans(wide=True)
+            chi_w = fit(wider)
             for j in range(len(modes)):
                 if chi_w[j] < chi[j]:
                     refined[j], chi[j] = wider[j], chi_w[j]
-        xs = np.array([r[0] for r in refined])
-        cs = np.array([r[1] for r in refined])
         # Likelihood ratio between modes. chi is chi^2 per sample; neighbouring samples
         # are correlated over the pulse's width, so K samples carry about K / width
         # independent ones; and where even the best fit is worse than the noise and
@@ -511,35 +512,61 @@ class Locator:
         k_eff = ctx.s.size / self._pulse_width
         evidence = 2.0 * np.log(opt.ambiguity_evidence)
         model_error = (opt.amplitude_uncertainty, 1.0) if metric == K.WLS else None
-        sharp_x: dict[int, tuple[np.ndarray, float]] = {}
-        if opt.refine and metric == K.WLS and opt.estimate_model_error:
+        if opt.refine:
+            # Stage 2 for the best mode with the stated weights: fine scans, polish;
+            # there the capture's own model error is estimated (``_error_scales``).
             b = int(np.argmin(chi))
-            eps2, lam2 = self._error_scales(model, xs[b], float(cs[b]), ctx_c,
-                                            self.table_coarse)
-            # stage 3 (``_refine_sharp``), skipped when the capture needs nearly all
-            # of the stated uncertainty anyway (both scales above 0.8: little change)
-            if eps2 < 0.8 * opt.amplitude_uncertainty**2 or lam2 < 0.8:
-                model_error = (float(np.sqrt(eps2)), float(np.sqrt(lam2)))
-                sharp_c = ctx_c.reweighted(eps2, lam2)
-                for j in range(len(refined)):
-                    # every mode gets the same stage: skipping the modes that looked
-                    # clearly worse missed the mirror of an exactly symmetric room
-                    # (it had been caught on a ripple 1-3 cm from its optimum)
-                    xj, cj, vj = self._refine_sharp(model, xs[j], c0, sharp_c, grid=grid,
-                                                    r_los=hyp.distance_m)
-                    sharp_x[j] = (xj, cj)
-                    chi_j = float(-self._scores(model, xj[None], np.array([cj]), ctx,
-                                                self.table, K.WLS)[0])
-                    if chi_j < chi[j]:  # the decision keeps each mode's best robust fit
-                        chi[j] = chi_j
-                        refined[j] = (xj, cj, vj)
+            done = {b: finish_mode(refined[b][0], ctx_c, 1.5e-3, 0.01)}
+            weights, h, reach = ctx_c, 1.5e-3, 0.01
+            if metric == K.WLS and opt.estimate_model_error:
+                eps2, lam2 = self._error_scales(model, done[b][0], done[b][1], ctx_c,
+                                                self.table_coarse)
+                # skipped when the capture needs nearly all of the stated uncertainty
+                # anyway (both scales above 0.8: little would change)
+                if eps2 < 0.8 * opt.amplitude_uncertainty**2 or lam2 < 0.8:
+                    model_error = (float(np.sqrt(eps2)), float(np.sqrt(lam2)))
+                    weights, h, reach = ctx_c.reweighted(eps2, lam2), 0.75e-3, 3e-3
+                    done = {}
+            # Stage 2 for every mode on an equal footing: fine scans and polish with
+            # those weights. (Refining only the best, or skipping modes that looked
+            # clearly worse, missed the mirror of a symmetric room: caught on a ripple
+            # 1-3 cm from its optimum, it looked worse than it is.)
+            for j in range(len(refined)):
+                rj = done[j] if j in done else finish_mode(refined[j][0], weights, h, reach)
+                chi_j = float(fit([rj])[0])
+                refined[j], chi[j] = rj, chi_j
+            # Mirror images. A base station on a vertical mid-plane of the room makes
+            # the image of the estimate in that plane match (nearly, or exactly when
+            # walls and axes are symmetric) as well as the estimate; the grid and the
+            # scans find it only by luck of the ripples. So it is refined and judged
+            # like a mode: nothing is assumed about its fit.
+            size = np.asarray(scene.room.size_m)
+            centre = np.asarray(scene.base_position_m)
+            b = int(np.argmin(chi))
+            planes = [k for k in (0, 1) if abs(centre[k] - size[k] / 2) <= near_m]
+            flips = [[k] for k in planes] + ([planes] if len(planes) == 2 else [])
+            for axes in flips:
+                xm = np.array(refined[b][0], dtype=float)
+                xm[axes] = 2.0 * centre[axes] - xm[axes]
+                if not np.all((xm > 0) & (xm < size)):
+                    continue
+                if np.linalg.norm(xm - refined[b][0]) <= near_m:
+                    continue  # the estimate is (nearly) on the plane: its own image
+                rm = finish_mode(xm, weights, h, reach)
+                chi_m = float(fit([rm])[0])
+                near = [j for j, r in enumerate(refined) if np.linalg.norm(r[0] - xm) <= near_m]
+                if near:  # a mode is there already: it keeps the better of the two fits
+                    j = min(near, key=lambda j: chi[j])
+                    if chi_m < chi[j]:
+                        refined[j], chi[j] = rm, chi_m
+                else:
+                    refined.append(rm)
+                    chi = np.append(chi, chi_m)
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         order = np.argsort(chi)
         b = int(order[0])
         xs = np.array([r[0] for r in refined])
         cs = np.array([r[1] for r in refined])
-        if b in sharp_x:  # the estimate is the sharpened optimum of the best mode
-            xs[b], cs[b] = sharp_x[b]
         dispersion = max(1.0, float(chi[b]))
         alternatives: list[np.ndarray] = []
         for j in order[1:]:
@@ -563,9 +590,9 @@ class Locator:
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
             metric=opt.metric)
 
-    def _refine_sharp(self, model: RayModel, x: np.ndarray, c0: float, sharp: MatchContext,
-                      *, grid: SphereGrid, r_los: float) -> tuple[np.ndarray, float, float]:
-        """Stage 3: the fine scans and the polish again, with the capture's own model error.
+    def _error_scales(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext,
+                      table: PulseTable) -> tuple[float, float]:
+        """Stage 3: maximum-likelihood scales (eps^2, lam^2) of the model-error terms at (x, c).
 
         The stated model uncertainties (``amplitude_uncertainty``, and the timing
         term from ``temperature_uncertainty_c`` and ``geometry_uncertainty_m``)
@@ -573,26 +600,14 @@ class Locator:
         what the data say: 1 cm of path uncertainty makes the carrier phase of
         every ray uncertain, so the fit hardly tells neighbouring ripples of the
         landscape (4.3 mm apart) from each other, and noise picks one. So the two
-        scales eps^2 and lam^2 of var_k = noise_k + eps^2 s_k^2 + lam^2
-        (delta_k s'_k)^2 are estimated by maximum likelihood from the residuals at
-        the best mode (:meth:`_error_scales`; at most the stated values), and each
-        mode that matters to the decision is refined again with those weights
-        (``sharp``, on the coarse signature). Measured on development sets: clean
-        median errors 8.7 -> 5.9 and 6.5 -> 4.0 mm; noise-free, 16 of 16 random
-        positions within 5 mm instead of 15. A capture that the model does not
-        explain keeps (nearly) the stated weights.
-        """
-        x1, c1, _ = self._refine_scan(model, x, c0, sharp, K.WLS, grid=grid, r_los=r_los,
-                                      start="fine")
-        return self._polish(model, x1, c1, sharp, K.WLS, h=0.75e-3, reach_m=3e-3)
-
-    def _error_scales(self, model: RayModel, x: np.ndarray, c: float, ctx: MatchContext,
-                      table: PulseTable) -> tuple[float, float]:
-        """Maximum-likelihood scales (eps^2, lam^2) of the model-error terms at (x, c).
-
-        The Gaussian likelihood of the residuals with a free gain, over a grid of
-        fractions (0 to 1, eight values each) of the stated eps^2 and of the
-        stated timing term; see the ``Locator`` notes on stage 3.
+        scales of var_k = noise_k + eps^2 s_k^2 + lam^2 (delta_k s'_k)^2 are
+        estimated from the residuals at the best mode: the Gaussian likelihood
+        with a free gain, over a grid of fractions (0 to 1, eight values each) of
+        the stated eps^2 and of the stated timing term. Every mode's fine scans
+        and polish then use those weights (``_search``). Measured on development
+        sets: clean median errors 8.7 -> 5.9 and 6.5 -> 4.0 mm; noise-free, 16 of
+        16 random positions within 5 mm instead of 15. A capture that the model
+        does not explain keeps (nearly) the stated weights.
         """
         rays = model.rays(x[None], receiver_axis=self.receiver_axis)
         e = np.empty((1, ctx.comp.size))
@@ -615,7 +630,7 @@ class Locator:
 
     def _refine_scan(self, model: RayModel, x0: np.ndarray, c0: float, ctx_coarse: MatchContext,
                      metric: int, *, grid: SphereGrid, r_los: float, spacing_m: float = 3e-3,
-                     start: Literal["narrow", "wide", "fine"] = "narrow"
+                     start: Literal["narrow", "wide", "fine"] = "narrow", fine: bool = True
                      ) -> tuple[np.ndarray, float, float]:
         """Stage 1 of the refinement beyond the grid: dense scans around one mode.
 
@@ -675,13 +690,15 @@ class Locator:
             return out
 
         if start == "fine":  # x0 is an estimate already: the fine scans only
-            x1 = x0
+            x1, v1 = x0, -np.inf
         elif start == "narrow":
-            x1 = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m, bias_at=x0)[0][0]
+            x1, v1 = scan(x0, 0.75 * grid.step_rad * r_meas, spacing_m, bias_at=x0)[0]
         else:  # +-2.5 grid steps every 2 spacings; the best 4 again every spacing
             starts = scan(x0, 2.5 * grid.step_rad * r_meas, 2.0 * spacing_m, bias_at=x0, top=4)
             local = [scan(p, 3.0 * spacing_m, spacing_m, bias_at=p)[0] for p, _ in starts]
-            x1 = max(local, key=lambda t: t[1])[0]
+            x1, v1 = max(local, key=lambda t: t[1])
+        if not fine:  # the first stage only
+            return x1, float(c0), float(v1)
         x, val = scan(x1, 5.0 * spacing_m, 0.5 * spacing_m, bias_at=x1)[0]
         k_eff = ctx_coarse.s.size * self.coarse.decimation / (self._pulse_width
                                                               * self.chain.decimation)
