@@ -19,10 +19,13 @@ Algorithm for one capture:
    shrinking pattern search over position (radius included) and, with its
    prior, the speed of sound.
 6. **Model error** (wls): how much of the stated model uncertainty the
-   capture needs is estimated from its residuals at the estimate, and the
-   estimate is refined once more with those weights (:meth:`Locator._error_scales`).
+   capture needs is estimated from its residuals at the best mode
+   (:meth:`Locator._error_scales`), and every mode gets its fine scans and
+   polish with those weights, so that all are compared on an equal footing.
    A capture whose best fit is worse than its weights explain (chi^2 > 1 per
-   sample) gets a second opinion first: every mode scanned again, wider.
+   sample) gets a second opinion first: every mode scanned again, wider. With
+   the base station on a vertical mid-plane of the room, the mirror images of
+   the estimate are refined and judged as modes too.
 7. **Decision**: the best refined mode is the estimate; another mode whose
    fit is not clearly worse (likelihood ratio below ``ambiguity_evidence``)
    makes the result ``ambiguous`` and is listed as an alternative.
