@@ -12,12 +12,12 @@ Algorithm for one capture:
    rays and the tabulated baseband pulse (:mod:`workbench.match.pulse`), is
    compared with the measurement in a compiled loop (:mod:`._kernels`). This
    grid stage runs on a coarse signature (4x lower rate, narrower low-pass).
-5. **Refinement** beyond the grid: each of the best well-separated modes is
-   scanned densely (3 mm, then 1.5 mm) on the sphere whose radius is the LoS
-   distance corrected by the detector's modelled bias (:meth:`Locator._refine_scan`),
-   the modes are compared at full rate, and the best is polished by a
-   shrinking pattern search over position (radius included) and, with its
-   prior, the speed of sound.
+5. **Refinement** beyond the grid: each of the best well-separated modes (and
+   two nearer ones) is scanned densely (3 mm, then 1.5 mm) on the sphere whose
+   radius is the LoS distance corrected by the detector's modelled bias
+   (:meth:`Locator._refine_scan`) and polished by a shrinking pattern search
+   over position (radius included) and, with its prior, the speed of sound;
+   the modes are compared at full rate.
 6. **Model error** (wls): how much of the stated model uncertainty the
    capture needs is estimated from its residuals at the best mode
    (:meth:`Locator._error_scales`), and every mode gets its fine scans and
