@@ -21,7 +21,9 @@ with that change; their clean medians (1.0-1.15 cm) were seen before the
 model-error stage was developed, on the development sets only; seeds 401-403
 were added with that stage; seeds 501-503 with the near modes and the equal
 refinement of every mode (their results with a slower first version of that
-were seen); seeds 601-603 with the final version, never run before its table.
+were seen); seeds 601-603 with the version after it; seeds 701-703 when the near
+modes were kept to rooms whose base station is on a vertical mid-plane (for
+speed), never run before that table.
 
 Other rooms (not the paper's; seed 77, 20 positions each): a 5 x 4 x 2.8 m room
 with the base station at the centre of the ceiling pointing down (on two
@@ -73,7 +75,8 @@ def main() -> None:
     print(f"{'set':<22} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>7} {'max_cm':>7} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>6}")
     seeds = [1, 101] if quick else [1, 2, 101, 102, 103, 201, 202, 203, 301, 302, 303,
-                                    401, 402, 403, 501, 502, 503, 601, 602, 603]
+                                    401, 402, 403, 501, 502, 503, 601, 602, 603,
+                                    701, 702, 703]
     pooled: dict[str, list[tuple[float, str]]] = {"clean": [], "mismatch": []}
     for seed in seeds:
         for name, perturb in (("clean", None), ("mismatch", MISMATCH)):

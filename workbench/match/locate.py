@@ -138,7 +138,7 @@ class LocateOptions:
     ambiguity_evidence: float = 100.0
     separation_m: float = 0.5
     n_modes: int = 4
-    n_near_modes: int = 2
+    n_near_modes: int = 2  # used when the base station is on a vertical mid-plane
     xspec_lag: int = 2
     coarse_factor: int = 4
     max_distance_m: float = 15.0
@@ -469,11 +469,16 @@ class Locator:
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
         modes = _modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m)
-        # and the best ones nearer than that but outside each other's scans (two grid
-        # steps): a receiver 5-25 cm from a symmetry plane of the room has its mirror
-        # image 10-50 cm away, inside one wide mode
+        # With the base station on a vertical mid-plane of the room, also the best ones
+        # nearer than that but outside each other's scans (two grid steps): a receiver
+        # 5-25 cm from the symmetry plane has its mirror image 10-50 cm away, inside
+        # one wide mode. (Elsewhere there is no mirror to find, and they cost time.)
         near_m = 2.0 * grid.step_rad * hyp.distance_m
-        modes = _modes(grid, match, n=opt.n_near_modes, separation_m=near_m, picked=modes)
+        size = np.asarray(scene.room.size_m)
+        centre = np.asarray(scene.base_position_m)
+        planes = [k for k in (0, 1) if abs(centre[k] - size[k] / 2) <= near_m]
+        if planes:
+            modes = _modes(grid, match, n=opt.n_near_modes, separation_m=near_m, picked=modes)
 
         def first_scans(wide: bool) -> list[tuple[np.ndarray, float, float]]:
             if not opt.refine:
@@ -543,10 +548,7 @@ class Locator:
             # walls and axes are symmetric) as well as the estimate; the grid and the
             # scans find it only by luck of the ripples. So it is refined and judged
             # like a mode: nothing is assumed about its fit.
-            size = np.asarray(scene.room.size_m)
-            centre = np.asarray(scene.base_position_m)
             b = int(np.argmin(chi))
-            planes = [k for k in (0, 1) if abs(centre[k] - size[k] / 2) <= near_m]
             flips = [[k] for k in planes] + ([planes] if len(planes) == 2 else [])
             for axes in flips:
                 xm = np.array(refined[b][0], dtype=float)
