@@ -12,9 +12,10 @@ Algorithm for one capture:
    rays and the tabulated baseband pulse (:mod:`workbench.match.pulse`), is
    compared with the measurement in a compiled loop (:mod:`._kernels`). This
    grid stage runs on a coarse signature (4x lower rate, narrower low-pass).
-5. **Refinement** beyond the grid: each of the best well-separated modes (and
-   two nearer ones) is scanned densely (3 mm, then 1.5 mm) on the sphere whose
-   radius is the LoS distance corrected by the detector's modelled bias
+5. **Refinement** beyond the grid: each of the best well-separated modes (and,
+   with the base station on a vertical mid-plane, two nearer ones) is scanned
+   densely (3 mm, then 1.5 mm) on the sphere whose radius is the LoS distance
+   corrected by the detector's modelled bias
    (:meth:`Locator._refine_scan`) and polished by a shrinking pattern search
    over position (radius included) and, with its prior, the speed of sound;
    the modes are compared at full rate.
