@@ -588,9 +588,7 @@ class Locator:
         return LocateResult(
             status=status, message=msg, position_m=xs[b], grid_position_m=grid.positions[modes[0]],
             alternatives_m=alternatives, d_los_m=hyp.distance_m, match_value=refined[b][2],
-            chi2=float(-self._scores(model, xs[b][None], cs[b:b + 1], ctx, self.table,
-                                     K.WLS)[0]),
-            model_error=model_error,
+            chi2=float(chi[b]), model_error=model_error,
             speed_m_s=float(cs[b]), candidates_m=grid.positions,
             theta=grid.theta, phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape,
             match=match, signature=sig, context=ctx, los=hyps, noise_std=sigma_raw,
