@@ -17,7 +17,9 @@ from workbench.testing import (
     BoxObstacle,
     MeshObstacle,
     World,
+    furnished_office,
     mismatched_office,
+    person,
     random_axis_in_cone,
     random_positions,
     random_world,
@@ -266,3 +268,25 @@ def test_narrowband_foreign_capture_agrees_with_the_project_synthesiser(office: 
         g = (y @ ref) / (ref @ ref)
         rel = np.linalg.norm(y - g * ref) / np.linalg.norm(y)
         assert lo <= rel < hi, (narrow, rel)
+
+
+def test_furnished_office_and_person(office: Scene) -> None:
+    furn = furnished_office(office)
+    assert [ob.name for ob in furn.obstacles] == ["table", "cabinet", "shelf"]
+    shelf = furn.obstacles[2]
+    assert isinstance(shelf, MeshObstacle)
+    assert shelf.contains(np.array([0.2, 4.9, 0.4])) and not shelf.contains(np.array([0.2, 4.9, 0.9]))
+    with pytest.raises(ParameterError, match="inside obstacle"):
+        furn.rays([0.2, 4.9, 0.4])
+    rng = np.random.default_rng(2)
+    pts = random_positions(furn, 50, rng)
+    assert not any(ob.contains(p) for p in pts for ob in furn.obstacles)
+    for p in walk(furn, 300, 10.0, 0.8, rng):
+        assert not any(ob.contains(p) for ob in furn.obstacles)
+    body = person(2.0, 2.0)
+    assert np.allclose(np.subtract(body.max_m, body.min_m), (0.45, 0.30, 1.80))
+    # a body right in front of the receiver towards the base station blocks the LoS
+    x = np.array([2.0, 4.0, 1.2])
+    h = np.asarray(office.base_position_m)[:2] - x[:2]
+    c = x[:2] + 0.25 * h / np.linalg.norm(h)
+    assert World.from_scene(office).rays(x, extra_obstacles=(person(*c, facing="y"),)).los_blocked

@@ -5,20 +5,22 @@ imported by the rest of the package.
 """
 
 from .foreign import (
-                      BoxObstacle,
-                      ForeignCapture,
-                      MeshObstacle,
-                      Rays,
-                      Resonator,
-                      World,
-                      mismatched_office,
-                      random_axis_in_cone,
-                      random_positions,
-                      random_world,
-                      tilted,
-                      walk,
+    BoxObstacle,
+    ForeignCapture,
+    MeshObstacle,
+    Rays,
+    Resonator,
+    World,
+    furnished_office,
+    mismatched_office,
+    person,
+    random_axis_in_cone,
+    random_positions,
+    random_world,
+    tilted,
+    walk,
 )
 
 __all__ = ["BoxObstacle", "ForeignCapture", "MeshObstacle", "Rays", "Resonator", "World",
-           "mismatched_office", "random_axis_in_cone", "random_positions", "random_world", "tilted",
-           "walk"]
+           "furnished_office", "mismatched_office", "person", "random_axis_in_cone", "random_positions",
+           "random_world", "tilted", "walk"]

@@ -50,7 +50,7 @@ from ._geometry import (
 
 __all__ = ["Resonator", "World", "ForeignCapture", "Rays", "BoxObstacle", "MeshObstacle",
            "random_world", "mismatched_office", "random_axis_in_cone", "tilted", "walk",
-           "random_positions"]
+           "random_positions", "furnished_office", "person"]
 
 Vec3 = tuple[float, float, float]
 
@@ -530,3 +530,33 @@ def walk(world: World, n: int, rate_hz: float, speed_mps: float, rng: np.random.
         heading += turn * dt
         p = nxt
     return out
+
+
+def furnished_office(scene: Scene | None = None, *, mesh_shelf: bool = True) -> World:
+    """Issue 13's furnished office: the shipped office (or ``scene``) with three pieces of furniture.
+
+    A table top 1.2 x 0.8 m at 0.72-0.76 m (Gamma 0.6), a cabinet 0.45 x 1.2 x 1.9 m
+    against the x = Lx wall (Gamma 0.5) and a low shelf 0.3 x 1.0 x 0.8 m against the
+    x = 0 wall (Gamma 0.5; a trimesh box when ``mesh_shelf``, to exercise the mesh path).
+    """
+    import trimesh
+
+    base = World.from_scene(scene or _load("dijk2003-office"))
+    lx = base.room_m[0]
+    table = BoxObstacle((1.4, 3.2, 0.72), (2.6, 4.0, 0.76), reflection=0.6, name="table")
+    cabinet = BoxObstacle((lx - 0.47, 5.4, 0.0), (lx - 0.02, 6.6, 1.9), reflection=0.5, name="cabinet")
+    lo, hi = (0.02, 4.4, 0.0), (0.32, 5.4, 0.8)
+    shelf: Obstacle = (MeshObstacle(trimesh.creation.box(bounds=np.array([lo, hi])), 0.5, "shelf")
+                       if mesh_shelf else BoxObstacle(lo, hi, reflection=0.5, name="shelf"))
+    return base.replace(obstacles=(table, cabinet, shelf))
+
+
+def person(x_m: float, y_m: float, *, facing: str = "y", reflection: float = 0.3,
+           name: str = "person") -> BoxObstacle:
+    """A standing person as a 0.45 x 0.30 x 1.80 m box centred at (x, y) on the floor.
+
+    facing : "y" puts the 0.30 m depth along y (the body faces +-y), "x" along x.
+    """
+    w, d = (0.45, 0.30) if facing == "y" else (0.30, 0.45)
+    return BoxObstacle((x_m - w / 2, y_m - d / 2, 0.0), (x_m + w / 2, y_m + d / 2, 1.80),
+                       reflection=reflection, name=name)
