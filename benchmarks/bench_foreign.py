@@ -26,8 +26,9 @@ Sets:
       low shelf as a mesh), furniture unknown to the locator, SNR 24-30 dB seed 1005
   e-p a person 0.45 x 0.30 x 1.80 m standing at a random place (>= 0.5 m from the
       receiver), not in the scene; empty room otherwise                  seed 1006
-  e-h the holder's own body: the person box 0.25 m from the receiver towards the
-      base station (horizontally), not in the scene                      seed 1007
+  e-h the holder's own body, not in the scene: the person box centred 0.45 m behind the
+      receiver (the device held 0.30 m in front of the chest), facing a uniformly random
+      direction; rows split by whether the body blocks the LoS            seed 1007
 
 Columns: ok and ambiguous counts; median and p90 of the error over ok and ambiguous
 captures (cm); the largest error among ok; ok answers more than 30 cm off; ok within
@@ -116,13 +117,13 @@ def sets(scene: Scene) -> dict[str, tuple[int, Maker, Scene | None]]:
         base = np.asarray(exact.base_position_m)
         while True:
             p = random_positions(exact, 1, rng)[0]
-            h = base[:2] - p[:2]
-            h /= np.linalg.norm(h)
-            c = p[:2] + 0.25 * h
-            facing = "y" if abs(h[1]) >= abs(h[0]) else "x"
-            if np.all(c > 0.3) and np.all(c < size[:2] - 0.3):
+            phi = rng.uniform(0.0, 2 * np.pi)  # the way the holder faces
+            f = np.array([np.cos(phi), np.sin(phi)])
+            c = p[:2] - 0.45 * f  # the device 0.30 m in front of the chest
+            facing = "y" if abs(f[1]) >= abs(f[0]) else "x"
+            body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
+            if np.all(c > 0.3) and np.all(c < size[:2] - 0.3) and not body.contains(base):
                 break
-        body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
         return exact, exact.capture(p, snr_db=_snr(rng), seed=rng, extra_obstacles=(body,))
 
     return {
@@ -176,7 +177,8 @@ def main() -> None:
     only = args[args.index("--only") + 1].split(",") if "--only" in args else None
     scene = load_scene("dijk2003-office")
     loc = Locator(scene)
-    print(f"# locator on foreign captures (workbench.testing), {n} per set, {os.cpu_count()} cores")
+    print(f"# locator on foreign captures (workbench.testing), {n} per set, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f} at the start (ms: wall time on this shared machine)")
     print(f"{'set':<24} {'seed':>5} {'ok':>3} {'amb':>4} {'median_cm':>9} {'p90_cm':>8} {'max_ok_cm':>9} "
           f"{'ok>30cm':>7} {'ok<5cm':>6} {'LoS_blk':>7} {'ms':>6}", flush=True)
     for name, (seed, make, other) in sets(scene).items():

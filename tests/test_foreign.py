@@ -17,6 +17,7 @@ from workbench.testing import (
     BoxObstacle,
     MeshObstacle,
     World,
+    capture_set,
     furnished_office,
     mismatched_office,
     person,
@@ -290,3 +291,23 @@ def test_furnished_office_and_person(office: Scene) -> None:
     h = np.asarray(office.base_position_m)[:2] - x[:2]
     c = x[:2] + 0.25 * h / np.linalg.norm(h)
     assert World.from_scene(office).rays(x, extra_obstacles=(person(*c, facing="y"),)).los_blocked
+
+
+def test_carrier_amplitudes_agree_with_the_project_ray_model(office: Scene, world: World) -> None:
+    """Per-ray narrow-band amplitudes: the same eqs. 1-2, implemented twice, agree to 1e-6."""
+    from workbench.physics.rays import arrivals
+
+    x = [1.2, 5.5, 1.4]
+    axis = np.array([0.3, -0.9, 0.2])
+    arr = arrivals(office, x, receiver_axis=axis)
+    rays = world.rays(x)
+    amp = world.carrier_amplitudes(rays, axis=axis)
+    assert np.allclose(amp, arr.amplitude, rtol=1e-6, atol=1e-12)
+
+
+def test_capture_set_is_reproducible(world: World) -> None:
+    a = capture_set(world, 2, 11, axis_spread_deg=30.0, t0_s=(0.0, 200e-6))
+    b = capture_set(world, 2, 11, axis_spread_deg=30.0, t0_s=(0.0, 200e-6))
+    for ca, cb in zip(a, b, strict=True):
+        assert np.array_equal(ca.samples, cb.samples) and ca.t0_s == cb.t0_s
+        assert np.degrees(np.arccos(ca.axis @ np.asarray(world.receiver_axis))) <= 30.0

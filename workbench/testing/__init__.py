@@ -11,6 +11,7 @@ from .foreign import (
     Rays,
     Resonator,
     World,
+    capture_set,
     furnished_office,
     mismatched_office,
     person,
@@ -21,6 +22,6 @@ from .foreign import (
     walk,
 )
 
-__all__ = ["BoxObstacle", "ForeignCapture", "MeshObstacle", "Rays", "Resonator", "World",
+__all__ = ["BoxObstacle", "ForeignCapture", "MeshObstacle", "Rays", "Resonator", "World", "capture_set",
            "furnished_office", "mismatched_office", "person", "random_axis_in_cone", "random_positions",
            "random_world", "tilted", "walk"]

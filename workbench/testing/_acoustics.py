@@ -16,6 +16,7 @@ Everything here is derived from the sources directly, not from ``workbench.physi
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import signal as ssig
 from scipy.special import j1
 
@@ -62,7 +63,7 @@ def iso9613_alpha_db_per_m(frequency_hz: np.ndarray | float, *, temperature_c: f
     return 8.686 * f * f * (classical + t_rel ** -2.5 * (vib_o + vib_n))
 
 
-def piston_casing_pattern(cos_theta: np.ndarray, ka: np.ndarray) -> np.ndarray:
+def piston_casing_pattern(cos_theta: ArrayLike, ka: ArrayLike) -> np.ndarray:
     """The paper's eq. 1, D(th) = 2 J1(ka sin th) / (ka sin th) x (0.525 + 0.475 cos th).
 
     cos_theta and ka broadcast against each other (ka may vary with frequency).

@@ -50,7 +50,7 @@ from ._geometry import (
 
 __all__ = ["Resonator", "World", "ForeignCapture", "Rays", "BoxObstacle", "MeshObstacle",
            "random_world", "mismatched_office", "random_axis_in_cone", "tilted", "walk",
-           "random_positions", "furnished_office", "person"]
+           "random_positions", "furnished_office", "person", "capture_set"]
 
 Vec3 = tuple[float, float, float]
 
@@ -323,6 +323,24 @@ class World:
 
     # ------------------------------------------------------------------ capture
 
+    def carrier_amplitudes(self, rays: Rays, *, axis: ArrayLike | None = None) -> np.ndarray:
+        """(N,) amplitude of each ray at the carrier: Gamma D_T D_R / d 10^(-alpha d / 20) (eqs. 1-2).
+
+        The narrow-band amplitude the project's ray model states per ray (for comparing ray
+        lists); the captures themselves use the per-frequency form.
+        """
+        v = np.asarray(self.receiver_axis) if axis is None else _unit(axis)
+        c = self.speed_m_s
+        k = 2 * np.pi * self.carrier_hz / c
+        alpha = float(ac.iso9613_alpha_db_per_m(self.carrier_hz, temperature_c=self.temperature_c,
+                                                humidity_pct=self.humidity_pct,
+                                                pressure_kpa=self.pressure_kpa))
+        d = rays.length_m
+        dt = ac.piston_casing_pattern(rays.cos_tx, k * self.transmitter.piston_radius_m)
+        dr = ac.piston_casing_pattern(-(rays.cos_rx @ v) if d.size else np.zeros(0),
+                                      k * self.receiver.piston_radius_m)
+        return np.asarray(rays.gamma * dt * dr / d * 10.0 ** (-alpha * d / 20.0), dtype=float)
+
     def clean_capture(self, position_m: ArrayLike, *, axis: ArrayLike | None = None, t0_s: float = 0.0,
                       extra_obstacles: tuple[Obstacle, ...] = ()) -> tuple[np.ndarray, Rays]:
         """Noise-free capture in model units (float64, (n_samples,)) and the rays it holds."""
@@ -560,3 +578,29 @@ def person(x_m: float, y_m: float, *, facing: str = "y", reflection: float = 0.3
     w, d = (0.45, 0.30) if facing == "y" else (0.30, 0.45)
     return BoxObstacle((x_m - w / 2, y_m - d / 2, 0.0), (x_m + w / 2, y_m + d / 2, 1.80),
                        reflection=reflection, name=name)
+
+
+def capture_set(world: World, n: int, seed: int | np.random.Generator, *,
+                snr_db: float | tuple[float, float] = (24.0, 30.0), tilt_deg: float = 0.0,
+                axis_spread_deg: float = 0.0, t0_s: float | tuple[float, float] = 0.0,
+                heights_m: tuple[float, float] = (1.0, 1.6),
+                extra_obstacles: tuple[Obstacle, ...] = ()) -> list[ForeignCapture]:
+    """n captures at random positions (:func:`random_positions`) of ``world``, reproducible from ``seed``.
+
+    snr_db : a value or a (lo, hi) range drawn uniformly per capture. tilt_deg : the world's
+    receiver axis tilted by exactly this angle in a random direction; axis_spread_deg :
+    uniform within that cone instead (issue 11). t0_s : as in :meth:`World.capture`.
+    The gain is unknown (clean peak at 20-90 % of full scale).
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    axis0 = np.asarray(world.receiver_axis)
+    out = []
+    for p in random_positions(world, n, rng, heights_m=heights_m):
+        snr = float(rng.uniform(*snr_db)) if isinstance(snr_db, tuple) else float(snr_db)
+        if axis_spread_deg > 0:
+            ax = random_axis_in_cone(axis0, axis_spread_deg, rng)
+        else:
+            ax = tilted(axis0, tilt_deg, rng) if tilt_deg else axis0
+        out.append(world.capture(p, axis=ax, snr_db=snr, seed=rng, t0_s=t0_s,
+                                 extra_obstacles=extra_obstacles))
+    return out
