@@ -311,3 +311,11 @@ def test_capture_set_is_reproducible(world: World) -> None:
     for ca, cb in zip(a, b, strict=True):
         assert np.array_equal(ca.samples, cb.samples) and ca.t0_s == cb.t0_s
         assert np.degrees(np.arccos(ca.axis @ np.asarray(world.receiver_axis))) <= 30.0
+
+
+def test_interpolated_ray_amplitudes_match_the_direct_evaluation(world: World) -> None:
+    """The fast path (amplitudes on every 16th bin, interpolated) against every bin evaluated."""
+    x = [0.6, 6.8, 1.0]
+    y_direct, _ = world.clean_capture(x, amp_step=1)
+    y_fast, _ = world.clean_capture(x)
+    assert np.max(np.abs(y_fast - y_direct)) < 1e-4 * np.max(np.abs(y_direct))
