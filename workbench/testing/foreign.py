@@ -108,6 +108,7 @@ class ForeignCapture:
 
     samples : (n,) int16, signed 12-bit values. Sample k is at t0_s + k / sample_rate_hz
     after emission. position_m, axis : the truth. gain : ADC counts per model unit.
+    extra_obstacles : the per-capture obstacles it was synthesised with.
     """
 
     samples: np.ndarray
@@ -119,6 +120,7 @@ class ForeignCapture:
     gain: float
     los_blocked: bool
     n_rays: int
+    extra_obstacles: tuple[Obstacle, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -421,7 +423,7 @@ class World:
         return ForeignCapture(samples=samples, sample_rate_hz=float(self.adc_rate_hz), t0_s=t0,
                               position_m=np.asarray(position_m, float).reshape(3).copy(), axis=v,
                               snr_db=snr_db, gain=float(gain), los_blocked=rays.los_blocked,
-                              n_rays=int(rays.length_m.size))
+                              n_rays=int(rays.length_m.size), extra_obstacles=tuple(extra_obstacles))
 
 
 # ---------------------------------------------------------------------- worlds
