@@ -29,6 +29,8 @@ Sets:
   e-h the holder's own body, not in the scene: the person box centred 0.45 m behind the
       receiver (the device held 0.30 m in front of the chest), facing a uniformly random
       direction; rows split by whether the body blocks the LoS            seed 1007
+  e-b as e-h, the holder facing away from the base station (the body between them:
+      the LoS is blocked unless the receiver is near the base station)   seed 1008
 
 Columns: ok and ambiguous counts; median and p90 of the error over ok and ambiguous
 captures (cm); the largest error among ok; ok answers more than 30 cm off; ok within
@@ -126,6 +128,20 @@ def sets(scene: Scene) -> dict[str, tuple[int, Maker, Scene | None]]:
                 break
         return exact, exact.capture(p, snr_db=_snr(rng), seed=rng, extra_obstacles=(body,))
 
+    def back_to_base(i: int, rng: np.random.Generator) -> tuple[World, ForeignCapture]:
+        size = np.asarray(exact.room_m)
+        base = np.asarray(exact.base_position_m)
+        while True:
+            p = random_positions(exact, 1, rng)[0]
+            f = p[:2] - base[:2]
+            f /= np.linalg.norm(f)  # facing away from the base station
+            c = p[:2] - 0.45 * f
+            facing = "y" if abs(f[1]) >= abs(f[0]) else "x"
+            body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
+            if np.all(c > 0.3) and np.all(c < size[:2] - 0.3) and not body.contains(base):
+                break
+        return exact, exact.capture(p, snr_db=_snr(rng), seed=rng, extra_obstacles=(body,))
+
     return {
         "a clean exact": (1001, clean, None),
         "a-n clean narrowband": (1001, clean_narrow, None),
@@ -137,6 +153,7 @@ def sets(scene: Scene) -> dict[str, tuple[int, Maker, Scene | None]]:
         "e furnished office": (1005, furnished, None),
         "e-p person in room": (1006, bystander, None),
         "e-h holder's body": (1007, holder, None),
+        "e-b holder's back to base": (1008, back_to_base, None),
     }
 
 
