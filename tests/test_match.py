@@ -1,7 +1,6 @@
 """The locator: metrics against slow references, LoS detection, ambiguity, bad captures."""
 
 import dataclasses
-import functools
 
 import numpy as np
 import pytest
@@ -11,7 +10,12 @@ from workbench.dsp.expected import expected_baseband
 from workbench.errors import ParameterError
 from workbench.match import METRICS, LocateOptions, Locator
 from workbench.match.candidates import sphere_grid, to_angles
+from workbench.match.decide import decide
 from workbench.match.los import detect_los
+from workbench.match.modes import Mirror, mirror_images, mirror_planes, pick_modes
+from workbench.match.refine import ModeFit, los_bias
+from workbench.match.schedule import RefineSchedule
+from workbench.match.score import scores
 from workbench.physics.rays import arrivals
 from workbench.physics.synth import synthesise_capture
 
@@ -64,8 +68,8 @@ def test_kernel_metrics_match_slow_reference(office, paper_capture, metric):
     t = ctx.t_origin_s + np.arange(ctx.comp.size) * ctx.sample_period_s
     rng = np.random.default_rng(1)
     pts = PAPER_RX + rng.normal(scale=0.05, size=(4, 3))
-    fast = loc._scores(loc.model, pts, np.full(4, loc.model.speed_m_s), ctx, loc.table,
-                       METRICS[metric])
+    fast = scores(loc.model, pts, np.full(4, loc.model.speed_m_s), ctx, loc.table,
+                  METRICS[metric], axis=loc.receiver_axis)
     for p, f in zip(pts, fast, strict=True):
         e = slow_expected(office, p, t, loc.chain)
         ref = slow_metric(metric, ctx.s, e, ctx.w, ctx.lag)
@@ -81,10 +85,10 @@ def test_grid_path_nearest_phase_and_carrier_lookup_agree_with_interpolation(pap
     pts = PAPER_RX + np.random.default_rng(1).normal(scale=0.05, size=(64, 3))
     speeds = np.full(64, locator.model.speed_m_s)
     for name in ("wls", "ncc"):
-        a = locator._scores(locator.model, pts, speeds, res.context, locator.table,
-                            METRICS[name], interp=True)
-        b = locator._scores(locator.model, pts, speeds, res.context, locator.table,
-                            METRICS[name], interp=False)
+        a = scores(locator.model, pts, speeds, res.context, locator.table, METRICS[name],
+                   axis=locator.receiver_axis, interp=True)
+        b = scores(locator.model, pts, speeds, res.context, locator.table, METRICS[name],
+                   axis=locator.receiver_axis, interp=False)
         np.testing.assert_allclose(b, a, rtol=1e-2)
         assert np.corrcoef(a, b)[0, 1] > 0.9999
 
@@ -138,7 +142,9 @@ def test_long_los_radius_is_corrected_by_the_modelled_bias(office, locator):
     true_d = float(np.linalg.norm(x - np.asarray(office.base_position_m)))
     res = locator.locate(synthesise_capture(office, x, snr_db=None, rng=2))
     assert res.d_los_m - true_d > 0.015  # the detector's bias is real ...
-    assert locator._los_bias(x) == pytest.approx(res.d_los_m - true_d, abs=0.002)  # ... and modelled
+    grid = sphere_grid(office.base_position_m, res.d_los_m, office.room.size_m)
+    problem = locator.problem(grid, res.d_los_m, res.context.window_m)
+    assert los_bias(problem, x) == pytest.approx(res.d_los_m - true_d, abs=0.002)  # ... and modelled
     assert np.linalg.norm(res.position_m - x) < 0.005
 
 
@@ -155,19 +161,14 @@ def test_misfit_gets_a_second_opinion_from_wider_scans(office, locator):
     assert res.position_m is not None
     assert np.linalg.norm(res.position_m - cap.truth_m) < 0.15
     # The near modes (added later) find it too; without them, the second opinion
-    # alone does, and the narrow pass alone does not (so the test proves something).
+    # alone does, and the narrow pass alone (the second opinion switched off by its
+    # threshold in the schedule) does not, so the test proves something.
     alone = Locator(office, LocateOptions(n_near_modes=0))
     res_a = alone.locate(cap.samples)
     assert np.linalg.norm(res_a.position_m - cap.truth_m) < 0.15
-    alone._refine_scan = functools.partial(_narrow_only, alone._refine_scan)  # type: ignore
-    res_n = alone.locate(cap.samples)
+    narrow = alone.with_options(schedule=RefineSchedule(second_opinion_chi2=np.inf))
+    res_n = narrow.locate(cap.samples)
     assert np.linalg.norm(res_n.position_m - cap.truth_m) > 1.0
-
-
-def _narrow_only(refine, *args, **kwargs):
-    if kwargs.get("start") == "wide":
-        kwargs["start"] = "narrow"
-    return refine(*args, **kwargs)
 
 
 def test_model_error_is_estimated_and_reported(office, locator, paper_capture):
@@ -304,3 +305,76 @@ def test_with_options_keeps_scene(office, locator):
     other = locator.with_options(metric="ncc")
     assert other.scene is office and other.options.metric == "ncc"
     assert dataclasses.replace(other.options, metric="wls") == locator.options
+
+
+class _Capture:
+    """A capture object as ``wb.Capture`` has it (duck-typed by the locator)."""
+
+    def __init__(self, samples, sample_rate_hz, t0_s):
+        self.samples, self.sample_rate_hz, self.t0_s = samples, sample_rate_hz, t0_s
+
+
+def test_locate_accepts_a_capture_object(locator, paper_capture):
+    raw = locator.locate(paper_capture)
+    res = locator.locate(_Capture(paper_capture, 250000.0, 0.0))
+    assert res.status == raw.status == "ok"
+    np.testing.assert_array_equal(res.position_m, raw.position_m)
+    # the capture's own rate and start time are used
+    assert locator.locate(_Capture(paper_capture, 200000.0, 0.0)).status == "bad_capture"
+    late = locator.locate(_Capture(paper_capture[250:], 250000.0, 1e-3))
+    assert np.linalg.norm(late.position_m - raw.position_m) < 0.02
+    shifted = locator.locate(paper_capture[250:])  # read as starting at 0: 0.34 m short
+    assert shifted.d_los_m == pytest.approx(raw.d_los_m - locator.chain.speed_m_s * 1e-3, abs=0.01)
+
+
+def _fit(x, chi2):
+    return ModeFit(position_m=np.asarray(x, dtype=float), speed_m_s=343.0, value=-chi2,
+                   chi2=chi2)
+
+
+def test_decide_by_likelihood_ratio_hand_enumerated():
+    """k_eff 100, evidence 100: 2 ln 100 = 9.21 in chi^2 over independent samples, i.e.
+    0.0921 per sample. A mode 0.05 worse is an alternative, 0.1 worse is not, a mode
+    within near_m of the estimate is the estimate; a best chi^2 of 2 halves the differences."""
+    fits = [_fit([1, 1, 1], 0.60), _fit([2, 1, 1], 0.50), _fit([3, 1, 1], 0.55),
+            _fit([1, 2, 1], 0.61), _fit([2.1, 1, 1], 0.52)]
+    d = decide(fits, k_eff=100.0, ambiguity_evidence=100.0, near_m=0.2)
+    assert d.status == "ambiguous" and d.best is fits[1]
+    assert [a.chi2 for a in d.alternatives] == [0.55]
+    assert decide(fits[1:2], k_eff=100.0, ambiguity_evidence=100.0, near_m=0.2).status == "ok"
+    misfit = [_fit([0, 0, 1], 2.0), _fit([1, 1, 1], 2.15), _fit([2, 2, 1], 2.2)]
+    d = decide(misfit, k_eff=100.0, ambiguity_evidence=100.0, near_m=0.2)
+    assert [a.chi2 for a in d.alternatives] == [2.15]  # 0.15 * 100 / 2 = 7.5 < 9.21 < 10
+
+
+def test_modes_are_separated_and_near_modes_added():
+    from workbench.match.candidates import SphereGrid
+
+    pos = np.array([[0, 0, 0], [0.1, 0, 0], [1.0, 0, 0], [0.3, 0, 0], [2, 0, 0]], dtype=float)
+    grid = SphereGrid(positions=pos, theta=np.zeros(5), phi=np.zeros(5),
+                      index=np.zeros((5, 2), int), shape=(5, 1), step_rad=0.1, radius_m=1.0)
+    match = np.array([5.0, 4.0, 3.0, 2.0, 1.0])
+    modes = pick_modes(grid, match, n=2, separation_m=0.5)
+    assert modes == [0, 2]
+    assert pick_modes(grid, match, n=1, separation_m=0.2, picked=modes) == [0, 2, 3]
+
+
+def test_mirror_planes_only_for_a_base_station_on_a_vertical_mid_plane():
+    room = np.array([4.0, 6.0, 3.0])
+    assert mirror_planes(np.array([0.95, 0.04, 2.95]), room, near_m=0.1) == []
+    assert mirror_planes(np.array([2.0, 0.04, 2.95]), room, near_m=0.1) == [Mirror((0,))]
+    both = mirror_planes(np.array([2.0, 3.0, 2.95]), room, near_m=0.1)
+    assert both == [Mirror((0,)), Mirror((1,)), Mirror((0, 1))]
+    imgs = mirror_images(np.array([1.0, 1.0, 1.2]), both, base_m=np.array([2.0, 3.0, 2.95]),
+                         room_m=room, near_m=0.1)
+    np.testing.assert_allclose(imgs, [[3.0, 1.0, 1.2], [1.0, 5.0, 1.2], [3.0, 5.0, 1.2]])
+    on_plane = mirror_images(np.array([2.02, 1.0, 1.2]), both[:1], base_m=np.array([2.0, 3.0, 2.95]),
+                             room_m=room, near_m=0.1)
+    assert on_plane == []  # 4 cm from its image: its own image
+
+
+def test_schedule_is_an_option(office):
+    sch = RefineSchedule(scan_spacing_m=2e-3)
+    loc = Locator(office, LocateOptions(schedule=sch))
+    assert loc.options.schedule.scan_spacing_m == 2e-3
+    assert LocateOptions().schedule == RefineSchedule()

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import fft as sfft
 
-from ..dsp.chain import Chain, lowpass_weights
+from ..dsp.chain import Chain, build_chain, lowpass_weights
+from ..scene import Scene
 
-__all__ = ["PulseTable", "build_pulse_table"]
+__all__ = ["PulseTable", "PulseTables", "build_pulse_table", "build_pulse_tables", "half_rise"]
 
 
 @dataclass(frozen=True)
@@ -106,3 +107,59 @@ def build_pulse_table(chain: Chain, *, phases: int = 32, tolerance: float = 1e-5
                       center=center, phases=phases, sample_period_s=ts,
                       carrier_hz=chain.carrier_hz,
                       cis_re=np.cos(cis).astype(np.float32), cis_im=np.sin(cis).astype(np.float32))
+
+
+@dataclass(frozen=True)
+class PulseTables:
+    """The two signature chains of a locator and their pulse tables, built once per scene.
+
+    chain / table : the full-rate chain and its pulse (the fits that compare modes).
+    coarse / coarse_table : the coarse chain (``coarse_factor`` x the decimation,
+        a narrower low-pass) and its pulse, cut at 1e-3 of its peak (27 taps
+        instead of 49) with 64 sub-sample phases: the grid, the scans (nearest
+        phase) and the polish (interpolated) run on it.
+    pulse_width : the noise's correlation length in full-rate samples,
+        sum p^2 / max p^2: a sum of K squared correlated residuals carries about
+        K / pulse_width degrees of freedom (Bartlett).
+    rise_s : half-rise time of one ray's envelope (:func:`half_rise`), for the
+        LoS detector's leading-edge timing.
+    """
+
+    chain: Chain
+    coarse: Chain
+    table: PulseTable
+    coarse_table: PulseTable
+    pulse_width: float
+    rise_s: float
+
+    @property
+    def pulse_m(self) -> float:
+        """Half the full-rate pulse's length in path metres (its centre tap)."""
+        return self.table.center * self.table.sample_period_s * self.chain.speed_m_s
+
+
+def build_pulse_tables(scene: Scene, *, coarse_factor: int) -> PulseTables:
+    """The :class:`PulseTables` of a scene."""
+    chain = build_chain(scene)
+    coarse_dec = scene.signal.decimation * coarse_factor
+    coarse = build_chain(scene, decimation=coarse_dec,
+                         band_hz=0.4 * scene.signal.adc_rate_hz / coarse_dec)
+    table = build_pulse_table(chain)
+    coarse_table = build_pulse_table(coarse, tolerance=1e-3, phases=64)
+    p2 = table.re[0].astype(float) ** 2 + table.im[0].astype(float) ** 2
+    return PulseTables(chain=chain, coarse=coarse, table=table, coarse_table=coarse_table,
+                       pulse_width=float(np.sum(p2) / np.max(p2)), rise_s=half_rise(table))
+
+
+def half_rise(table: PulseTable) -> float:
+    """Time from half maximum to maximum on the leading side of one ray's envelope, s."""
+    # rows r = phases-1 .. 0, interleaved per tap, make one grid of step ts / phases
+    step = table.sample_period_s / table.phases
+    fine = np.abs((table.re[:-1][::-1] + 1j * table.im[:-1][::-1]).T.reshape(-1))
+    k = int(np.argmax(fine))
+    half = 0.5 * fine[k]
+    j = k
+    while j > 0 and fine[j - 1] > half:
+        j -= 1
+    frac = (half - fine[j - 1]) / (fine[j] - fine[j - 1]) if j > 0 else 0.0
+    return float((k - (j - 1 + frac)) * step)

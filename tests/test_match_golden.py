@@ -1,0 +1,73 @@
+"""The locator split into stages (issue 9) gives the answers of the locator before the split.
+
+``tests/data/locate_golden.json`` was written by ``tests/data/make_locate_golden.py``
+with the locator of commit f362425 (one 846-line module), on 24 captures: exact
+model and model mismatch, no LoS, a clipped capture, mirror-symmetric rooms and
+three option variants. The split is a pure refactor. It is not bitwise
+reproducible even with the old code: the compiled kernels' vectorised sums may
+start at a different element depending on where an array happens to be
+allocated, which moves a match value by about 1e-9 relative (seen once, on the
+ncc case, with the old code itself). So the test allows 1e-6 m in positions and
+a relative 1e-6 in chi^2 and match values (measured: positions agree to the last
+bit on all 24 cases).
+"""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.match import LocateOptions, Locator
+
+DATA = Path(__file__).parent / "data"
+
+
+def _golden_module():
+    spec = importlib.util.spec_from_file_location("make_locate_golden",
+                                                  DATA / "make_locate_golden.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+GOLDEN = json.loads((DATA / "locate_golden.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def cases(office):
+    return {name: (scene, changes, y) for name, scene, changes, y in _golden_module().cases(office)}
+
+
+def test_golden_file_covers_every_outcome():
+    statuses = {row["status"] for row in GOLDEN.values()}
+    assert statuses == {"ok", "ambiguous", "no_los", "bad_capture"}
+    assert len(GOLDEN) == 24
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_staged_locator_gives_the_golden_answers(cases, name):
+    scene, changes, y = cases[name]
+    want = GOLDEN[name]
+    got = _golden_module().answer(Locator(scene, LocateOptions(**changes)).locate(y))
+    assert got["status"] == want["status"]
+    assert got["n_candidates"] == want["n_candidates"]
+    for key in ("position_m", "grid_position_m"):
+        if want[key] is None:
+            assert got[key] is None
+        else:
+            np.testing.assert_allclose(got[key], want[key], rtol=0, atol=1e-6)
+    assert len(got["alternatives_m"]) == len(want["alternatives_m"])
+    for a, b in zip(got["alternatives_m"], want["alternatives_m"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+    for key in ("chi2", "speed_m_s", "d_los_m", "match_value"):
+        if want[key] is None:
+            assert got[key] is None
+        else:
+            assert got[key] == pytest.approx(want[key], rel=1e-6, abs=1e-12)
+    if want["model_error"] is None:
+        assert got["model_error"] is None
+    else:
+        np.testing.assert_allclose(got["model_error"], want["model_error"], rtol=1e-6)

@@ -1,0 +1,62 @@
+"""Stage 7 of the locator: the decision between the refined modes.
+
+The best refined mode is the estimate. Another mode whose fit is not clearly
+worse makes the result ``ambiguous`` and is listed as an alternative: the test
+is a likelihood ratio. chi^2 is per sample, and neighbouring samples are
+correlated over the pulse's width, so K samples carry about K / width
+independent ones (``k_eff``); and where even the best fit is worse than the
+noise and the stated model uncertainty explain (chi^2 > 1 per sample), the
+model is misspecified and chi^2 differences are scaled down by that dispersion
+(quasi-likelihood).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .refine import ModeFit
+
+__all__ = ["Decision", "Status", "decide"]
+
+Status = Literal["ok", "no_los", "ambiguous", "bad_capture"]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The estimate, the alternatives that fit (nearly) as well, and the status."""
+
+    status: Status
+    best: ModeFit
+    alternatives: list[ModeFit] = field(default_factory=list)
+    message: str = ""
+
+
+def decide(fits: list[ModeFit], *, k_eff: float, ambiguity_evidence: float,
+           near_m: float) -> Decision:
+    """Pick the best fit (lowest chi^2) and the alternatives within the evidence.
+
+    k_eff : independent samples of the window. ambiguity_evidence : likelihood
+    ratio above which a mode is clearly worse. near_m : modes closer than this to
+    the estimate or to an alternative already listed are the same position (two
+    modes can converge on one optimum).
+    """
+    chi = np.array([f.chi2 for f in fits])
+    order = np.argsort(chi)
+    b = int(order[0])
+    evidence = 2.0 * np.log(ambiguity_evidence)
+    dispersion = max(1.0, float(chi[b]))
+    alternatives: list[ModeFit] = []
+    for j in order[1:]:
+        far = all(np.linalg.norm(fits[j].position_m - q.position_m) > near_m
+                  for q in [fits[b], *alternatives])
+        delta = (chi[j] - chi[b]) * k_eff / dispersion
+        if far and delta < evidence:
+            alternatives.append(fits[j])
+    if not alternatives:
+        return Decision(status="ok", best=fits[b])
+    return Decision(status="ambiguous", best=fits[b], alternatives=alternatives,
+                    message=f"{len(alternatives)} other position(s) fit as well (likelihood "
+                            f"ratio < {ambiguity_evidence:g})")

@@ -1,0 +1,77 @@
+"""The refinement's schedule: every constant of the modes, scans, polish and model-error fit.
+
+The values are those the locator was developed with (README, "The locator");
+none is fitted to a test set. Lengths "in grid steps" are arcs on the LoS
+sphere, ``grid step (rad) x d_LoS``; "in spacings" are multiples of
+``scan_spacing_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["RefineSchedule"]
+
+
+@dataclass(frozen=True)
+class RefineSchedule:
+    """Named constants of the refinement (:mod:`workbench.match.refine` and its callers)."""
+
+    #: Candidates examined for well-separated modes, at most (best first).
+    mode_pool: int = 2000
+    #: The near modes and mirror images are this many grid steps apart (about
+    #: the reach of one mode's scans).
+    near_steps: float = 2.0
+    #: The region model covers the grid's bounding box grown by this much, m.
+    region_margin_m: float = 0.3
+    #: Scan spacing, m: below the coherent landscape's ripple period (4.3 mm).
+    scan_spacing_m: float = 3e-3
+    #: The narrow first scan covers +- this many grid steps about a mode's grid point.
+    narrow_span_steps: float = 0.75
+    #: The wide first scan (second opinion) covers +- this many grid steps ...
+    wide_span_steps: float = 2.5
+    #: ... every this many spacings ...
+    wide_spacing: float = 2.0
+    #: ... keeping this many best points (at least 1.5 of its steps apart) ...
+    wide_top: int = 4
+    #: ... each scanned again +- this many spacings, every spacing.
+    wide_local_spacings: float = 3.0
+    #: Best points of one scan are at least this many of its steps apart.
+    top_separation_steps: float = 1.5
+    #: The fine scans cover +- this many spacings ...
+    fine_span_spacings: float = 5.0
+    #: ... at this fraction of the spacing; a fine-scan optimum that moves less
+    #: than this fraction of the spacing has converged.
+    fine_step: float = 0.5
+    #: Fine scans repeated about a new optimum (LoS-bias fixed point), at most.
+    fixed_point_rounds: int = 2
+    #: ... only while the fit improves by more than this, chi^2 over independent samples
+    #: (a likelihood ratio of e).
+    fixed_point_gain_chi2: float = 2.0
+    #: The LoS-bias prediction reaches this far past the LoS, m.
+    bias_reach_m: float = 1.0
+    #: A best fit worse than this chi^2 per sample triggers the wide second opinion.
+    second_opinion_chi2: float = 1.0
+    #: Polish: initial pattern step, m, with the stated weights ...
+    polish_step_m: float = 1.5e-3
+    #: ... and its reach from the start, m.
+    polish_reach_m: float = 0.01
+    #: Polish with the capture's own (lower) model error: initial step, m ...
+    polish_step_fitted_m: float = 0.75e-3
+    #: ... and reach, m.
+    polish_reach_fitted_m: float = 3e-3
+    #: The pattern search stops below this step, m.
+    polish_min_step_m: float = 2e-4
+    #: Relative sound-speed step of the pattern search (0 when the speed is not estimated).
+    speed_step: float = 0.0005
+    #: The sound speed stays within this many standard uncertainties of the scene's.
+    speed_bound_sigmas: float = 3.0
+    #: Pattern-search iterations, at most.
+    pattern_iterations: int = 60
+    #: The pattern search keeps positions this far inside the room, m.
+    wall_margin_m: float = 1e-3
+    #: Fractions of the stated eps^2 and timing term tried by the model-error fit.
+    model_error_fractions: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.6, 1.0)
+    #: The fitted model error is used only when one scale is below this fraction
+    #: of the stated one (otherwise little would change).
+    model_error_keep: float = 0.8
