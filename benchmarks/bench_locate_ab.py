@@ -1,6 +1,6 @@
 """A/B timing of the locator: an old git revision against the working tree, in one run.
 
-    python benchmarks/bench_locate_ab.py [--rev f362425] [--n 12] [--repeat 3]
+    python benchmarks/bench_locate_ab.py [--rev f362425] [--new REV] [--n 12] [--repeat 3]
 
 On a machine shared with other work, two benchmark runs made at different
 times are not comparable. So this script exports the old revision's code
@@ -51,7 +51,7 @@ for line in sys.stdin:
     r = loc.locate(y)
     dt = time.perf_counter() - t
     x = r.position_m if r.position_m is not None else [np.nan] * 3
-    print(f"{dt!r} {r.status} {x[0]!r} {x[1]!r} {x[2]!r}", flush=True)
+    print(f"{dt!r} {r.status} {float(x[0])!r} {float(x[1])!r} {float(x[2])!r}", flush=True)
 """
 
 
@@ -85,6 +85,8 @@ def _ask(p: subprocess.Popen[str], i: int) -> tuple[float, str, np.ndarray]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rev", default="f362425", help="the old revision (default f362425)")
+    ap.add_argument("--new", default=None,
+                    help="the new revision (default: the working tree)")
     ap.add_argument("--n", type=int, default=12, help="captures per set (default 12)")
     ap.add_argument("--repeat", type=int, default=3, help="locates per capture (default 3)")
     args = ap.parse_args()
@@ -102,8 +104,10 @@ def main() -> None:
                          capture_output=True, text=True).stdout.strip()
     dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "workbench"],
                            check=True, capture_output=True, text=True).stdout.strip()
-    print(f"# locator A/B: old {args.rev} against the working tree (HEAD {rev}"
-          f"{', modified' if dirty else ''}), {os.cpu_count()} cores")
+    new_name = (f"{args.new}" if args.new else
+                f"the working tree (HEAD {rev}{', modified' if dirty else ''})")
+    print(f"# locator A/B: old {args.rev} against {new_name}, {os.cpu_count()} cores, "
+          f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}")
     print(f"# {len(caps)} captures (paper position; make_set seed 901 clean, 902 mismatch), "
           f"{args.repeat} rounds, turns alternating")
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,7 +116,12 @@ def main() -> None:
         _export(args.rev, old_root)
         npz = Path(tmp) / "caps.npz"
         np.savez(npz, **{f"c{i}": y for i, y in enumerate(caps)})
-        old, new = _worker(old_root, npz), _worker(REPO, npz)
+        new_root = REPO
+        if args.new:
+            new_root = Path(tmp) / "new"
+            new_root.mkdir()
+            _export(args.new, new_root)
+        old, new = _worker(old_root, npz), _worker(new_root, npz)
         t_old: list[float] = []
         t_new: list[float] = []
         ratios: list[float] = []
@@ -139,7 +148,7 @@ def main() -> None:
     to, tn = np.array(t_old) * 1e3, np.array(t_new) * 1e3
     r = np.array(ratios)
     print(f"old  {args.rev:>10}: median {np.median(to):6.1f} ms (p90 {np.percentile(to, 90):6.1f})")
-    print(f"new  {'tree':>10}: median {np.median(tn):6.1f} ms (p90 {np.percentile(tn, 90):6.1f})")
+    print(f"new  {args.new or 'tree':>10}: median {np.median(tn):6.1f} ms (p90 {np.percentile(tn, 90):6.1f})")
     print(f"ratio new / old, per capture: median {np.median(r):.3f} "
           f"(p10 {np.percentile(r, 10):.3f}, p90 {np.percentile(r, 90):.3f}); "
           f"ratio of medians {np.median(tn) / np.median(to):.3f}")
