@@ -37,9 +37,7 @@ from ..capture import (
 )
 from ..capture.errors import CaptureError
 from ..capture.source import QueuedSource
-from ..physics.rays import RayModel
-from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
-from ..physics.transducer import ray_waveform
+from ..physics.synthesiser import Synthesiser
 from ..scene import Scene
 from .errors import EmulatorError
 from .path import AtEnd, ReceiverPath, load_path
@@ -81,8 +79,7 @@ def _snr(value: float | None) -> float | None:
 class _State:
     """What one capture is made of; replaced as a whole by the setters."""
 
-    scene: Scene
-    model: RayModel
+    synth: Synthesiser  # its scene holds the current air
     receiver_m: np.ndarray | None  # None: follow the path
     path: ReceiverPath | None
     axis: np.ndarray
@@ -148,7 +145,6 @@ class Emulator:
         self._gain = None if gain is None else float(gain)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        self._table = oversampled_template(ray_waveform(scene), factor=OVERSAMPLE)
         self._lock = threading.Lock()  # guards _state
         self._gen_lock = threading.Lock()  # serialises next_frames (rng, seq)
         self._seq = 0
@@ -159,8 +155,8 @@ class Emulator:
             rpath = self._path(scene, path, at_end)
         elif receiver_m is not None:
             rx = self._check_position(scene, receiver_m)
-        self._state = _State(scene=scene, model=RayModel.build(scene), receiver_m=rx, path=rpath,
-                             axis=axis, snr_db=_snr(snr_db))
+        self._state = _State(synth=Synthesiser(scene, n_samples=n_samples), receiver_m=rx,
+                             path=rpath, axis=axis, snr_db=_snr(snr_db))
 
     # ------------------------------------------------------------------ validation
 
@@ -201,7 +197,7 @@ class Emulator:
     @property
     def scene(self) -> Scene:
         """The scene with the current air."""
-        return self._state.scene
+        return self._state.synth.scene
 
     @property
     def rate_hz(self) -> float:
@@ -246,17 +242,17 @@ class Emulator:
         """
         with self._lock:
             st = self._state
-            x = self._check_position(st.scene, position_m)
-            v = st.axis if axis is None else self._axis(st.scene, axis)
-            self._state = _State(st.scene, st.model, x, None, v, st.snr_db)
+            x = self._check_position(st.synth.scene, position_m)
+            v = st.axis if axis is None else self._axis(st.synth.scene, axis)
+            self._state = _State(st.synth, x, None, v, st.snr_db)
 
     def set_path(self, path: ReceiverPath | str | os.PathLike[str], *, at_end: AtEnd = "loop"
                  ) -> None:
         """Follow ``path`` from the next capture (its time counts from capture 0)."""
         with self._lock:
             st = self._state
-            p = self._path(st.scene, path, at_end)
-            self._state = _State(st.scene, st.model, None, p, st.axis, st.snr_db)
+            p = self._path(st.synth.scene, path, at_end)
+            self._state = _State(st.synth, None, p, st.axis, st.snr_db)
 
     def set_air(self, temperature_c: float | None = None, humidity_pct: float | None = None) -> None:
         """Change the air (None keeps a value); rebuilds the ray model (speed, absorption)."""
@@ -273,16 +269,15 @@ class Emulator:
             return
         with self._lock:
             st = self._state
-            scene = st.scene.with_air(**changes)
-            model = RayModel.build(scene)
-            self._state = _State(scene, model, st.receiver_m, st.path, st.axis, st.snr_db)
+            synth = st.synth.with_air(**changes)
+            self._state = _State(synth, st.receiver_m, st.path, st.axis, st.snr_db)
 
     def set_snr(self, snr_db: float | None) -> None:
         """Peak-to-noise ratio of later captures in dB (None or inf: no noise)."""
         snr = _snr(snr_db)
         with self._lock:
             st = self._state
-            self._state = _State(st.scene, st.model, st.receiver_m, st.path, st.axis, snr)
+            self._state = _State(st.synth, st.receiver_m, st.path, st.axis, snr)
 
     # ------------------------------------------------------------------ production
 
@@ -297,11 +292,10 @@ class Emulator:
             st = self._state  # one consistent snapshot for the whole capture
             seq = self._seq
             x = self._position(st, seq)
-            air = st.scene.air
-            samples = synthesise_capture(
-                st.scene, x, n_samples=self._n, t0_s=self._t0_s, receiver_axis=st.axis,
-                snr_db=st.snr_db, gain=self._gain, rng=self._rng, model=st.model,
-                table=self._table)
+            scene = st.synth.scene
+            air = scene.air
+            samples = st.synth.samples(x, axis=st.axis, snr_db=st.snr_db, rng=self._rng,
+                                       t0_s=self._t0_s, gain=self._gain)
             self._seq = (seq + 1) % _SEQ_MOD
         data: dict[str, Any] = {
             "seq": seq,
@@ -310,12 +304,12 @@ class Emulator:
             "snr_db": st.snr_db,
             "temperature_c": float(air.temperature_c),
             "humidity_pct": float(air.humidity_pct),
-            "scene": st.scene.name,
+            "scene": scene.name,
             "t_s": seq / self._rate,
             "source": "workbench emulate",
         }
         capture = CaptureFrame(
-            seq=seq, sample_rate_hz=int(st.scene.signal.adc_rate_hz),
+            seq=seq, sample_rate_hz=int(scene.signal.adc_rate_hz),
             t0_ns=int(round(self._t0_s * 1e9)), samples=samples, adc_bits=12,
             temperature_c=float(air.temperature_c), humidity_pct=float(air.humidity_pct))
         return AnnotationFrame(seq=seq, data=data), capture
@@ -323,7 +317,7 @@ class Emulator:
     def __repr__(self) -> str:
         st = self._state
         where = "path" if st.receiver_m is None else st.receiver_m.tolist()
-        return f"Emulator({st.scene.name!r}, receiver={where}, rate_hz={self._rate}, seq={self._seq})"
+        return f"Emulator({st.synth.scene.name!r}, receiver={where}, rate_hz={self._rate}, seq={self._seq})"
 
 
 class EmulatorSource(QueuedSource):

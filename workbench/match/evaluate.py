@@ -28,9 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
-from ..physics.rays import RayModel
-from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
-from ..physics.transducer import ray_waveform
+from ..physics.synthesiser import Synthesiser
 from ..scene import SURFACES, Room, Scene
 from .locate import LocateOptions, LocateResult, Locator
 
@@ -100,8 +98,7 @@ def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (
     perturb = dict(perturb or {})
     world = perturbed_scene(scene, perturb)
     rng = np.random.default_rng(seed)
-    model = RayModel.build(world)
-    table = oversampled_template(ray_waveform(world), factor=OVERSAMPLE)
+    synth = Synthesiser(world, n_samples=n_samples)
     size = np.asarray(scene.room.size_m)
     out = []
     for _ in range(n):
@@ -111,8 +108,7 @@ def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (
         snr = float(rng.uniform(*snr_db))
         # the gain is unknown to the locator: the clean peak lands anywhere in 20-90 % of full scale
         headroom = float(rng.uniform(0.2, 0.9))
-        y = synthesise_capture(world, x, receiver_axis=axis, snr_db=snr, headroom=headroom,
-                               rng=rng, model=model, table=table, n_samples=n_samples)
+        y = synth.samples(x, axis=axis, snr_db=snr, headroom=headroom, rng=rng)
         out.append(SyntheticCapture(truth_m=x, axis=axis, snr_db=snr, samples=y))
     return out
 
