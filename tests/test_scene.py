@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from workbench.errors import SceneError
-from workbench.scene import SURFACES, find_scene, load_scene
+from workbench.scene import SURFACES, find_scene, load_scene, shipped_scene_dir, shipped_scenes
 
-SHIPPED = Path(__file__).resolve().parents[1] / "scenes" / "dijk2003-office.toml"
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "workbench" / "data" / "scenes" / "dijk2003-office.toml"
 
 
 def test_shipped_scene_is_the_papers_room():
@@ -27,6 +28,44 @@ def test_bare_name_found_from_any_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert load_scene("dijk2003-office").name == "dijk2003-office"
     assert find_scene("dijk2003-office.toml").is_file()
+    assert "dijk2003-office" in shipped_scenes()
+
+
+def test_shipped_name_ignores_a_local_file_of_the_same_name(tmp_path):
+    """Regression: find_scene() looked in ./scenes first, so the working directory chose the file."""
+    body = SHIPPED.read_text().replace("size_m = [3.73, 7.70, 2.97]", "size_m = [5.0, 5.0, 3.0]")
+    assert body != SHIPPED.read_text()
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "dijk2003-office.toml").write_text(body)
+    (tmp_path / "dijk2003-office.toml").write_text(body)
+    code = ("from workbench.scene import load_scene; import sys; "
+            "print(load_scene(sys.argv[1]).room.size_m, load_scene(sys.argv[2]).room.size_m)")
+    r = subprocess.run([sys.executable, "-c", code, "dijk2003-office", "dijk2003-office.toml"],
+                       cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["(3.73,", "7.7,", "2.97)", "(3.73,", "7.7,", "2.97)"]
+    # the local file is still reachable, as a path
+    r = subprocess.run([sys.executable, "-c", code, "./dijk2003-office.toml", "scenes/dijk2003-office.toml"],
+                       cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["(5.0,", "5.0,", "3.0)", "(5.0,", "5.0,", "3.0)"]
+
+
+def test_one_file_per_shipped_scene_and_the_wheel_holds_it(tmp_path):
+    """The package folder is the only copy (no symlink, no ./scenes twin), and a wheel ships it.
+
+    setuptools' ``build_py`` is the step of ``pip wheel`` that lays out the
+    package files; run alone it needs neither the network nor the ``wheel``
+    package (``pip wheel . --no-deps`` gives the same files).
+    """
+    assert not shipped_scene_dir().is_symlink() and not (ROOT / "scenes").exists()
+    code = ("import sys; from setuptools.dist import Distribution; "
+            "d = Distribution({'script_name': 'setup.py'}); d.parse_config_files(); "
+            "c = d.get_command_obj('build_py'); c.build_lib = sys.argv[1]; d.run_command('build_py')")
+    r = subprocess.run([sys.executable, "-W", "ignore", "-c", code, str(tmp_path)], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    built = tmp_path / "workbench" / "data" / "scenes"
+    assert sorted(p.name for p in built.glob("*.toml")) == [f"{n}.toml" for n in shipped_scenes()]
+    assert (built / "dijk2003-office.toml").read_bytes() == SHIPPED.read_bytes()
 
 
 def test_axis_is_normalised(tmp_path):

@@ -1,6 +1,6 @@
 """Scene files: the room, the air, the transducers and the signal, validated once.
 
-A scene is a TOML file (see ``scenes/dijk2003-office.toml``); its key names are a
+A scene is a TOML file (see ``workbench/data/scenes/dijk2003-office.toml``); its key names are a
 public contract::
 
     name = "..."
@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,7 @@ __all__ = [
     "load_scene",
     "parse_scene",
     "find_scene",
+    "shipped_scenes",
     "shipped_scene_dir",
 ]
 
@@ -335,33 +337,82 @@ def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
 
 
 def shipped_scene_dir() -> Path:
-    """The folder of the scenes shipped with the package."""
+    """The folder of the scenes shipped with the package (``workbench/data/scenes``)."""
     return Path(__file__).resolve().parent / "data" / "scenes"
 
 
-def find_scene(name_or_path: str | Path) -> Path:
-    """Resolve a scene argument: a path, or a bare name of a shipped scene.
+def shipped_scenes() -> list[str]:
+    """Names of the shipped scenes, sorted (e.g. ``["dijk2003-office"]``)."""
+    return sorted(p.stem for p in shipped_scene_dir().glob("*.toml"))
 
-    ``"dijk2003-office"`` and ``"dijk2003-office.toml"`` are looked up in
-    ``./scenes`` and then in the scenes shipped with the package, so the
-    command works from any folder.
+
+def find_scene(name_or_path: str | Path) -> Path:
+    """Resolve a scene argument: a shipped scene's name, or a path.
+
+    A string without a folder part that names a shipped scene
+    (``"dijk2003-office"`` or ``"dijk2003-office.toml"``) always resolves to
+    the file shipped inside the package, whatever the working directory holds;
+    a local file of the same name is loaded by giving it as a path
+    (``"./dijk2003-office.toml"``) or as a :class:`~pathlib.Path`. Anything else
+    is a path.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+
+    Returns
+    -------
+    pathlib.Path
+        An existing file.
+
+    Raises
+    ------
+    SceneError
+        If there is no such file; the message lists the shipped scenes.
+
+    Examples
+    --------
+    >>> find_scene("dijk2003-office").relative_to(shipped_scene_dir()).as_posix()
+    'dijk2003-office.toml'
     """
+    if isinstance(name_or_path, str) and "/" not in name_or_path and os.sep not in name_or_path:
+        stem = name_or_path[:-5] if name_or_path.endswith(".toml") else name_or_path
+        shipped = shipped_scene_dir() / f"{stem}.toml"
+        if stem and shipped.is_file():
+            return shipped
     p = Path(name_or_path)
-    if p.exists():
+    if p.is_file():
         return p
-    names = [p.name] if p.suffix == ".toml" else [p.name + ".toml", p.name]
-    if len(p.parts) <= 2:
-        for folder in (Path.cwd() / "scenes", shipped_scene_dir()):
-            for n in names:
-                if (folder / n).is_file():
-                    return folder / n
-    shipped = sorted(x.stem for x in shipped_scene_dir().glob("*.toml"))
     raise SceneError(str(name_or_path), None,
-                     f"no such scene file (shipped scenes: {', '.join(shipped) or 'none'})")
+                     f"no such scene file (shipped scenes: {', '.join(shipped_scenes()) or 'none'})")
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file (a path or a shipped scene's name)."""
+    """Read and validate a scene: a shipped scene's name or a TOML file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A shipped scene's name (see :func:`find_scene`: it loads the packaged
+        file from any folder) or the path of a scene file.
+
+    Returns
+    -------
+    Scene
+        Validated and frozen; nothing downstream validates it again.
+
+    Raises
+    ------
+    SceneError
+        Naming the file, the dotted key and the bad value, for a missing or
+        unreadable file, bad TOML, or the first invalid value.
+
+    Examples
+    --------
+    >>> scene = load_scene("dijk2003-office")
+    >>> scene.room.size_m, scene.base_position_m
+    ((3.73, 7.7, 2.97), (0.95, 0.04, 2.95))
+    """
     resolved = find_scene(path)
     source = str(path)
     try:
