@@ -16,11 +16,13 @@ import math
 import numba
 import numpy as np
 
+from .._jit import kernel
+
 #: Metric ids (see :data:`workbench.match.locate.METRICS`).
 WLS, M1, M2, NCC, XSPEC = 0, 1, 2, 3, 4
 
 
-@numba.njit(fastmath=True, cache=True, error_model="numpy")
+@kernel(fastmath=True, error_model="numpy")
 def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
               cis_re: np.ndarray, cis_im: np.ndarray, zr: np.ndarray, zi: np.ndarray,
@@ -91,7 +93,7 @@ def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, 
                 z_i[j] += cr * pi + ci * pr
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
+@kernel(parallel=True, fastmath=True, error_model="numpy")
 def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
               cis_re: np.ndarray, cis_im: np.ndarray, comp: np.ndarray, out: np.ndarray) -> None:
@@ -112,7 +114,7 @@ def envelopes(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: fl
             out[p, k] = math.sqrt(zr[k + taps] ** 2 + zi[k + taps] ** 2) * comp[k]
 
 
-@numba.njit(fastmath=True, cache=True, error_model="numpy")
+@kernel(fastmath=True, error_model="numpy")
 def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -> float:
     """Match value of one expected envelope e (length K + 2 lag) against s (K,)."""
     n_k = s.shape[0]
@@ -159,7 +161,7 @@ def _score(e: np.ndarray, s: np.ndarray, w: np.ndarray, metric: int, lag: int) -
     return best
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
+@kernel(parallel=True, fastmath=True, error_model="numpy")
 def scores(dist: np.ndarray, amp: np.ndarray, inv_c: np.ndarray, t_origin: float, ts: float,
            tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
            cis_re: np.ndarray, cis_im: np.ndarray,

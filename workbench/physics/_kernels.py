@@ -17,11 +17,13 @@ import math
 import numba
 import numpy as np
 
+from .._jit import kernel
+
 #: Length of the beampattern polynomials the kernel evaluates (fixed so the loop unrolls).
 N_BEAM = 16
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
+@kernel(parallel=True, fastmath=True, error_model="numpy")
 def rays_kernel(
     x: np.ndarray,  # (P, 3) float32 receivers
     v: np.ndarray,  # (P, 3) float32 receiver axes
