@@ -6,7 +6,8 @@ A cold trial gets an empty ``NUMBA_CACHE_DIR`` (numba compiles every kernel
 and announces it on stderr); the warm trial after it reuses that folder
 (numba loads the machine code from disk and prints nothing). Times are wall
 clock, measured inside the process from its start (``import workbench``
-included; the interpreter's own start-up, about 50 ms, is not).
+included; the interpreter's own start-up, about 50 ms, is not), and the
+process's CPU time (all threads), which depends less on the machine's load.
 Quoted: medians over the trials, and the warm/cold ratio.
 
 The machine is shared, so the absolute figures move with its load; the
@@ -29,6 +30,7 @@ from pathlib import Path
 
 TRIAL = r"""
 import json, time
+c0 = time.process_time()
 t0 = time.perf_counter()
 import workbench as wb
 scene = wb.load_scene("dijk2003-office")
@@ -37,10 +39,11 @@ t1 = time.perf_counter()
 loc = wb.Locator(scene)
 res = loc.locate(cap.samples, t0_s=cap.t0_s)
 t2 = time.perf_counter()
+c2 = time.process_time()
 res2 = loc.locate(cap.samples, t0_s=cap.t0_s)
 t3 = time.perf_counter()
 print(json.dumps({"setup_s": t1 - t0, "first_locate_s": t2 - t1, "to_first_result_s": t2 - t0,
-                  "second_locate_s": t3 - t2, "status": res.status,
+                  "second_locate_s": t3 - t2, "cpu_to_first_result_s": c2 - c0, "status": res.status,
                   "error_cm": 100 * cap.error_m(res.position_m)}))
 """
 
@@ -84,7 +87,8 @@ def main() -> None:
     for key, label in (("setup_s", "import + scene + synthesise"),
                        ("first_locate_s", "Locator() + first locate"),
                        ("to_first_result_s", "total to first result"),
-                       ("second_locate_s", "second locate")):
+                       ("second_locate_s", "second locate"),
+                       ("cpu_to_first_result_s", "CPU time to first result")):
         lines.append(f"{label:28s}{med(cold, key):11.2f}s{med(warm, key):11.2f}s")
     ratio = med(cold, "to_first_result_s") / med(warm, "to_first_result_s")
     lines += [
@@ -94,7 +98,8 @@ def main() -> None:
         f"silent in {silent}/{args.trials} warm trials",
         f"statuses: cold {[r['status'] for r in cold]}, warm {[r['status'] for r in warm]}; "
         f"error {med(warm, 'error_cm'):.2f} cm",
-        f"python {sys.version.split()[0]}, {os.cpu_count()} cores (shared with other work)",
+        f"python {sys.version.split()[0]}, {os.cpu_count()} cores (shared with other work), "
+        f"load average {os.getloadavg()[0]:.1f} at the end",
     ]
     text = "\n".join(lines) + "\n"
     print(text, end="")

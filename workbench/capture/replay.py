@@ -118,11 +118,13 @@ class ReplaySource(SourceBase):
                 self._set_state(SourceState.CONNECTED)
 
     def stop(self) -> None:
+        """Stop for good; :meth:`get` then returns ``None``."""
         with self._cond:
             self._stopped = True
             self._set_state(SourceState.CLOSED)
 
     def pause(self) -> None:
+        """Hold the replay at the current frame until :meth:`resume`."""
         with self._cond:
             self._paused = True
             self._cond.notify_all()
@@ -161,6 +163,7 @@ class ReplaySource(SourceBase):
     def wait_for_state(
         self, states: SourceState | Container[SourceState], timeout: float | None = None
     ) -> bool:
+        """Block until the state is (one of) ``states``; False on timeout."""
         wanted = (states,) if isinstance(states, SourceState) else states
         with self._cond:
             return self._cond.wait_for(lambda: self._state in wanted, timeout)

@@ -94,8 +94,8 @@ class Emulator:
     scene : the set-up (room, base station, air, signal).
     receiver_m : (3,) fixed receiver position, m; or give ``path``.
     receiver_axis : (3,) pointing direction; the scene's by default.
-    path : a :class:`ReceiverPath` or a waypoint CSV file (see :mod:`.path`);
-        ``at_end`` applies to a file.
+    path : a :class:`ReceiverPath` or a waypoint CSV file (see :mod:`.path`).
+    at_end : what a path file does at its end: ``"loop"`` or ``"stop"``.
     rate_hz : captures per second; sets the time of capture ``seq`` on a path
         (``seq / rate_hz``) and the annotation's ``t_s``. The core does not pace.
     snr_db : peak-to-noise-RMS ratio in dB, None for no noise.
@@ -373,16 +373,20 @@ class EmulatorSource(QueuedSource):
         return self._emulator
 
     def set_receiver(self, position_m: ArrayLike, axis: ArrayLike | None = None) -> None:
+        """:meth:`Emulator.set_receiver`, from the next capture made."""
         self._emulator.set_receiver(position_m, axis)
 
     def set_path(self, path: ReceiverPath | str | os.PathLike[str], *, at_end: AtEnd = "loop"
                  ) -> None:
+        """:meth:`Emulator.set_path`, from the next capture made."""
         self._emulator.set_path(path, at_end=at_end)
 
     def set_air(self, temperature_c: float | None = None, humidity_pct: float | None = None) -> None:
+        """:meth:`Emulator.set_air`, from the next capture made."""
         self._emulator.set_air(temperature_c, humidity_pct)
 
     def set_snr(self, snr_db: float | None) -> None:
+        """:meth:`Emulator.set_snr`, from the next capture made."""
         self._emulator.set_snr(snr_db)
 
     # ------------------------------------------------------------------ CaptureSource

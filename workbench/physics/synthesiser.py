@@ -258,6 +258,17 @@ class Synthesiser:
         ------
         ParameterError
             For a receiver outside the room or at the base station, or a bad axis.
+
+        Examples
+        --------
+        A stream of captures from one generator, as the emulator makes them:
+
+        >>> import numpy as np, workbench as wb
+        >>> synth = wb.Synthesiser(wb.load_scene("dijk2003-office"))
+        >>> rng = np.random.default_rng(0)
+        >>> first, second = (synth.samples([2.6, 1.7, 1.27], rng=rng) for _ in range(2))
+        >>> first.dtype, bool((first == second).all())  # same pose, new noise
+        (dtype('int16'), False)
         """
         x, v = self._check(rx, axis)
         if snr_db is not None and not math.isfinite(snr_db):
