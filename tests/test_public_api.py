@@ -63,3 +63,17 @@ def test_issue_9_snippet_as_written():
     res = wb.Locator(scene).locate(cap)  # type: ignore[arg-type]
     assert res.status == "ok"
     assert np.linalg.norm(res.position_m - cap.position_m) < 0.02
+
+
+def test_the_module_doctests_run():
+    """Doctests of the synthesiser, the scene loader and the kernel decorator (no skips)."""
+    import workbench._jit
+    import workbench.physics.synthesiser
+    import workbench.scene
+
+    total = 0
+    for module in (workbench.physics.synthesiser, workbench.scene, workbench._jit):
+        failures, tried = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert failures == 0, module.__name__
+        total += tried
+    assert total >= 12

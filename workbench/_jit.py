@@ -80,7 +80,7 @@ class _Announcer(event.Listener):
             self._started[id(ev.data["dispatcher"])] = time.perf_counter()
             if not self._announced:
                 self._announced = True
-                why = ("no writable cache: every run" if self._uncached else "first run only")
+                why = "no writable cache: every run" if name in self._uncached else "first run only"
                 _say(f"compiling kernels ({why}) ...")
 
     def on_end(self, ev: event.Event) -> None:
