@@ -29,6 +29,7 @@ def test_bare_name_found_from_any_folder(tmp_path, monkeypatch):
     assert load_scene("dijk2003-office").name == "dijk2003-office"
     assert find_scene("dijk2003-office.toml").is_file()
     assert "dijk2003-office" in shipped_scenes()
+    assert find_scene(Path("dijk2003-office")) == SHIPPED
 
 
 def test_shipped_name_ignores_a_local_file_of_the_same_name(tmp_path):

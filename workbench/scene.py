@@ -353,8 +353,8 @@ def find_scene(name_or_path: str | Path) -> Path:
     (``"dijk2003-office"`` or ``"dijk2003-office.toml"``) always resolves to
     the file shipped inside the package, whatever the working directory holds;
     a local file of the same name is loaded by giving it as a path
-    (``"./dijk2003-office.toml"``) or as a :class:`~pathlib.Path`. Anything else
-    is a path.
+    (``"./dijk2003-office.toml"``, or a :class:`~pathlib.Path` to an existing
+    file). Anything else is a path.
 
     Parameters
     ----------
@@ -375,14 +375,20 @@ def find_scene(name_or_path: str | Path) -> Path:
     >>> find_scene("dijk2003-office").relative_to(shipped_scene_dir()).as_posix()
     'dijk2003-office.toml'
     """
+    def shipped(name: str) -> Path | None:
+        stem = name[:-5] if name.endswith(".toml") else name
+        path = shipped_scene_dir() / f"{stem}.toml"
+        return path if stem and path.is_file() else None
+
     if isinstance(name_or_path, str) and "/" not in name_or_path and os.sep not in name_or_path:
-        stem = name_or_path[:-5] if name_or_path.endswith(".toml") else name_or_path
-        shipped = shipped_scene_dir() / f"{stem}.toml"
-        if stem and shipped.is_file():
-            return shipped
+        found = shipped(name_or_path)
+        if found is not None:
+            return found
     p = Path(name_or_path)
     if p.is_file():
         return p
+    if len(p.parts) == 1 and (found := shipped(p.name)) is not None:  # Path("dijk2003-office")
+        return found
     raise SceneError(str(name_or_path), None,
                      f"no such scene file (shipped scenes: {', '.join(shipped_scenes()) or 'none'})")
 
