@@ -94,6 +94,10 @@ def main() -> None:
     lines += [
         "",
         f"warm start is {ratio:.0f}x faster than cold (same run)",
+        f"first locate / second locate in the same process: cold "
+        f"{med(cold, 'first_locate_s') / med(cold, 'second_locate_s'):.1f}x, warm "
+        f"{med(warm, 'first_locate_s') / med(warm, 'second_locate_s'):.1f}x "
+        "(what start-up adds over a steady-state locate; less sensitive to the load)",
         f"compile announced on stderr in {announced}/{args.trials} cold trials, "
         f"silent in {silent}/{args.trials} warm trials",
         f"statuses: cold {[r['status'] for r in cold]}, warm {[r['status'] for r in warm]}; "
