@@ -134,7 +134,8 @@ def check_public_api() -> list[str]:
     return problems
 
 
-def render(output: Path) -> list[str]:
+def render(output: Path, modules: list[str] = MODULES) -> list[str]:
+    """Render ``modules`` with pdoc into ``output``; the problems pdoc reported."""
     import pdoc
     import pdoc.render
 
@@ -142,7 +143,13 @@ def render(output: Path) -> list[str]:
                           footer_text="workbench API reference")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        pdoc.pdoc(*MODULES, output_directory=output)
+        # a dependency's deprecation notice at import is not a problem of our docstrings
+        for category in (DeprecationWarning, PendingDeprecationWarning, FutureWarning):
+            warnings.simplefilter("ignore", category)
+        try:
+            pdoc.pdoc(*modules, output_directory=output)
+        except RuntimeError as exc:  # a listed module that does not import
+            return [f"pdoc: {exc}: {exc.__cause__!r}"]
     return [f"pdoc: {w.category.__name__}: {w.message}" for w in caught]
 
 

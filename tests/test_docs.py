@@ -86,3 +86,15 @@ def test_broken_docstrings_fail():
 
 def test_the_public_api_passes():
     assert build_api.check_public_api() == []
+
+
+def test_pdoc_problems_fail_the_build(tmp_path, monkeypatch):
+    pkg = tmp_path / "brokenpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text('"""A package."""\n')
+    (pkg / "sub.py").write_text('"""A submodule that does not import."""\nimport no_such_module_xyz\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    problems = build_api.render(tmp_path / "html", ["brokenpkg"])
+    assert problems and "brokenpkg.sub" in problems[0] and "no_such_module_xyz" in problems[0]
+    assert build_api.render(tmp_path / "html", ["workbench.errors"]) == []
+    assert (tmp_path / "html" / "workbench" / "errors.html").is_file()
