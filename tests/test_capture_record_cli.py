@@ -85,7 +85,7 @@ def test_record_bad_port_is_a_one_line_error_and_leaves_no_file(tmp_path: Path) 
 
 
 @pytest.mark.parametrize(
-    "argv", [["--frames", "0"], ["--seconds", "-1"], ["--baud", "0"], ["--connect-timeout", "0"]]
+    "argv", [["--frames", "0"], ["--seconds", "-1"], ["--baud", "0"], ["--connect-timeout", "-1"]]
 )
 def test_record_bad_options(tmp_path: Path, argv: list[str]) -> None:
     with pytest.raises(WorkbenchError):

@@ -10,24 +10,59 @@ When the device disappears (unplugged, ``EIO``, port closed) the source goes
 ``DISCONNECTED``, drops the partial frame in flight and reopens the same path
 with exponential backoff; it never takes the program down. Captures sent while
 it was away show up as ``stats.decoder.seq_gaps``.
+
+A port that cannot be opened *at the start* is different: a command should say
+so at once rather than wait forever. :meth:`SerialSource.connect` starts the
+source and waits until the port is open, raising :class:`~.errors.PortError`
+("cannot open /dev/ttyX: No such file or directory") when the first open fails,
+or, with ``timeout_s``, when it keeps failing for that long (a device about to
+be plugged in). :meth:`SerialSource.start` alone keeps the old behaviour of
+retrying a missing port until it appears.
 """
 
 from __future__ import annotations
 
+import errno as _errno
+import os
 import threading
+import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Self
 
 import serial
 
 from ..errors import ParameterError
 from .decoder import StreamDecoder
-from .errors import CaptureError
+from .errors import CaptureError, PortError
 from .source import FrameQueue, QueuedSource, SourceState, SourceStats
 
-__all__ = ["SerialSource"]
+__all__ = ["SerialSource", "open_error_message"]
 
 _MAX_READ = 1 << 16
+#: :meth:`SerialSource.connect` waits this long beyond its ``timeout_s`` for an
+#: open call in flight (a ``socket://`` URL connecting, a slow USB device).
+_OPEN_GRACE_S = 10.0
+
+
+def open_error_message(port: str, exc: BaseException) -> str:
+    """One readable line for a port that cannot be opened.
+
+    pyserial nests the reason ("[Errno 2] could not open port X: [Errno 2] No
+    such file or directory: 'X'"); this gives "cannot open X: No such file or
+    directory" when the OS error number is known, else pyserial's text.
+    """
+    code = getattr(exc, "errno", None)
+    if isinstance(code, int) and code in _errno.errorcode:
+        return f"cannot open {port}: {os.strerror(code)}"
+    return f"cannot open {port}: {exc}"
+
+
+def _timeout(name: str, value: float | None) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+        raise ParameterError(f"{name} must be a non-negative number or None, got {value!r}")
+    return float(value)
 
 
 def _positive(name: str, value: float) -> float:
@@ -43,6 +78,11 @@ class SerialSource(QueuedSource):
     is decoded (e.g. :meth:`~.recorder.Recorder.write`); if it raises, the source
     closes with ``stats.last_error`` set. ``on_state`` is called on every state
     change. ``reconnect=False`` closes the source at the first failure instead.
+
+    ``connect_timeout_s`` bounds how long a port that cannot be opened at the
+    start is retried before the source closes (``stats.last_error`` says why):
+    ``None`` (the default) retries until it appears, ``0`` tries once. Use
+    :meth:`connect` to start and get a :class:`PortError` instead.
     """
 
     def __init__(
@@ -58,6 +98,7 @@ class SerialSource(QueuedSource):
         read_timeout_s: float = 0.05,
         on_bytes: Callable[[bytes], Any] | None = None,
         on_state: Callable[[SourceState], Any] | None = None,
+        connect_timeout_s: float | None = None,
     ) -> None:
         if not isinstance(port, str) or not port:
             raise ParameterError(f"port must be a non-empty path or URL, got {port!r}")
@@ -69,6 +110,8 @@ class SerialSource(QueuedSource):
         self._backoff = _positive("backoff_s", backoff_s)
         self._max_backoff = max(_positive("max_backoff_s", max_backoff_s), self._backoff)
         self._read_timeout = _positive("read_timeout_s", read_timeout_s)
+        self._connect_timeout = _timeout("connect_timeout_s", connect_timeout_s)
+        self._ever_connected = False
         self._on_bytes = on_bytes
         self._on_state = on_state
         self._decoder = StreamDecoder(max_frame_bytes=max_frame_bytes)
@@ -119,6 +162,36 @@ class SerialSource(QueuedSource):
             )
             self._thread.start()
 
+    def connect(self, timeout_s: float = 0.0) -> Self:
+        """Start and wait until the port is open; returns ``self``.
+
+        If the port cannot be opened - it does not exist, access is denied, it
+        is not a serial device, the URL is bad - the source is stopped and a
+        :class:`PortError` with the reason is raised: at the first failed
+        attempt with ``timeout_s=0``, or after retrying for ``timeout_s``
+        seconds. Once connected, a lost device is reconnected as usual.
+        """
+        if timeout_s is None:
+            raise ParameterError("timeout_s must be a non-negative number, got None")
+        wait = float(_timeout("timeout_s", timeout_s) or 0.0)
+        with self._cond:
+            if self._thread is None:
+                self._connect_timeout = wait
+        self.start()
+        with self._cond:
+            self._cond.wait_for(
+                lambda: self._ever_connected or self._state is SourceState.CLOSED,
+                wait + _OPEN_GRACE_S,
+            )
+            ok = self._ever_connected
+            why = self._last_error
+        if ok:
+            return self
+        self.stop()
+        if why is None:
+            why = f"cannot open {self._url}: no answer within {wait + _OPEN_GRACE_S:g} s"
+        raise PortError(why + (f" (retried for {wait:g} s)" if wait > 0 else ""))
+
     def stop(self, timeout: float = 5.0) -> None:
         """Stop reading and close the port; queued frames stay available to :meth:`get`."""
         self._stop_event.set()
@@ -159,6 +232,7 @@ class SerialSource(QueuedSource):
     def _run(self) -> None:
         delay = self._backoff
         connected_before = False
+        started = time.monotonic()
         try:
             while not self._stop_event.is_set():
                 self._set_state(SourceState.CONNECTING)
@@ -167,16 +241,23 @@ class SerialSource(QueuedSource):
                         self._url, baudrate=self._baud, timeout=self._read_timeout
                     )
                 except ValueError as exc:  # bad URL or settings: retrying cannot help
-                    self._error(f"cannot open {self._url}: {exc}")
+                    self._error(open_error_message(self._url, exc))
                     return
                 except (serial.SerialException, OSError) as exc:
-                    self._error(f"cannot open {self._url}: {exc}")
-                    if not self._reconnect or self._stop_event.wait(delay):
+                    self._error(open_error_message(self._url, exc))
+                    pause = delay
+                    if not connected_before and self._connect_timeout is not None:
+                        left = started + self._connect_timeout - time.monotonic()
+                        if left <= 0:
+                            return  # the first open failed for long enough: give up
+                        pause = min(delay, left)
+                    if not self._reconnect or self._stop_event.wait(pause):
                         return
                     delay = min(2 * delay, self._max_backoff)
                     continue
                 with self._cond:
                     self._port = port
+                    self._ever_connected = True
                     if connected_before:
                         self._reconnects += 1
                 connected_before = True

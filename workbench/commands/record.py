@@ -13,7 +13,7 @@ import math
 import os
 import sys
 import time
-from typing import Any, TextIO
+from typing import TextIO
 
 from ..capture import PortError, Recorder, SerialSource, SourceState
 from ..errors import WorkbenchError
@@ -29,7 +29,7 @@ class RecordUsageError(WorkbenchError, ValueError):
     """An option of ``workbench record`` is invalid."""
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "record",
         help="record a live capture port to a .usig file",
@@ -59,9 +59,10 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--connect-timeout",
         type=float,
-        default=10.0,
+        default=0.0,
         metavar="S",
-        help="give up if the port cannot be opened within S seconds (default 10)",
+        help="if the port cannot be opened, keep retrying for S seconds (e.g. a device "
+        "about to be plugged in); default 0: fail at once",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
     p.set_defaults(func=run)
@@ -70,12 +71,16 @@ def register(subparsers: Any) -> None:
 def _check(args: argparse.Namespace) -> None:
     if args.baud <= 0:
         raise RecordUsageError(f"--baud must be positive, got {args.baud}")
+    if not args.output:
+        raise RecordUsageError("-o needs a file name")
     if args.frames is not None and args.frames < 1:
         raise RecordUsageError(f"--frames must be at least 1, got {args.frames}")
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise RecordUsageError(f"--seconds must be a positive number, got {args.seconds}")
-    if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
-        raise RecordUsageError(f"--connect-timeout must be positive, got {args.connect_timeout}")
+    if not (math.isfinite(args.connect_timeout) and args.connect_timeout >= 0):
+        raise RecordUsageError(
+            f"--connect-timeout must be a non-negative number, got {args.connect_timeout}"
+        )
 
 
 def _progress(rec: Recorder, src: SerialSource, label: str) -> str:
@@ -96,13 +101,8 @@ def run(args: argparse.Namespace, *, stderr: TextIO | None = None) -> int:
     )
     try:
         src = SerialSource(args.port, baudrate=args.baud, on_bytes=rec.write)
+        src.connect(args.connect_timeout)  # PortError with the reason if it cannot be opened
         with src:
-            up = src.wait_for_state(
-                (SourceState.CONNECTED, SourceState.CLOSED), args.connect_timeout
-            )
-            if not up or src.state is SourceState.CLOSED:
-                why = src.stats.last_error or f"cannot open {args.port}"
-                raise PortError(f"{why} (waited {args.connect_timeout:g} s)")
             print(f"record: connected to {args.port}, writing {args.output}", file=err, flush=True)
             failed = _loop(args, rec, src, err)
             final = _progress(rec, src, "done:")

@@ -31,6 +31,7 @@ from typing import Protocol
 
 import serial
 
+from ..capture.serial_source import open_error_message
 from .errors import DeviceError
 
 __all__ = ["DevicePort", "PtyPort", "SerialPort", "FrameWriter"]
@@ -202,7 +203,7 @@ class SerialPort:
         try:
             self._port = serial.serial_for_url(url, baudrate=baudrate, timeout=0, write_timeout=0)
         except (ValueError, serial.SerialException, OSError) as exc:
-            raise DeviceError(f"cannot open {url}: {exc}") from None
+            raise DeviceError(open_error_message(url, exc)) from None
         self._url = url
         self._fd: int | None = None
         if type(self._port) is serial.Serial:  # a posix port: write its fd, non-blocking
