@@ -20,7 +20,10 @@ from .frame import encode_capture as encode_capture
 from .frame import encode_frame as encode_frame
 from .frame import read_usig as read_usig
 from .recorder import Recorder as Recorder
+from .replay import NoCaptureError as NoCaptureError
 from .replay import ReplaySource as ReplaySource
+from .replay import describe_stats as describe_stats
+from .replay import open_recording as open_recording
 from .serial_source import SerialSource as SerialSource
 from .source import CaptureSource as CaptureSource
 from .source import FrameQueue as FrameQueue

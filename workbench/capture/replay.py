@@ -7,6 +7,11 @@ capture is due. Captures are paced at ``rate_hz`` (or delivered as fast as they
 are asked for with ``rate_hz=None``); annotations follow their neighbours
 without delay. :meth:`pause`, :meth:`resume` and :meth:`seek` may be called from
 any thread and wake a waiting :meth:`~ReplaySource.get`.
+
+:func:`open_recording` reads a recording and refuses one that holds no capture
+at all (an empty file, random bytes, text, a fully corrupted ``.usig``) with a
+:class:`NoCaptureError` that quotes the decoder's statistics, so a command can
+say so instead of reporting "0 frames" as a success.
 """
 
 from __future__ import annotations
@@ -19,11 +24,64 @@ from collections.abc import Container, Sequence
 
 from ..errors import ParameterError
 from .decoder import DecodeStats
-from .errors import CaptureError
+from .errors import CaptureError, RecordingError
 from .frame import AnnotationFrame, CaptureFrame, Frame, read_usig
 from .source import SourceBase, SourceState, SourceStats
 
-__all__ = ["ReplaySource"]
+__all__ = ["NoCaptureError", "ReplaySource", "describe_stats", "open_recording"]
+
+
+class NoCaptureError(RecordingError, ValueError):
+    """A recording holds no capture frame (empty, not a recording, or all damaged)."""
+
+
+def describe_stats(stats: DecodeStats) -> str:
+    """The decoder's counters as one readable phrase (for messages and summaries)."""
+    if stats.bytes_total == 0:
+        return "0 bytes"
+    parts = [
+        f"{stats.bytes_total} bytes",
+        f"{stats.frames} frames decoded ({stats.captures} captures, "
+        f"{stats.annotations} annotations)",
+        f"{stats.bytes_skipped} bytes skipped",
+    ]
+    errors = [
+        f"{n} {name}"
+        for n, name in (
+            (stats.framing_errors, "framing errors"),
+            (stats.crc_errors, "CRC errors"),
+            (stats.payload_errors, "bad annotations"),
+            (stats.oversize_frames, "oversize frames"),
+            (stats.truncated_frames, "truncated frames"),
+        )
+        if n
+    ]
+    if errors:
+        parts.append(", ".join(errors))
+    return ", ".join(parts)
+
+
+def open_recording(
+    path: str | os.PathLike[str], *, max_frame_bytes: int | None = None
+) -> tuple[list[Frame], DecodeStats]:
+    """Frames and decoder statistics of a ``.usig`` recording that holds captures.
+
+    Raises :class:`~.errors.RecordingError` if the file cannot be read and
+    :class:`NoCaptureError` (one line: the path, why, the decoder's statistics)
+    if it decodes to no capture frame. A partly damaged recording is accepted:
+    its losses are in the returned statistics.
+    """
+    frames, stats = read_usig(path, max_frame_bytes=max_frame_bytes)
+    if stats.captures == 0:
+        name = os.fspath(path)
+        if stats.bytes_total == 0:
+            why = "the file is empty"
+        elif stats.frames == 0:
+            why = "not a capture recording, or damaged throughout"
+        else:
+            why = "it has annotations only"
+        raise NoCaptureError(f"{name} holds no capture ({why}): decoder read {describe_stats(stats)}")
+    return frames, stats
 
 
 class ReplaySource(SourceBase):
@@ -33,7 +91,9 @@ class ReplaySource(SourceBase):
     ``None`` replays as fast as possible. With ``loop=True`` the recording
     restarts at its end (``stats.loops`` counts the restarts); otherwise the
     source closes at its end. The whole recording is decoded when the source is
-    made: a missing file raises :class:`~.errors.RecordingError` right away.
+    made: a missing file raises :class:`~.errors.RecordingError` right away, and
+    with ``require_captures=True`` a recording without a single capture raises
+    :class:`NoCaptureError` (see :func:`open_recording`).
     """
 
     def __init__(
@@ -43,6 +103,7 @@ class ReplaySource(SourceBase):
         rate_hz: float | None = None,
         loop: bool = False,
         max_frame_bytes: int | None = None,
+        require_captures: bool = False,
     ) -> None:
         if rate_hz is not None and (
             isinstance(rate_hz, bool)
@@ -52,13 +113,16 @@ class ReplaySource(SourceBase):
         ):
             raise ParameterError(f"rate_hz must be a positive number or None, got {rate_hz!r}")
         if isinstance(recording, str | os.PathLike):
-            frames, stats = read_usig(recording, max_frame_bytes=max_frame_bytes)
+            read = open_recording if require_captures else read_usig
+            frames, stats = read(recording, max_frame_bytes=max_frame_bytes)
             self._name = os.fspath(recording)
         else:
             frames = list(recording)
             if not all(isinstance(f, CaptureFrame | AnnotationFrame) for f in frames):
                 raise ParameterError("recording must be a path or a sequence of frames")
             n_caps = sum(isinstance(f, CaptureFrame) for f in frames)
+            if require_captures and n_caps == 0:
+                raise NoCaptureError(f"the recording of {len(frames)} frames holds no capture")
             stats = DecodeStats(
                 frames=len(frames), captures=n_caps, annotations=len(frames) - n_caps
             )
