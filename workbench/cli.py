@@ -10,8 +10,7 @@ from collections.abc import Sequence
 from . import __version__
 from .errors import WorkbenchError
 
-#: Subcommand modules under ``workbench.commands``, in ``--help`` order. A
-#: module that is not there yet is skipped, so a partial install still runs.
+#: Subcommand modules under ``workbench.commands``, in ``--help`` order.
 COMMANDS = ("view", "rays", "simulate", "locate", "evaluate", "emulate", "record")
 
 
@@ -22,13 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f".commands.{name}", __package__)
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__package__}.commands.{name}":
-                continue
-            raise
-        module.register(sub)
+        importlib.import_module(f".commands.{name}", __package__).register(sub)
     return parser
 
 

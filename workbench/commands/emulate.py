@@ -2,8 +2,10 @@
 
 Prints ``device: PATH`` as the first line of stdout, then streams synthesised
 captures (annotation frame, then capture frame) until Ctrl-C, SIGTERM or
-``--frames N``. A status line goes to stderr at most once per second, and a
-final ``emulate: done: key=value ...`` line when it ends.
+``--frames N``. With ``--status`` a status line goes to stderr once per second;
+a final ``emulate: done: key=value ...`` line goes there when it ends. (The
+periodic line is opt-in: the README runs ``emulate --pty ... &`` in the same
+terminal as the commands that read the device.)
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
-from typing import Any
 
 import numpy as np
 
@@ -26,14 +27,21 @@ from ..device.path import load_path
 from ..device.port import DevicePort, PtyPort, SerialPort
 from ..device.stream import StreamStats, stream
 from ..errors import WorkbenchError
-from ._common import UsageError, add_receiver_arguments, add_scene_argument, receiver_pose, scene_from
+from ._common import (
+    UsageError,
+    add_receiver_arguments,
+    add_scene_argument,
+    receiver_pose,
+    scene_from,
+    snr_db,
+)
 
 #: Baud rate of ``--port`` when ``--baud`` is not given.
 DEFAULT_PORT_BAUD = 921_600
 _FAULT_SEED = 0xFA17
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "emulate", help="emulate the device: stream synthesised captures on a pty or a port",
         description="Stream captures synthesised by the model, each preceded by its truth "
@@ -47,13 +55,17 @@ def register(subparsers: Any) -> None:
     out.add_argument("--port", metavar="PATH", help="write to this port or pyserial URL instead")
     p.add_argument("--link", metavar="PATH", type=Path,
                    help="keep a symlink at PATH pointing to the pty (stable across disconnects)")
-    add_receiver_arguments(p, required=False)
-    p.add_argument("--path", metavar="FILE.csv", dest="path_file",
-                   help="move the receiver along these waypoints (t_s,x,y,z or x,y,z) instead of --rx")
+    where = p.add_mutually_exclusive_group(required=True)  # usage: (--rx X Y Z | --path F)
+    where.add_argument("--rx", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                       help="a fixed receiver position in metres")
+    where.add_argument("--path", metavar="FILE.csv", dest="path_file",
+                       help="move the receiver along these waypoints (t_s,x,y,z or x,y,z)")
+    add_receiver_arguments(p, axis_only=True)
     p.add_argument("--at-end", choices=("loop", "stop"), default="loop",
                    help="at the end of --path start again (default) or stay at the last waypoint")
-    p.add_argument("--rate-hz", type=float, default=10.0, help="captures per second (default 10)")
-    p.add_argument("--snr-db", type=float, default=30.0,
+    p.add_argument("--rate-hz", type=float, default=10.0, metavar="HZ",
+                   help="captures per second (default 10)")
+    p.add_argument("--snr-db", type=float, default=30.0, metavar="DB",
                    help="peak-to-noise ratio at the ADC in dB (default 30); 'inf' for none")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="noise and fault seed")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="stop after N captures")
@@ -64,6 +76,8 @@ def register(subparsers: Any) -> None:
                    help="captures that may wait for a slow reader before the oldest is dropped")
     p.add_argument("--no-wait", action="store_true",
                    help="start streaming at once, not when a reader opens the pty")
+    p.add_argument("--status", action="store_true",
+                   help="print a status line (made, sent, dropped, lost) to stderr every second")
     f = p.add_argument_group("fault injection (seeded by --seed)")
     f.add_argument("--drop-bytes", type=float, default=0.0, metavar="P",
                    help="probability per frame of losing one random byte")
@@ -86,8 +100,7 @@ def _validate(args: argparse.Namespace) -> None:
         raise UsageError("give exactly one of --rx X Y Z and --path FILE.csv")
     if not (np.isfinite(args.rate_hz) and 0 < args.rate_hz <= 1000):
         raise UsageError(f"--rate-hz must be in (0, 1000], got {args.rate_hz}")
-    if np.isnan(args.snr_db):
-        raise UsageError("--snr-db must be a number or inf")
+    snr_db("--snr-db", args.snr_db)
     if args.frames is not None and args.frames < 1:
         raise UsageError(f"--frames must be at least 1, got {args.frames}")
     if args.baud is not None and args.baud <= 0:
@@ -132,7 +145,7 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
 def run(args: argparse.Namespace) -> int:
     _validate(args)
     scene = scene_from(args)
-    snr = None if args.snr_db == float("inf") else float(args.snr_db)
+    snr = snr_db("--snr-db", args.snr_db)
     if args.path_file is not None:
         emulator = Emulator(scene, path=load_path(args.path_file, at_end=args.at_end),
                             receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed)
@@ -165,6 +178,6 @@ def run(args: argparse.Namespace) -> int:
         stats = stream(emulator, open_port, faults=faults, stop=stop, frames=args.frames,
                        max_units=args.buffer, bytes_per_s=bytes_per_s,
                        wait_for_reader=not args.no_wait and args.port is None,
-                       on_open=on_open, on_status=on_status)
+                       on_open=on_open, on_status=on_status if args.status else None)
     print(f"emulate: done: {stats.line()}", file=sys.stderr, flush=True)
     return 0

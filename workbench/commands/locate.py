@@ -4,19 +4,31 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Iterator
-from typing import Any
+from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
-from ..capture import AnnotationFrame, CaptureFrame, DecodeStats, read_usig
+from ..capture import (
+    AnnotationFrame,
+    CaptureFrame,
+    DecodeStats,
+    SerialSource,
+    describe_stats,
+    open_recording,
+)
+from ..errors import WorkbenchError
 from ..match import METRICS, LocateOptions, LocateResult, Locator
-from ._common import UsageError, add_scene_argument, positive, scene_from
+from ..scene import Scene
+from ._common import UsageError, add_scene_argument, output_folder, positive, scene_from
+from ._export import export_capture
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "locate", help="locate the captures of a .usig recording or a live serial port",
         description="Locate each capture by signature matching (Dijk et al. 2003, section 4, "
@@ -26,6 +38,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("capture", nargs="?", help="recording (.usig); omit with --serial")
     p.add_argument("--serial", metavar="PORT", help="read live captures from a port or pyserial URL")
     p.add_argument("--baud", type=int, default=115200, help="baud rate for --serial")
+    p.add_argument("--connect-timeout", type=float, default=0.0, metavar="S",
+                   help="--serial: if the port cannot be opened, keep retrying for S seconds "
+                        "(default 0: fail at once)")
     p.add_argument("--frames", type=int, default=None, metavar="N",
                    help="stop after N captures (--serial: default runs until Ctrl-C)")
     p.add_argument("--metric", default="wls", choices=sorted(METRICS),
@@ -42,63 +57,138 @@ def register(subparsers: Any) -> None:
     p.add_argument("--min-height", type=float, default=None, metavar="Z",
                    help="exclude candidates below this height")
     p.add_argument("--json", action="store_true", help="one JSON object per capture, then a summary")
+    p.add_argument("--export", metavar="DIR", default=None,
+                   help="write per capture DIR/seq-N.npz (match map, measured and predicted "
+                        "signatures) and CSVs, and DIR/locate.jsonl (docs/commands.md)")
     p.set_defaults(func=run)
 
 
-def options_from(args: argparse.Namespace) -> LocateOptions:
-    kw: dict[str, Any] = {"metric": args.metric}
-    if args.grid_rad is not None:
-        kw["grid_step_rad"] = positive("--grid-rad", args.grid_rad)
-    if args.grid_m is not None:
-        kw["grid_step_m"] = positive("--grid-m", args.grid_m)
+def _heights(scene: Scene, lo: float | None, hi: float | None) -> None:
+    """--min-height / --max-height: finite, lo < hi, and leaving part of the room."""
+    room_h = float(scene.room.size_m[2])
+    for name, v in (("--min-height", lo), ("--max-height", hi)):
+        if v is not None and not math.isfinite(v):
+            raise UsageError(f"{name} must be a finite number, got {v}")
+    if lo is not None and hi is not None and not lo < hi:
+        raise UsageError(f"--min-height {lo:g} must be below --max-height {hi:g}")
+    if lo is not None and lo >= room_h:
+        raise UsageError(f"--min-height {lo:g} m excludes the whole room (height {room_h:g} m)")
+    if hi is not None and hi <= 0:
+        raise UsageError(f"--max-height {hi:g} m excludes the whole room (floor at 0 m)")
+
+
+def options_from(args: argparse.Namespace, scene: Scene | None = None) -> LocateOptions:
+    if scene is not None:
+        _heights(scene, args.min_height, args.max_height)
+    default = LocateOptions()
+    window: tuple[float, float] | None = None
     if args.window_m is not None:
         a, b = args.window_m
-        if not 0 <= a < b:
+        if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
             raise UsageError(f"--window-m needs 0 <= A < B, got {a} {b}")
-        kw["window_m"] = (a, b)
-    kw["max_height_m"] = args.max_height
-    kw["min_height_m"] = args.min_height
-    return LocateOptions(**kw).validated()
+        window = (a, b)
+    return LocateOptions(
+        metric=args.metric,
+        grid_step_rad=default.grid_step_rad if args.grid_rad is None
+        else _within("--grid-rad", args.grid_rad, GRID_RAD_RANGE, "rad"),
+        grid_step_m=None if args.grid_m is None
+        else _within("--grid-m", args.grid_m, GRID_M_RANGE, "m"),
+        window_m=window, min_height_m=args.min_height, max_height_m=args.max_height,
+    ).validated()
 
 
-def _from_file(path: str) -> tuple[Iterator[CaptureFrame | AnnotationFrame], list[DecodeStats]]:
-    frames, stats = read_usig(path)
-    return iter(frames), [stats]
+#: Candidate spacings accepted on the command line. Finer than the lower bound the
+#: grid holds millions of candidates (memory and minutes per capture: the count
+#: grows as 1/step^2); coarser than the upper one it misses the modes.
+GRID_RAD_RANGE = (0.002, 0.5)
+GRID_M_RANGE = (0.02, 1.0)
 
 
-def _row(cap: CaptureFrame, res: LocateResult, truth: list[float] | None, elapsed: float
-         ) -> dict[str, Any]:
-    pos = None if res.position_m is None else [round(float(v), 4) for v in res.position_m]
-    err = None
-    if truth is not None and res.position_m is not None:
-        err = round(float(np.linalg.norm(res.position_m - np.asarray(truth))), 4)
-    return {"seq": cap.seq, "status": res.status, "position_m": pos,
-            "alternatives": [[round(float(v), 4) for v in a] for a in res.alternatives_m],
-            "los_distance_m": None if res.d_los_m is None else round(res.d_los_m, 4),
-            "match": None if res.match_value is None else round(res.match_value, 5),
-            "candidates": res.n_candidates, "truth_m": truth, "error_m": err,
-            "elapsed_ms": round(elapsed * 1e3, 1), "message": res.message}
+def _within(name: str, value: float, bounds: tuple[float, float], unit: str) -> float:
+    lo, hi = bounds
+    v = positive(name, value)
+    if not lo <= v <= hi:
+        raise UsageError(f"{name} must be between {lo:g} and {hi:g} {unit}, got {value:g}")
+    return v
 
 
-def run(args: argparse.Namespace) -> int:
-    scene = scene_from(args)
+def _check(args: argparse.Namespace) -> None:
+    """The options that do not depend on the scene."""
     if (args.capture is None) == (args.serial is None):
         raise UsageError("give either a CAPTURE.usig file or --serial PORT")
     if args.frames is not None and args.frames < 1:
         raise UsageError(f"--frames must be at least 1, got {args.frames}")
-    locator = Locator(scene, options_from(args))
+    if args.baud <= 0:
+        raise UsageError(f"--baud must be positive, got {args.baud}")
+    if not (math.isfinite(args.connect_timeout) and args.connect_timeout >= 0):
+        raise UsageError(f"--connect-timeout must be zero or more seconds, got "
+                         f"{args.connect_timeout}")
+
+
+def _row(locator: Locator, cap: CaptureFrame, res: LocateResult, truth: list[float] | None,
+         elapsed: float) -> dict[str, Any]:
+    pos = None if res.position_m is None else [round(float(v), 4) for v in res.position_m]
+    err = None
+    if truth is not None and res.position_m is not None:
+        err = round(float(np.linalg.norm(res.position_m - np.asarray(truth))), 4)
+    # the alternatives scored like the estimate (match value, higher is better)
+    alt_scores: list[float | None] = []
+    for a in res.alternatives_m:
+        try:
+            alt_scores.append(round(locator.score(res, a), 5))
+        except WorkbenchError:
+            alt_scores.append(None)
+    return {"seq": cap.seq, "status": res.status, "position_m": pos,
+            "alternatives": [[round(float(v), 4) for v in a] for a in res.alternatives_m],
+            "alternative_scores": alt_scores,
+            "los_distance_m": _r(res.d_los_m, 4), "match": _r(res.match_value, 5),
+            "chi2": _r(res.chi2, 5),
+            "model_error": None if res.model_error is None
+            else [round(float(v), 5) for v in res.model_error],
+            "speed_m_s": _r(res.speed_m_s, 3),
+            "candidates": res.n_candidates, "truth_m": truth, "error_m": err,
+            "elapsed_ms": round(elapsed * 1e3, 1), "message": res.message}
+
+
+def _r(v: float | None, digits: int) -> float | None:
+    return None if v is None else round(float(v), digits)
+
+
+def _table_line(row: dict[str, Any]) -> str:
+    p = row["position_m"] or [float("nan")] * 3
+    e = "" if row["error_m"] is None else f"{row['error_m']:.4f}"
+    d = "" if row["los_distance_m"] is None else f"{row['los_distance_m']:.3f}"
+    return (f"{row['seq']:5d} {row['status']:<11} {p[0]:7.3f} {p[1]:7.3f} {p[2]:7.3f} "
+            f"{d:>7} {e:>8} {row['elapsed_ms']:7.1f}"
+            + (f"  {row['message']}" if row["message"] else ""))
+
+
+def _summary_text(summ: dict[str, Any]) -> str:
+    return "summary: " + ", ".join(f"{k} {'n/a' if v is None else v}" for k, v in summ.items())
+
+
+def run(args: argparse.Namespace) -> int:
+    # stages: check the options and outputs, open the input, locate each capture
+    # (print its row at once, then export), summarise.
+    _check(args)
+    scene = scene_from(args)
+    locator = Locator(scene, options_from(args, scene))
+    export = None if args.export is None else output_folder("--export", args.export)
     out = sys.stdout
     rows: list[dict[str, Any]] = []
     truths: dict[int, list[float]] = {}
-    source = None
+    source: SerialSource | None = None
+    file_stats = DecodeStats()
+    frames: Iterator[CaptureFrame | AnnotationFrame]
     if args.serial is not None:
-        from ..capture.serial_source import SerialSource
-
         source = SerialSource(args.serial, baudrate=args.baud)
-        source.start()
-        frames: Iterator[CaptureFrame | AnnotationFrame] = iter(source)
+        source.connect(args.connect_timeout)  # one-line PortError if it cannot be opened
+        frames = iter(source)
     else:
-        frames, _ = _from_file(args.capture)
+        recorded, file_stats = open_recording(args.capture)  # NoCaptureError: nothing to locate
+        frames = iter(recorded)
+    export_error: str | None = None
+    jsonl = None if export is None else _open_jsonl(export / "locate.jsonl")
     if not args.json:
         out.write(f"{'seq':>5} {'status':<11} {'x':>7} {'y':>7} {'z':>7} {'d_los':>7} "
                   f"{'error_m':>8} {'ms':>7}\n")
@@ -112,18 +202,12 @@ def run(args: argparse.Namespace) -> int:
             t_start = time.perf_counter()
             res = locator.locate(fr.samples, t0_s=fr.t0_ns * 1e-9, sample_rate_hz=fr.sample_rate_hz,
                                  adc_bits=fr.adc_bits)
-            row = _row(fr, res, truths.pop(fr.seq, None), time.perf_counter() - t_start)
+            row = _row(locator, fr, res, truths.pop(fr.seq, None), time.perf_counter() - t_start)
             rows.append(row)
-            if args.json:
-                out.write(json.dumps(row) + "\n")
-            else:
-                p = row["position_m"] or [float("nan")] * 3
-                e = "" if row["error_m"] is None else f"{row['error_m']:.4f}"
-                d = "" if row["los_distance_m"] is None else f"{row['los_distance_m']:.3f}"
-                out.write(f"{row['seq']:5d} {row['status']:<11} {p[0]:7.3f} {p[1]:7.3f} {p[2]:7.3f} "
-                          f"{d:>7} {e:>8} {row['elapsed_ms']:7.1f}"
-                          + (f"  {row['message']}" if row["message"] else "") + "\n")
+            out.write((json.dumps(row) if args.json else _table_line(row)) + "\n")
             out.flush()
+            if export is not None and export_error is None:
+                export_error = _export(export, jsonl, locator, fr, res, row)
             if args.frames is not None and len(rows) >= args.frames:
                 break
     except KeyboardInterrupt:
@@ -135,16 +219,46 @@ def run(args: argparse.Namespace) -> int:
         dstats = source.stats.decoder
         dropped = source.stats.dropped_captures
     else:
-        _, (dstats,) = _from_file(args.capture)
-        dropped = 0
+        dstats, dropped = file_stats, 0
     errs = np.array([r["error_m"] for r in rows if r["error_m"] is not None])
     summ = {"frames": len(rows), "located": sum(r["position_m"] is not None for r in rows),
             "median_error_m": round(float(np.median(errs)), 4) if errs.size else None,
             "p90_error_m": round(float(np.percentile(errs, 90)), 4) if errs.size else None,
             "skipped_bytes": dstats.bytes_skipped, "bad_frames": dstats.errors,
             "lost_captures": dstats.seq_gaps, "dropped_captures": dropped}
-    if args.json:
-        out.write(json.dumps({"summary": summ}) + "\n")
-    else:
-        out.write("summary: " + ", ".join(f"{k} {v}" for k, v in summ.items()) + "\n")
+    out.write((json.dumps({"summary": summ}) if args.json else _summary_text(summ)) + "\n")
+    out.flush()
+    if jsonl is not None and export_error is None:
+        try:
+            jsonl.write(json.dumps({"summary": summ}) + "\n")
+            jsonl.close()
+        except OSError as exc:
+            export_error = f"cannot write {export}/locate.jsonl: {exc.strerror or exc}"
+    if not rows:
+        reason = f"decoder read {describe_stats(dstats)}"
+        raise UsageError(f"no capture located from {args.serial or args.capture} ({reason})")
+    if export_error is not None:
+        raise UsageError(f"export stopped: {export_error} (the results above are complete)")
     return 0
+
+
+def _open_jsonl(path: Path) -> TextIO:
+    try:
+        return open(path, "w", encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def _export(folder: Path, jsonl: TextIO | None, locator: Locator, cap: CaptureFrame, res: LocateResult,
+            row: dict[str, Any]) -> str | None:
+    """Export one capture; the error message if it failed (the run goes on, exporting stops)."""
+    try:
+        export_capture(folder, locator, cap, res, row)
+        if jsonl is not None:
+            jsonl.write(json.dumps(row) + "\n")
+            jsonl.flush()
+    except UsageError as exc:
+        return str(exc)
+    except OSError as exc:
+        return f"cannot write in {folder}: {exc.strerror or exc}"
+    return None

@@ -8,10 +8,17 @@ import sys
 from typing import Any
 
 from ..physics.rays import arrivals
-from ._common import add_receiver_arguments, add_scene_argument, positive, receiver_pose, scene_from
+from ._common import (
+    UsageError,
+    add_receiver_arguments,
+    add_scene_argument,
+    max_distance,
+    receiver_pose,
+    scene_from,
+)
 
 
-def register(subparsers: Any) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "rays", help="list the rays (image sources) reaching a receiver",
         description="The arrivals at a receiver position, sorted by path length: distance, "
@@ -20,18 +27,21 @@ def register(subparsers: Any) -> None:
     add_scene_argument(p)
     add_receiver_arguments(p)
     p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
-                   help="longest path length in metres (default 15)")
+                   help="longest path length in metres (default 15); refused if it would trace "
+                        "more than 500,000 image sources (their number grows as distance^3)")
     p.add_argument("--limit", type=int, default=None, metavar="N",
-                   help="print only the first N arrivals (table only)")
+                   help="print only the first N arrivals (N >= 1; table only)")
     p.add_argument("--json", action="store_true", help="print a JSON array of objects")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.limit is not None and args.limit < 1:
+        raise UsageError(f"--limit must be at least 1, got {args.limit}")
     scene = scene_from(args)
     x, v = receiver_pose(scene, args.rx, args.axis)
     arr = arrivals(scene, x, receiver_axis=v,
-                   max_distance=positive("--max-distance", args.max_distance))
+                   max_distance=max_distance(scene, "--max-distance", args.max_distance))
     rows: list[dict[str, Any]] = [{"distance_m": float(arr.distance_m[i]), "delay_s": float(arr.delay_s[i]),
              "amplitude": float(arr.amplitude[i]), "order": int(arr.order[i]),
              "image_m": [float(c) for c in arr.image_m[i]],
@@ -42,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(rows, sys.stdout, indent=1)
         sys.stdout.write("\n")
         return 0
-    shown = rows if args.limit is None else rows[: max(args.limit, 0)]
+    shown = rows if args.limit is None else rows[: args.limit]
     out = sys.stdout
     out.write(f"# {scene.name}: {len(rows)} rays within {args.max_distance:g} m of "
               f"rx = ({x[0]:.3f}, {x[1]:.3f}, {x[2]:.3f})\n")

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -17,13 +15,18 @@ from ._common import (
     UsageError,
     add_receiver_arguments,
     add_scene_argument,
-    positive,
+    max_distance,
+    output_file,
     receiver_pose,
     scene_from,
+    snr_db,
 )
 
+#: Largest recording one ``simulate`` writes (int16 samples plus frame overhead).
+MAX_OUTPUT_BYTES = 4_000_000_000
 
-def register(subparsers: Any) -> None:
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "simulate", help="write synthesised captures of a receiver to a .usig recording",
         description="Synthesise the raw ADC captures a receiver at --rx would record, with "
@@ -31,7 +34,7 @@ def register(subparsers: Any) -> None:
                     "is preceded by an annotation frame with its true position.")
     add_scene_argument(p)
     add_receiver_arguments(p)
-    p.add_argument("--snr-db", type=float, default=30.0,
+    p.add_argument("--snr-db", type=float, default=30.0, metavar="DB",
                    help="peak-to-noise ratio at the ADC in dB (default 30); 'inf' for none")
     p.add_argument("--frames", type=int, default=1, metavar="N", help="captures (default 1)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="noise seed")
@@ -49,23 +52,26 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     scene = scene_from(args)
     x, v = receiver_pose(scene, args.rx, args.axis)
-    if args.frames < 1:
-        raise UsageError(f"--frames must be at least 1, got {args.frames}")
+    if not 1 <= args.frames <= 1_000_000:
+        raise UsageError(f"--frames must be in [1, 1000000], got {args.frames}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed must be zero or more, got {args.seed}")
     if not 0 < args.samples <= 2**24:
         raise UsageError(f"--samples must be in [1, 16777216], got {args.samples}")
+    size = args.frames * (2 * args.samples + 64)
+    if size > MAX_OUTPUT_BYTES:
+        raise UsageError(f"--frames {args.frames} x --samples {args.samples} would write about "
+                         f"{size / 1e9:.1f} GB; at most {MAX_OUTPUT_BYTES / 1e9:g} GB per file")
     if not -1e6 < args.t0_us < 1e6:
         raise UsageError(f"--t0-us must be within +-1 s, got {args.t0_us}")
-    snr = None if args.snr_db == float("inf") else args.snr_db
-    if snr is not None and not np.isfinite(snr):
-        raise UsageError(f"--snr-db must be a number or inf, got {args.snr_db}")
-    out = Path(args.output)
-    if out.exists() and not args.overwrite:
-        raise UsageError(f"{out} exists (use --overwrite to replace it)")
+    snr = snr_db("--snr-db", args.snr_db)
+    out = output_file("-o", args.output, overwrite=args.overwrite)  # before any work
+    d_max = max_distance(scene, "--max-distance", args.max_distance)
 
     fs = scene.signal.adc_rate_hz
     t0_ns = int(round(args.t0_us * 1e3))
     arr = arrivals(scene, x, receiver_axis=v,
-                   max_distance=positive("--max-distance", args.max_distance))
+                   max_distance=d_max)
     clean = clean_capture(arr.delay_s, arr.amplitude, template=ray_waveform(scene),
                           adc_rate_hz=fs, n_samples=args.samples, t0_s=t0_ns * 1e-9)
     rng = np.random.default_rng(args.seed)
