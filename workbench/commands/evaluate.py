@@ -35,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="receiver heights drawn uniformly in [LO, HI] metres (default 1.0 1.6)")
     p.add_argument("--perturb", nargs="*", default=[], metavar="KEY=VALUE",
                    help=f"world/model mismatch; keys: {', '.join(PERTURBATIONS)}")
-    p.add_argument("--metric", default="wls", choices=sorted(METRICS))
+    p.add_argument("--metric", default="wls", choices=sorted(METRICS),
+                   help="match metric of the locator (default wls, as in `workbench locate`)")
     p.add_argument("--figures", default=None, metavar="STEM",
                    help="also write the figures STEM-topview.png and STEM-errors.png "
                         "(e.g. --figures out/evaluate); none are written without it")
