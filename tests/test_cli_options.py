@@ -77,6 +77,8 @@ OTHER_BAD = [
     (["evaluate", "dijk2003-office", "--snr-db", "inf"], "--snr-db"),
     (["evaluate", "dijk2003-office", "--snr-db", "nan"], "--snr-db"),
     (["evaluate", "dijk2003-office", "--heights", "1.6", "1.0"], "--heights"),
+    (["evaluate", "dijk2003-office", "--perturb", "temperature_c=1e9"], "[-70, 40]"),
+    (["evaluate", "dijk2003-office", "--perturb", "gamma_z0=3"], "[0, 1]"),
     (["emulate", "dijk2003-office", *RX, "--rate-hz", "0"], "--rate-hz"),
     (["emulate", "dijk2003-office", *RX, "--snr-db", "nan"], "--snr-db"),
     (["emulate", "dijk2003-office", *RX, "--frames", "-3"], "--frames"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -44,7 +45,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=run)
 
 
-def parse_perturb(items: list[str]) -> dict[str, float]:
+#: Accepted range of each --perturb value (a perturbation, not a new world).
+PERTURB_RANGES: dict[str, tuple[float, float]] = {
+    "humidity_pct": (-100.0, 100.0), "room_m": (-0.5, 0.5), "tx_center_rel": (-0.2, 0.2),
+    "tilt_deg": (0.0, 90.0), **{k: (0.0, 1.0) for k in PERTURBATIONS if k.startswith("gamma_")}}
+
+
+def parse_perturb(items: list[str], scene: Scene | None = None) -> dict[str, float]:
     out: dict[str, float] = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -52,9 +59,15 @@ def parse_perturb(items: list[str]) -> dict[str, float]:
             raise UsageError(f"--perturb {item!r}: expected KEY=VALUE with KEY one of "
                              f"{', '.join(PERTURBATIONS)}")
         try:
-            out[key] = float(value)
+            v = float(value)
         except ValueError:
             raise UsageError(f"--perturb {item!r}: {value!r} is not a number") from None
+        lo, hi = PERTURB_RANGES.get(key, (-math.inf, math.inf))
+        if key == "temperature_c" and scene is not None:  # the world's air stays in the
+            lo, hi = -50.0 - scene.air.temperature_c, 60.0 - scene.air.temperature_c  # scene range
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise UsageError(f"--perturb {item!r}: {key} must be a number in [{lo:g}, {hi:g}]")
+        out[key] = v
     return out
 
 
@@ -86,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     # stages: check options and output paths, synthesise, locate, print, then figures
     scene = scene_from(args)
     snr, planned = _check(args, scene)
-    perturb = parse_perturb(args.perturb)
+    perturb = parse_perturb(args.perturb, scene)
 
     def progress(i: int, n: int) -> None:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
