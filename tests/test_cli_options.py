@@ -70,7 +70,8 @@ OTHER_BAD = [
     (["simulate", "dijk2003-office", *RX, "--seed", "-1", "-o", "x.usig"], "--seed"),
     (["simulate", "dijk2003-office", *RX, "--snr-db", "nan", "-o", "x.usig"], "--snr-db"),
     (["simulate", "dijk2003-office", *RX, "--snr-db", "1e9", "-o", "x.usig"], "--snr-db"),
-    (["simulate", "dijk2003-office", *RX, "--frames", "999999", "-o", "x.usig"], "GB"),
+    # (into a missing folder: without the size check nothing is written either)
+    (["simulate", "dijk2003-office", *RX, "--frames", "999999", "-o", "no/x.usig"], "GB"),
     (["evaluate", "dijk2003-office", "--positions", "0"], "--positions"),
     (["evaluate", "dijk2003-office", "--seed", "-4"], "--seed"),
     (["evaluate", "dijk2003-office", "--snr-db", "30", "20"], "LO <= HI"),
@@ -90,8 +91,11 @@ OTHER_BAD = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "says"), OTHER_BAD, ids=[" ".join(a[:1] + a[-2:]) for a, _ in
-                                                            OTHER_BAD])
+def _id(argv: list[str]) -> str:
+    return " ".join(a for a in argv if a not in ("dijk2003-office", *RX))
+
+
+@pytest.mark.parametrize(("argv", "says"), OTHER_BAD, ids=[_id(a) for a, _ in OTHER_BAD])
 def test_bad_option_is_one_line(tmp_path: Path, argv: list[str], says: str,
                                 monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
