@@ -55,12 +55,10 @@ def test_issue_9_snippet_with_raw_samples():
     assert np.linalg.norm(res.position_m - cap.position_m) < 0.02
 
 
-@pytest.mark.xfail(strict=True, reason="MERGE: needs the stages helper's Locator.locate(capture); "
-                   "remove this mark when that change is merged (strict: an XPASS fails)")
 def test_issue_9_snippet_as_written():
     scene = wb.load_scene("dijk2003-office")
     cap = wb.Synthesiser(scene).capture([2.6, 1.7, 1.27], snr_db=30.0, seed=1)
-    res = wb.Locator(scene).locate(cap)  # type: ignore[arg-type]
+    res = wb.Locator(scene).locate(cap)
     assert res.status == "ok"
     assert np.linalg.norm(res.position_m - cap.position_m) < 0.02
 
