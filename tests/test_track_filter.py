@@ -1,0 +1,195 @@
+"""The tracker's filter and hypothesis logic, with a scripted measurer.
+
+The measurer here is not the locator: it answers from a known trajectory (the
+truth plus noise, or a chosen wrong answer), so each test states exactly what a
+capture said and checks what the tracker made of it. The locator-backed
+measurer is tested in ``test_track_locate.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.errors import ParameterError
+from workbench.track import Evidence, Fix, MotionModel, Tracker, TrackOptions, smooth
+
+BASE = np.array([0.95, 0.04, 2.95])
+
+
+class Scripted:
+    """Answers each capture (a dict) from its own script: 'truth', 'los', 'fixes'."""
+
+    def __init__(self, rng: int = 0, noise_m: float = 0.005) -> None:
+        self.rng = np.random.default_rng(rng)
+        self.noise_m = noise_m
+        self.full_calls = 0
+        self.local_calls = 0
+
+    def base_position(self) -> np.ndarray:
+        return BASE
+
+    def prepare(self, capture: dict) -> Evidence:
+        if not capture.get("los", True):
+            return Evidence(status="no_los", message="no credible line of sight")
+        return Evidence(status="ok", k_eff=200.0, handle=capture,
+                        d_los_m=float(np.linalg.norm(capture["truth"] - BASE)))
+
+    def _chi2(self, capture: dict, x: np.ndarray) -> float:
+        # a landscape: 1 at the truth, rising with the distance from it (and from the
+        # capture's decoys, which fit as well as the truth if 'decoy_chi2' says so)
+        d = np.linalg.norm(x - capture["truth"])
+        best = 1.0 + (d / 0.05) ** 2
+        for dec, c in capture.get("decoys", []):
+            best = min(best, c + (np.linalg.norm(x - dec) / 0.05) ** 2)
+        return float(best)
+
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
+        self.local_calls += 1
+        cap = ev.handle
+        targets = [cap["truth"]] + [d for d, _ in cap.get("decoys", [])]
+        inside = [t for t in targets if np.linalg.norm(t - centre_m) <= radius_m]
+        if inside:
+            t = min(inside, key=lambda t: self._chi2(cap, t))
+            x = t + self.rng.normal(0, self.noise_m, 3)
+            return Fix(x, self._chi2(cap, t))
+        # nothing there: the edge of the region towards the nearest target
+        t = min(targets, key=lambda t: np.linalg.norm(t - centre_m))
+        u = (t - centre_m) / np.linalg.norm(t - centre_m)
+        x = centre_m + radius_m * u
+        return Fix(x, self._chi2(cap, x), edge=True)
+
+    def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
+        self.full_calls += 1
+        cap = ev.handle
+        fixes = [Fix(cap["truth"] + self.rng.normal(0, self.noise_m, 3), 1.0)]
+        fixes += [Fix(np.asarray(d, float), c) for d, c in cap.get("decoys", [])]
+        fixes.sort(key=lambda f: f.chi2)
+        return ev, fixes
+
+
+def walk(n: int, *, v=(0.8, 0.0, 0.0), start=(1.0, 2.0, 1.2), rate=10.0) -> np.ndarray:
+    t = np.arange(n) / rate
+    return np.asarray(start) + np.outer(t, v)
+
+
+def run(tracker: Tracker, caps: list[dict], seqs: list[int] | None = None):
+    seqs = list(range(len(caps))) if seqs is None else seqs
+    return [tracker.update(c, seq=s) for s, c in zip(seqs, caps, strict=True)]
+
+
+def test_constant_velocity_walk_is_followed_and_velocity_estimated():
+    truth = walk(60)
+    m = Scripted()
+    ups = run(Tracker(m), [{"truth": x} for x in truth])
+    err = [np.linalg.norm(u.position_m - x) for u, x in zip(ups, truth, strict=True)]
+    assert all(u.status == "ok" for u in ups)
+    assert np.median(err[10:]) < 0.01
+    assert np.allclose(ups[-1].velocity_mps, [0.8, 0, 0], atol=0.1)
+    # after the first, the captures are measured locally; full searches only now and then
+    assert m.full_calls <= 1 + 60 // TrackOptions().full_every
+    assert ups[-1].accuracy_m is not None and 0 < ups[-1].accuracy_m < 0.03
+
+
+def test_receiver_standing_still_for_a_minute_does_not_drift():
+    x0 = np.array([2.0, 3.0, 1.2])
+    ups = run(Tracker(Scripted(noise_m=0.01)), [{"truth": x0} for _ in range(600)])
+    pos = np.array([u.position_m for u in ups])
+    err = np.linalg.norm(pos - x0, axis=1)
+    # no drift: the mean of the last 10 s is where the receiver stands, and no estimate
+    # wanders further than the fixes' own noise (1 cm per axis) explains
+    assert np.linalg.norm(pos[-100:].mean(axis=0) - x0) < 0.005
+    assert err[50:].max() < 0.05
+    assert np.linalg.norm(ups[-1].velocity_mps) < 0.3
+
+
+def test_jump_of_two_metres_is_reacquired_within_three_captures():
+    a = walk(30)
+    b = a[-1] + np.array([0.0, 2.0, 0.0]) + walk(20, start=(0, 0, 0))
+    truth = np.vstack([a, b])
+    ups = run(Tracker(Scripted()), [{"truth": x} for x in truth])
+    after = [np.linalg.norm(u.position_m - x) for u, x in zip(ups[30:], b, strict=True)]
+    first_ok = next(k for k, e in enumerate(after) if e < 0.05)
+    assert first_ok < 3, after[:5]
+    assert all(e < 0.05 for e in after[first_ok:])
+
+
+def test_single_wrong_capture_does_not_move_the_track():
+    truth = walk(40)
+    caps = [{"truth": x} for x in truth]
+    # capture 25's best fit is 1.5 m away (a decoy that fits slightly better); the next
+    # ones are normal
+    caps[25] = {"truth": truth[25], "decoys": [(truth[25] + [0, 1.5, 0], 0.9)]}
+    ups = run(Tracker(Scripted()), caps)
+    assert np.linalg.norm(ups[25].position_m - truth[25]) < 0.05
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups[26:], truth[26:],
+                                                                         strict=True))
+
+
+def test_five_captures_without_los_coast_then_recover():
+    truth = walk(40)
+    caps = [{"truth": x, "los": not (20 <= k < 25)} for k, x in enumerate(truth)]
+    ups = run(Tracker(Scripted()), caps)
+    for u in ups[20:25]:
+        assert u.status == "coasted" and u.coasted
+        assert u.position_m is not None
+    # predicted over at constant velocity: still close to the walk
+    assert all(np.linalg.norm(u.position_m - x) < 0.1 for u, x in zip(ups[20:25], truth[20:25],
+                                                                        strict=True))
+    assert all(u.status == "ok" and not u.coasted for u in ups[25:])
+    assert np.linalg.norm(ups[26].position_m - truth[26]) < 0.03
+    # the accuracy radius grows while coasting and shrinks after
+    assert ups[24].accuracy_m > ups[19].accuracy_m
+    assert ups[30].accuracy_m < ups[24].accuracy_m
+
+
+def test_sequence_number_gap_is_predicted_over():
+    truth = walk(50)
+    keep = [k for k in range(50) if not 20 <= k < 28]  # 8 captures lost
+    tr = Tracker(Scripted())
+    ups = run(tr, [{"truth": truth[k]} for k in keep], seqs=keep)
+    u = ups[keep.index(28)]
+    assert u.gap == 8
+    assert np.linalg.norm(u.position_m - truth[28]) < 0.03
+    assert u.status == "ok"
+
+
+def test_mirror_ambiguity_is_kept_until_the_data_decide():
+    truth = walk(40)
+    mirror = truth * [1, 1, 1] + [0, 0, 0]
+    mirror[:, 0] = 2 * 1.865 - truth[:, 0]  # the mirror image in x = Lx / 2
+    # both fit equally for the first 15 captures, then only the truth fits
+    caps = [{"truth": x, "decoys": [(m, 1.0)] if k < 15 else []}
+            for k, (x, m) in enumerate(zip(truth, mirror, strict=True))]
+    ups = run(Tracker(Scripted()), caps)
+    assert ups[5].status == "ambiguous"
+    assert any(np.linalg.norm(a - mirror[5]) < 0.05 for a in ups[5].alternatives_m) or \
+        np.linalg.norm(ups[5].position_m - mirror[5]) < 0.05
+    assert all(u.status == "ok" for u in ups[20:])
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups[20:], truth[20:],
+                                                                        strict=True))
+
+
+def test_smoothing_is_at_least_as_good_as_filtering_on_a_noisy_walk():
+    truth = walk(80)
+    tr = Tracker(Scripted(noise_m=0.02))
+    ups = run(tr, [{"truth": x} for x in truth])
+    sm = smooth(tr)
+    e_f = np.median([np.linalg.norm(u.position_m - x) for u, x in zip(ups, truth, strict=True)])
+    e_s = np.median([np.linalg.norm(u.position_m - x) for u, x in zip(sm, truth, strict=True)])
+    assert e_s < e_f
+    assert [u.seq for u in sm] == [u.seq for u in ups]
+
+
+def test_no_track_reports_the_captures_status():
+    ups = run(Tracker(Scripted()), [{"truth": np.zeros(3), "los": False}])
+    assert ups[0].status == "no_los" and ups[0].position_m is None
+
+
+@pytest.mark.parametrize("kw", [{"rate_hz": 0}, {"max_hypotheses": 0}, {"radial_std_m": -1},
+                                {"lost_chi2_ratio": 1.0}])
+def test_bad_options_are_refused(kw):
+    with pytest.raises(ParameterError):
+        TrackOptions(**kw).validated()
+    with pytest.raises(ParameterError):
+        MotionModel(accel_std_mps2=0)

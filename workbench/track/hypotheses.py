@@ -1,0 +1,107 @@
+"""Track hypotheses: one Kalman filter each, with its weight and its history.
+
+A hypothesis is a trajectory the receiver may be on. Each capture, every kept
+hypothesis is predicted with the motion model, measured by a local search about
+its own prediction (:mod:`workbench.track.measure`), and updated; its log weight
+gains the capture's evidence for it:
+
+    log w += -(k_eff / 2) (chi2_h - chi2_min) / dispersion + log N(z_h; H x_h, S_h)
+
+the first term the likelihood ratio of the capture's signature at the
+hypothesis' fix against the capture's best fit (chi^2 per sample over the
+matching window, ``k_eff`` independent samples, quasi-likelihood ``dispersion``
+as in the locator's ambiguity test), the second the motion model's probability
+of that fix. A new hypothesis (a birth, from the full search) starts with the
+penalty ``log p_birth``: a single capture whose best fit lies elsewhere does not
+overturn a track that explains the captures before it, but a real jump, whose
+every later capture fits the new place far better, takes over within a capture
+or two.
+
+The filter arithmetic is filterpy's :class:`~filterpy.kalman.KalmanFilter`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from .motion import H, MotionModel
+
+__all__ = ["Step", "Hypothesis"]
+
+
+@dataclass
+class Step:
+    """One capture in a hypothesis' history (what RTS smoothing needs)."""
+
+    seq: int
+    x: np.ndarray  # (6,) posterior state
+    p: np.ndarray  # (6, 6) posterior covariance
+    f: np.ndarray  # (6, 6) transition from the previous step
+    q: np.ndarray  # (6, 6) process noise of that transition
+    coasted: bool
+
+
+@dataclass
+class Hypothesis:
+    """A trajectory: a Kalman filter, a log weight, and its history (mutable, owned)."""
+
+    kf: KalmanFilter
+    log_w: float
+    born_seq: int
+    history: list[Step] = field(default_factory=list)
+    coasted_run: int = 0  # captures in a row without a measurement
+    chi2_recent: list[float] = field(default_factory=list)
+
+    @classmethod
+    def born(cls, position_m: np.ndarray, position_cov: np.ndarray, *, motion: MotionModel,
+             seq: int, log_w: float) -> Hypothesis:
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x = np.concatenate([np.asarray(position_m, float), np.zeros(3)])
+        kf.P = motion.initial_covariance(position_cov)
+        kf.H = H.copy()
+        h = cls(kf=kf, log_w=log_w, born_seq=seq)
+        h.history.append(Step(seq, kf.x.copy(), kf.P.copy(), np.eye(6), np.zeros((6, 6)), False))
+        return h
+
+    @property
+    def position_m(self) -> np.ndarray:
+        return np.asarray(self.kf.x[:3], dtype=float)
+
+    @property
+    def velocity_mps(self) -> np.ndarray:
+        return np.asarray(self.kf.x[3:], dtype=float)
+
+    @property
+    def position_cov(self) -> np.ndarray:
+        return np.asarray(self.kf.P[:3, :3], dtype=float)
+
+    def predict(self, dt_s: float, motion: MotionModel) -> None:
+        f = motion.transition(dt_s)
+        q = motion.process_noise(dt_s)
+        self.kf.predict(F=f, Q=q)
+        self._pending = (f, q)
+
+    def innovation(self, z: np.ndarray, r: np.ndarray) -> tuple[float, float]:
+        """(Mahalanobis^2, log N(z; Hx, S)) of a fix against the prediction."""
+        s = H @ self.kf.P @ H.T + r
+        v = np.asarray(z, float) - H @ self.kf.x
+        m2 = float(v @ np.linalg.solve(s, v))
+        _, logdet = np.linalg.slogdet(2.0 * np.pi * s)
+        return m2, -0.5 * (m2 + logdet)
+
+    def update(self, z: np.ndarray, r: np.ndarray, seq: int) -> None:
+        self.kf.update(np.asarray(z, float), R=r)
+        self._record(seq, coasted=False)
+        self.coasted_run = 0
+
+    def coast(self, seq: int) -> None:
+        self._record(seq, coasted=True)
+        self.coasted_run += 1
+
+    def _record(self, seq: int, *, coasted: bool) -> None:
+        f, q = getattr(self, "_pending", (np.eye(6), np.zeros((6, 6))))
+        self.history.append(Step(seq, self.kf.x.copy(), self.kf.P.copy(), f, q, coasted))
+        self._pending = (np.eye(6), np.zeros((6, 6)))

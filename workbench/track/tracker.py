@@ -1,0 +1,366 @@
+"""Tracking a moving receiver over a stream of captures (multi-hypothesis).
+
+Each capture is not located as if nothing came before it: the previous estimate
+and the motion model (:mod:`workbench.track.motion`) bound where the receiver can
+be. One capture, as a list of named stages:
+
+1. **Predict** every hypothesis to the capture's time. The time between
+   captures comes from their sequence numbers and the capture rate, so a
+   missing sequence number is predicted over.
+2. **Measure** (:mod:`workbench.track.measure`): the capture's signature, noise,
+   LoS and matching window once; then, per hypothesis, a local search on the
+   LoS sphere seeded by its prediction, over only the region its predicted
+   covariance allows (a few hundred candidates instead of 13,000). A capture
+   without a credible LoS (or a bad one) is not measured: every hypothesis
+   coasts.
+3. **Full search** when there is no track yet, when the best hypothesis' local
+   fit is clearly worse than its recent fits (a jump, or a lost track), and
+   every ``full_every`` captures: the locator's whole grid search, whose modes
+   become new hypotheses (births) with a penalty.
+4. **Update and weigh** (:mod:`workbench.track.hypotheses`): Kalman update with
+   the fix, and the log weight gains the capture's evidence for the hypothesis.
+5. **Prune**: hypotheses that converged on one another are merged, those far
+   less likely than the best are dropped, at most ``max_hypotheses`` are kept;
+   a hypothesis that coasted for ``max_coast`` captures in a row is lost.
+6. **Report** the best hypothesis: position, velocity, covariance, a 1-sigma
+   accuracy radius, and a status: ``ok``, ``ambiguous`` (another hypothesis,
+   far from the best, within a likelihood ratio of ``ambiguity_evidence``),
+   ``coasted`` (predicted over, not measured), or the locator's status where
+   there is no track.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from ..errors import ParameterError
+from .hypotheses import Hypothesis
+from .motion import MotionModel
+
+__all__ = ["TrackOptions", "TrackUpdate", "Fix", "Evidence", "Measurer", "Tracker"]
+
+TrackStatus = Literal["ok", "ambiguous", "coasted", "no_los", "bad_capture"]
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """Options of the tracker (defaults need no tuning per recording).
+
+    rate_hz : captures per second; the time between captures is the step of
+        their sequence numbers over this rate.
+    motion : the motion model (constant velocity, white acceleration).
+    radial_std_m, tangential_std_m : the stated accuracy of one capture's fix,
+        along the line of sight (timed on the LoS edge: millimetres) and across
+        it (the sphere's angles: centimetres under model mismatch).
+    gate_sigma : the local search covers the prediction's covariance out to this
+        many standard deviations (and at least ``min_search_m``).
+    max_search_m : a search wider than this is a full search.
+    max_hypotheses, birth_evidence, ambiguity_evidence, merge_m : hypothesis
+        management: at most this many; a birth starts this likelihood ratio
+        behind; a second hypothesis within this ratio makes "ambiguous";
+        hypotheses closer than merge_m are one.
+    full_every : a full search at least every this many captures (new
+        hypotheses can appear; 0: never unless needed).
+    lost_chi2_ratio : a local fit this many times worse (chi^2 per sample) than
+        the hypothesis' recent median triggers a full search.
+    max_coast : captures in a row without a measurement before a track is lost.
+    """
+
+    rate_hz: float = 10.0
+    motion: MotionModel = field(default_factory=MotionModel)
+    radial_std_m: float = 0.004
+    tangential_std_m: float = 0.02
+    gate_sigma: float = 3.0
+    min_search_m: float = 0.03
+    max_search_m: float = 0.5
+    max_hypotheses: int = 4
+    birth_evidence: float = 1e3
+    ambiguity_evidence: float = 100.0
+    merge_m: float = 0.05
+    full_every: int = 20
+    lost_chi2_ratio: float = 2.0
+    max_coast: int = 20
+
+    def validated(self) -> TrackOptions:
+        if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ParameterError(f"rate_hz must be positive, got {self.rate_hz}")
+        for name in ("radial_std_m", "tangential_std_m", "gate_sigma", "min_search_m",
+                     "max_search_m", "merge_m"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} must be positive, got {v}")
+        if self.max_hypotheses < 1 or self.max_coast < 1 or self.full_every < 0:
+            raise ParameterError("max_hypotheses and max_coast must be >= 1, full_every >= 0")
+        if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
+            raise ParameterError("birth_evidence and ambiguity_evidence must be >= 1, "
+                                 "lost_chi2_ratio > 1")
+        return self
+
+
+@dataclass(frozen=True)
+class Fix:
+    """One measured position of a capture: where a search ended and how well it fits.
+
+    chi2 : chi^2 per sample of the capture's signature at this position over the
+        capture's matching window (the same window and weights for every fix of
+        one capture, so fixes of one capture compare).
+    edge : the optimum lay on the edge of the searched region.
+    """
+
+    position_m: np.ndarray
+    chi2: float
+    edge: bool = False
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """What one capture says: its status, its fixes, and how much a chi^2 is worth."""
+
+    status: str
+    message: str = ""
+    k_eff: float = 1.0  # independent samples in the window
+    d_los_m: float | None = None
+    handle: Any = None  # the measurer's prepared capture, for local searches
+    result: Any = None  # a full search's LocateResult, when one ran
+
+
+class Measurer(Protocol):
+    """How the tracker asks a locator about one capture (:mod:`workbench.track.measure`)."""
+
+    def prepare(self, capture: Any) -> Evidence:
+        """Signature, noise, LoS and window of one capture (status not "ok": unusable)."""
+
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
+        """The best position within radius_m of centre_m on the capture's LoS sphere."""
+
+    def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
+        """The whole grid search: the estimate and its alternatives as fixes."""
+
+    def base_position(self) -> np.ndarray:
+        """The base station's position (the centre of the LoS sphere)."""
+
+
+@dataclass(frozen=True)
+class TrackUpdate:
+    """The tracker's answer for one capture.
+
+    position_m, velocity_mps, covariance (6, 6: position then velocity) of the
+    best hypothesis after this capture (None where there is no track);
+    accuracy_m: the 1-sigma accuracy radius, sqrt(trace of the position
+    covariance); coasted: predicted over, not measured; searched: "local",
+    "full" or "none"; alternatives_m: other hypotheses' positions that fit
+    nearly as well; gap: captures missing (by sequence number) before this one.
+    """
+
+    seq: int
+    status: TrackStatus
+    message: str = ""
+    position_m: np.ndarray | None = None
+    velocity_mps: np.ndarray | None = None
+    covariance: np.ndarray | None = None
+    accuracy_m: float | None = None
+    coasted: bool = False
+    searched: str = "none"
+    alternatives_m: list[np.ndarray] = field(default_factory=list)
+    n_hypotheses: int = 0
+    gap: int = 0
+    d_los_m: float | None = None
+    chi2: float | None = None
+    result: Any = None  # the LocateResult of a full search, when one ran
+    elapsed_s: float = 0.0
+
+
+class Tracker:
+    """Tracks one receiver through a stream of captures (module docstring for the stages).
+
+    >>> tracker = Tracker(measurer, TrackOptions(rate_hz=10))      # doctest: +SKIP
+    >>> for frame in frames:                                        # doctest: +SKIP
+    ...     upd = tracker.update(frame, seq=frame.seq)
+    """
+
+    def __init__(self, measurer: Measurer, options: TrackOptions | None = None) -> None:
+        self.measurer = measurer
+        self.options = (options or TrackOptions()).validated()
+        self.hypotheses: list[Hypothesis] = []
+        self._last_seq: int | None = None
+        self._since_full = 0
+        self.updates: list[TrackUpdate] = []
+        self.best_history: list[tuple[int, Hypothesis]] = []  # (seq, the best hypothesis then)
+
+    # -- stages -----------------------------------------------------------------------
+
+    def _dt(self, seq: int) -> tuple[float, int]:
+        """Seconds since the previous capture and captures missing in between."""
+        if self._last_seq is None:
+            return 0.0, 0
+        step = seq - self._last_seq
+        if step <= 0:  # a restart or a replay loop: a new stream
+            self.hypotheses = []
+            return 0.0, 0
+        return step / self.options.rate_hz, step - 1
+
+    def _fix_cov(self, z: np.ndarray) -> np.ndarray:
+        """R (3, 3): the fix's stated accuracy, radial along the line of sight."""
+        u = z - self.measurer.base_position()
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        o = self.options
+        return (o.tangential_std_m**2) * np.eye(3) + (o.radial_std_m**2 - o.tangential_std_m**2) \
+            * np.outer(u, u)
+
+    def _search_radius(self, h: Hypothesis) -> float:
+        o = self.options
+        s = h.position_cov + self._fix_cov(h.position_m)
+        return float(max(o.min_search_m, o.gate_sigma * np.sqrt(np.max(np.linalg.eigvalsh(s)))))
+
+    def _births(self, fixes: list[Fix], ev: Evidence, seq: int, chi2_min: float) -> None:
+        o = self.options
+        disp = max(1.0, chi2_min)
+        top = max((h.log_w for h in self.hypotheses), default=0.0)
+        for f in fixes:
+            if any(np.linalg.norm(h.position_m - f.position_m) < o.merge_m for h in self.hypotheses):
+                continue
+            data = -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp
+            log_w = (top if self.hypotheses else 0.0) - np.log(o.birth_evidence) + data
+            h = Hypothesis.born(f.position_m, self._fix_cov(f.position_m), motion=o.motion, seq=seq,
+                                log_w=log_w)
+            h.chi2_recent.append(f.chi2)
+            self.hypotheses.append(h)
+
+    def _prune(self) -> None:
+        o = self.options
+        hs = sorted(self.hypotheses, key=lambda h: -h.log_w)
+        kept: list[Hypothesis] = []
+        for h in hs:
+            if h.coasted_run > o.max_coast:
+                continue
+            if any(np.linalg.norm(h.position_m - k.position_m) < o.merge_m for k in kept):
+                continue
+            if kept and h.log_w < kept[0].log_w - 30.0:
+                continue
+            kept.append(h)
+            if len(kept) >= o.max_hypotheses:
+                break
+        if kept:
+            top = kept[0].log_w
+            for h in kept:
+                h.log_w -= top
+        self.hypotheses = kept
+
+    # -- the driver ---------------------------------------------------------------------
+
+    def update(self, capture: Any, *, seq: int) -> TrackUpdate:
+        """Track one capture (sequence number ``seq``); returns the best hypothesis' state."""
+        t_start = time.perf_counter()
+        o = self.options
+        dt, gap = self._dt(seq)
+        self._last_seq = seq
+        for h in self.hypotheses:  # 1. predict
+            h.predict(dt, o.motion)
+        ev = self.measurer.prepare(capture)  # 2. measure
+        searched = "none"
+        chi2_best: float | None = None
+        result = None
+        if ev.status != "ok":
+            for h in self.hypotheses:
+                h.coast(seq)
+        else:
+            fixes: list[tuple[Hypothesis, Fix]] = []
+            for h in self.hypotheses:
+                r = self._search_radius(h)
+                if r > o.max_search_m:
+                    continue  # too uncertain for a local search: the full search decides
+                fixes.append((h, self.measurer.local(ev, h.position_m, r)))
+            searched = "local" if fixes else "none"
+            need_full = not fixes or self._since_full >= o.full_every > 0
+            if fixes:
+                h0, f0 = max(fixes, key=lambda t: t[0].log_w)
+                ref = float(np.median(h0.chi2_recent)) if h0.chi2_recent else f0.chi2
+                if f0.chi2 > o.lost_chi2_ratio * max(ref, 0.5) or f0.edge:
+                    need_full = True
+            full_fixes: list[Fix] = []
+            if need_full:  # 3. full search
+                ev, full_fixes = self.measurer.full(ev)
+                result = ev.result
+                searched = "full"
+                self._since_full = 0
+            else:
+                self._since_full += 1
+            chi2_all = [f.chi2 for _, f in fixes] + [f.chi2 for f in full_fixes]
+            if chi2_all:
+                chi2_min = float(min(chi2_all))
+                chi2_best = chi2_min
+                disp = max(1.0, chi2_min)
+                measured = {id(h) for h, _ in fixes}
+                # a hypothesis without a local search takes the full search's fix inside its
+                # gate (after a gap or a coast its prediction was too uncertain to search)
+                free = list(full_fixes)
+                for h in self.hypotheses:
+                    if id(h) in measured or not free:
+                        continue
+                    m2 = [h.innovation(f.position_m, self._fix_cov(f.position_m))[0] for f in free]
+                    j = int(np.argmin(m2))
+                    if m2[j] <= o.gate_sigma**2 * 3.0:
+                        fixes.append((h, free.pop(j)))
+                        measured.add(id(h))
+                full_fixes = free
+                for h, f in fixes:  # 4. update and weigh
+                    r_cov = self._fix_cov(f.position_m)
+                    m2, log_n = h.innovation(f.position_m, r_cov)
+                    h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp + log_n
+                    h.update(f.position_m, r_cov, seq)
+                    h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
+                for h in self.hypotheses:
+                    if id(h) not in measured:
+                        h.coast(seq)
+                self._births(full_fixes, ev, seq, chi2_min)
+            else:
+                for h in self.hypotheses:
+                    h.coast(seq)
+        self._prune()  # 5. prune
+        upd = self._report(seq, ev, searched, gap, chi2_best, result, t_start)  # 6. report
+        self.updates.append(upd)
+        return upd
+
+    def _report(self, seq: int, ev: Evidence, searched: str, gap: int, chi2: float | None,
+                result: Any, t_start: float) -> TrackUpdate:
+        o = self.options
+        if not self.hypotheses:
+            status: TrackStatus = ev.status if ev.status in ("no_los", "bad_capture") else "no_los"
+            return TrackUpdate(seq=seq, status=status, message=ev.message or "no track",
+                               searched=searched, gap=gap, d_los_m=ev.d_los_m, result=result,
+                               elapsed_s=time.perf_counter() - t_start)
+        best = self.hypotheses[0]
+        self.best_history.append((seq, best))
+        coasted = bool(best.history[-1].coasted)
+        alts = [h.position_m for h in self.hypotheses[1:]
+                if h.log_w > best.log_w - np.log(o.ambiguity_evidence)
+                and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m]
+        if coasted:
+            status, msg = "coasted", (ev.message or "not measured") + ": predicted over"
+        elif alts:
+            status, msg = "ambiguous", f"{len(alts)} other track(s) fit as well"
+        else:
+            status, msg = "ok", ""
+        cov = np.asarray(best.kf.P, dtype=float).copy()
+        return TrackUpdate(seq=seq, status=status, message=msg, position_m=best.position_m.copy(),
+                           velocity_mps=best.velocity_mps.copy(), covariance=cov,
+                           accuracy_m=float(np.sqrt(np.trace(cov[:3, :3]))), coasted=coasted,
+                           searched=searched, alternatives_m=alts, n_hypotheses=len(self.hypotheses),
+                           gap=gap, d_los_m=ev.d_los_m, chi2=chi2, result=result,
+                           elapsed_s=time.perf_counter() - t_start)
+
+    def track(self, captures: Iterable[tuple[int, Any]]) -> Iterator[TrackUpdate]:
+        """Track (seq, capture) pairs in order, yielding an update for each."""
+        for seq, cap in captures:
+            yield self.update(cap, seq=seq)
+
+
+def replace_options(tracker: Tracker, **changes: Any) -> TrackOptions:
+    """The tracker's options with some changed (validated)."""
+    return dataclasses.replace(tracker.options, **changes).validated()
