@@ -303,15 +303,15 @@ class Tracker:
                 for h in self.hypotheses:
                     if id(h) in measured or not free:
                         continue
-                    m2 = [h.innovation(f.position_m, self._fix_cov(f.position_m))[0] for f in free]
-                    j = int(np.argmin(m2))
-                    if m2[j] <= o.gate_sigma**2 * 3.0:
+                    d2 = [h.innovation(f.position_m, self._fix_cov(f.position_m))[0] for f in free]
+                    j = int(np.argmin(d2))
+                    if d2[j] <= o.gate_sigma**2 * 3.0:
                         fixes.append((h, free.pop(j)))
                         measured.add(id(h))
                 full_fixes = free
                 for h, f in fixes:  # 4. update and weigh
                     r_cov = self._fix_cov(f.position_m)
-                    m2, log_n = h.innovation(f.position_m, r_cov)
+                    _, log_n = h.innovation(f.position_m, r_cov)
                     h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp + log_n
                     h.update(f.position_m, r_cov, seq)
                     h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
@@ -331,7 +331,7 @@ class Tracker:
                 result: Any, t_start: float) -> TrackUpdate:
         o = self.options
         if not self.hypotheses:
-            status: TrackStatus = ev.status if ev.status in ("no_los", "bad_capture") else "no_los"
+            status: TrackStatus = "bad_capture" if ev.status == "bad_capture" else "no_los"
             return TrackUpdate(seq=seq, status=status, message=ev.message or "no track",
                                searched=searched, gap=gap, d_los_m=ev.d_los_m, result=result,
                                elapsed_s=time.perf_counter() - t_start)
