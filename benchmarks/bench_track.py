@@ -1,0 +1,99 @@
+"""Benchmark of tracking (issue 12): a receiver walking through the mismatched office.
+
+    python benchmarks/bench_track.py [--quick] [--seed S]
+
+Captures from the foreign simulator (workbench.testing: pyroomacoustics' image
+sources, not the project's model): issue 10/12's mismatched office (21.5 C
+against the scene's 20 C, 35 % RH against 50 %, room 3.74 x 7.69 x 2.975 against
+3.73 x 7.70 x 2.97 m, floor Gamma 0.7 against 0.9, transmitter resonance
+40.4 kHz against 40.0, receiver Q 10 against 12), the receiver axis tilted
+about 4 deg, SNR 24 dB, sampling 0-200 us after emission, and a walk at about
+0.8 m/s sampled at 10 Hz (200 captures). Located untracked (each capture on its
+own) and tracked, in the same run, on the same captures; then tracked with
+--smooth. Every capture that is not ``ok`` counts as a miss in the p90 (as
+issue 12 asks). Seeds: 12 was used while developing the tracker; 1201-1203 are
+held out (run once, for this table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from workbench.match import Locator  # noqa: E402
+from workbench.scene import load_scene  # noqa: E402
+from workbench.testing import foreign  # noqa: E402
+from workbench.track import Tracker, TrackOptions, smooth  # noqa: E402
+from workbench.track.measure import LocatorMeasurer  # noqa: E402
+
+
+def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray) -> str:
+    ok = np.array([s == "ok" for s in status])
+    e_miss = np.where(ok, err, np.inf)  # every capture not ok is a miss
+    e_ok = err[ok]
+    return (f"{name:<22} ok {ok.sum():>3}/{len(ok)}  amb {status.count('ambiguous'):>3}  "
+            f"coast {status.count('coasted'):>3}  median {np.median(e_miss) * 100:6.2f} cm  "
+            f"p90 {np.percentile(e_miss, 90) * 100:7.2f} cm  max ok "
+            f"{(e_ok.max() if e_ok.size else float('nan')) * 100:6.1f} cm  ok>30cm "
+            f"{int(np.sum(e_ok > 0.30)):>2}  ms p50 {np.median(ms):6.1f} p90 "
+            f"{np.percentile(ms, 90):6.1f} max {ms.max():6.1f}")
+
+
+def run(seed: int, n: int) -> None:
+    scene = load_scene("dijk2003-office")
+    world = foreign.mismatched_office(scene)
+    rng = np.random.default_rng(seed)
+    path = foreign.walk(world, n, 10.0, 0.8, rng)
+    caps = []
+    for x in path:
+        axis = foreign.tilted(scene.receiver_axis, 4.0, rng)
+        caps.append(world.capture(x, axis=axis, snr_db=24.0, seed=rng, t0_s=(0.0, 200e-6)))
+    loc = Locator(scene)
+    loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
+    # untracked and tracked alternate capture by capture, so both see the same machine
+    tracker = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
+    for k, (c, x) in enumerate(zip(caps, path, strict=True)):
+        t = time.perf_counter()
+        r = loc.locate(c.samples, t0_s=c.t0_s)
+        un_ms.append((time.perf_counter() - t) * 1e3)
+        un_st.append(r.status)
+        un_err.append(np.nan if r.position_m is None else np.linalg.norm(r.position_m - x))
+        t = time.perf_counter()
+        u = tracker.update(c, seq=k)
+        tr_ms.append((time.perf_counter() - t) * 1e3)
+        tr_st.append(u.status)
+        tr_err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
+    sm = smooth(tracker)
+    sm_err = np.array([np.nan if u.position_m is None else np.linalg.norm(u.position_m - x)
+                       for u, x in zip(sm, path, strict=True)])
+    un_err_a, tr_err_a = np.array(un_err), np.array(tr_err)
+    print(f"# walk seed {seed}: {n} captures at 10 Hz, {np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)):.1f} m")
+    print(stats("untracked", un_err_a, un_st, np.array(un_ms)))
+    print(stats("tracked", tr_err_a, tr_st, np.array(tr_ms)))
+    print(stats("tracked + smoothed", sm_err, [u.status for u in sm], np.array(tr_ms)))
+    ratio = np.median(un_ms) / np.median(tr_ms)
+    print(f"time per capture, median: untracked {np.median(un_ms):.1f} ms, tracked "
+          f"{np.median(tr_ms):.1f} ms: {ratio:.1f}x faster; full searches "
+          f"{sum(u.searched == 'full' for u in tracker.updates)} of {n}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seed", type=int, action="append")
+    a = ap.parse_args()
+    seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
+    print(f"# tracking benchmark ({os.cpu_count()} cores); foreign simulator, mismatched office")
+    for s in seeds:
+        run(s, 60 if a.quick else 200)
+
+
+if __name__ == "__main__":
+    main()

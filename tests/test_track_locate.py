@@ -1,0 +1,68 @@
+"""The tracker with the locator's stages, on captures of the foreign simulator.
+
+The captures come from :mod:`workbench.testing.foreign` (pyroomacoustics' image
+sources, its own acoustics), not from the project's model, so the local
+searches are tested against a room nobody here modelled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.match import Locator
+from workbench.scene import load_scene
+from workbench.testing import foreign
+from workbench.track import Tracker, TrackOptions, smooth
+from workbench.track.measure import LocatorMeasurer
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scene = load_scene("dijk2003-office")
+    world = foreign.World.from_scene(scene)
+    return scene, world, Locator(scene)
+
+
+def _walk_caps(world, n, seed, snr_db=27.0):
+    rng = np.random.default_rng(seed)
+    path = foreign.walk(world, n, 10.0, 0.8, rng)
+    return path, [world.capture(x, snr_db=snr_db, seed=rng) for x in path]
+
+
+def test_walk_is_tracked_with_local_searches(setup):
+    scene, world, loc = setup
+    path, caps = _walk_caps(world, 25, seed=3)
+    tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    ups = [tr.update(c, seq=k) for k, c in enumerate(caps)]
+    err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path, strict=True)])
+    assert all(u.status == "ok" for u in ups)
+    assert np.median(err) < 0.02 and err.max() < 0.08
+    assert sum(u.searched == "local" for u in ups) >= 20  # the full search only now and then
+    assert all(np.isfinite(u.accuracy_m) for u in ups)
+    speed = np.linalg.norm(ups[-1].velocity_mps)
+    assert 0.3 < speed < 1.5, speed
+    sm = smooth(tr)
+    err_s = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(sm, path, strict=True)])
+    assert np.median(err_s) < 0.02
+
+
+def test_jump_and_no_los_run_with_the_locator(setup):
+    scene, world, loc = setup
+    rng = np.random.default_rng(5)
+    a = np.array([1.2, 2.0, 1.2]) + np.outer(np.arange(8) / 10.0, [0.5, 0.0, 0.0])
+    b = a[-1] + np.array([0.3, 2.0, 0.0]) + np.outer(np.arange(1, 8) / 10.0, [0.5, 0.0, 0.0])
+    caps = [world.capture(x, snr_db=27.0, seed=rng) for x in np.vstack([a, b])]
+    # three captures of noise only (no credible LoS) in the middle of the second leg
+    noise = [np.rint(rng.normal(0, 3.0, caps[0].samples.size)).astype(np.int16) for _ in range(3)]
+    seq = list(caps[:11]) + noise + list(caps[11:])
+    truth = list(np.vstack([a, b])[:11]) + [None] * 3 + list(np.vstack([a, b])[11:])
+    tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    ups = [tr.update(c, seq=k) for k, c in enumerate(seq)]
+    # re-acquired within 3 captures of the 2 m jump (capture 8)
+    after = [np.linalg.norm(u.position_m - x) for u, x in zip(ups[8:11], truth[8:11], strict=True)]
+    assert min(after) < 0.05 and after[-1] < 0.05, after
+    assert [u.status for u in ups[11:14]] == ["coasted"] * 3
+    assert all(u.coasted for u in ups[11:14])
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups[15:], truth[15:],
+                                                                        strict=True))

@@ -1,0 +1,102 @@
+"""``workbench locate --track``: the rows of a tracked recording or live port.
+
+The time between captures is the step of their sequence numbers over
+``--rate-hz``. Rows keep the fields of untracked rows and add
+``velocity_mps``, ``accuracy_m`` (1-sigma radius) and ``coasted``; with
+``--smooth`` (recordings only) the rows are printed after the whole recording,
+forward-backward smoothed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+
+from ..capture import AnnotationFrame, CaptureFrame
+from ..match import Locator
+from ..track import Tracker, TrackOptions, TrackUpdate, smooth
+from ..track.measure import LocatorMeasurer
+from ._common import UsageError, positive
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("tracking (a moving receiver)")
+    g.add_argument("--track", action="store_true",
+                   help="track the receiver over the captures: a motion model and several "
+                        "hypotheses bound each search (adds velocity_mps, accuracy_m, coasted)")
+    g.add_argument("--smooth", action="store_true",
+                   help="with --track on a recording: forward-backward (RTS) smoothed positions, "
+                        "printed after the whole recording")
+    g.add_argument("--rate-hz", type=float, default=10.0, metavar="HZ",
+                   help="captures per second, for the time between sequence numbers (default 10)")
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    if args.smooth and not args.track:
+        raise UsageError("--smooth needs --track")
+    if args.smooth and args.serial is not None:
+        raise UsageError("--smooth needs a whole recording, not --serial")
+    positive("--rate-hz", args.rate_hz)
+
+
+def row(upd: TrackUpdate, truth: list[float] | None, n_candidates: int) -> dict[str, Any]:
+    def r4(v: Any) -> list[float] | None:
+        return None if v is None else [round(float(x), 4) for x in v]
+
+    err = None
+    if truth is not None and upd.position_m is not None:
+        err = round(float(np.linalg.norm(upd.position_m - np.asarray(truth))), 4)
+    res = upd.result
+    return {"seq": upd.seq, "status": upd.status, "position_m": r4(upd.position_m),
+            "alternatives": [r4(a) for a in upd.alternatives_m],
+            "los_distance_m": None if upd.d_los_m is None else round(upd.d_los_m, 4),
+            "match": None if res is None or res.match_value is None else round(res.match_value, 5),
+            "candidates": n_candidates, "truth_m": truth, "error_m": err,
+            "elapsed_ms": round(upd.elapsed_s * 1e3, 1), "message": upd.message,
+            "chi2": None if upd.chi2 is None else round(upd.chi2, 4),
+            "velocity_mps": r4(upd.velocity_mps),
+            "accuracy_m": None if upd.accuracy_m is None else round(upd.accuracy_m, 4),
+            "coasted": upd.coasted, "searched": upd.searched, "gap": upd.gap}
+
+
+def tracked_rows(args: argparse.Namespace, locator: Locator,
+                 frames: Iterator[CaptureFrame | AnnotationFrame],
+                 emit: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
+    """Track every capture of ``frames``; ``emit`` each row as it is made (or, with
+    --smooth, all of them at the end); returns the rows."""
+    tracker = Tracker(LocatorMeasurer(locator), TrackOptions(rate_hz=args.rate_hz))
+    truths: dict[int, list[float]] = {}
+    rows: list[dict[str, Any]] = []
+    kept: list[tuple[list[float] | None, int]] = []
+    n_frames = 0
+    for fr in frames:
+        if isinstance(fr, AnnotationFrame):
+            t = fr.data.get("truth_m")
+            if isinstance(t, list) and len(t) == 3:
+                truths[fr.seq] = [float(v) for v in t]
+            continue
+        t_start = time.perf_counter()
+        upd = tracker.update(fr, seq=fr.seq)
+        upd_elapsed = time.perf_counter() - t_start
+        n = 0 if upd.result is None else int(upd.result.n_candidates)
+        truth = truths.pop(fr.seq, None)
+        if args.smooth:
+            kept.append((truth, n))
+        else:
+            r = row(upd, truth, n)
+            r["elapsed_ms"] = round(upd_elapsed * 1e3, 1)
+            rows.append(r)
+            emit(r)
+        n_frames += 1
+        if args.frames is not None and n_frames >= args.frames:
+            break
+    if args.smooth:
+        for upd, (truth, n) in zip(smooth(tracker), kept, strict=True):
+            r = row(upd, truth, n)
+            rows.append(r)
+            emit(r)
+    return rows

@@ -1,0 +1,237 @@
+"""The tracker's measurements, made with the locator's stages (:mod:`workbench.match`).
+
+:class:`LocatorMeasurer` answers the tracker's three questions about a capture:
+
+* :meth:`~LocatorMeasurer.prepare`: the locator's measurement stage once per
+  capture: the checks, the signatures at both rates and the noise
+  (:func:`~workbench.match.measure.measure`), the LoS
+  (:func:`~workbench.match.los.detect_los`), the matching window and the WLS
+  contexts (:func:`~workbench.match.measure.match_context`).
+* :meth:`~LocatorMeasurer.local`: a search about a prediction, over only the
+  region it allows: a scan of the LoS sphere within ``radius_m`` of the
+  prediction (every 3 mm, the refinement's spacing, for a small region; coarser
+  for a larger one, then the best few again at 3 mm), then the refinement's
+  fine scans with the LoS-bias correction and its polish
+  (:func:`~workbench.match.refine.fine_scans`,
+  :func:`~workbench.match.polish.polish`), and the fit's chi^2 at full rate
+  (:func:`~workbench.match.refine.with_chi2`). A few hundred poses instead of
+  the grid's 13,000 and the refinement of six modes.
+* :meth:`~LocatorMeasurer.full`: the locator itself, whose estimate and
+  alternatives become fixes.
+
+The ray model of a local search covers a box about the prediction
+(``region_half_m``) and is kept while later predictions stay inside it, so a
+walking receiver rebuilds it about once a second.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..match import Locator
+from ..match.candidates import to_angles
+from ..match.los import LosHypothesis, detect_los
+from ..match.measure import BadCapture, MatchContext, Measurement, check_capture, match_context, \
+    matching_window, measure
+from ..match.polish import polish
+from ..match.refine import ModeFit, Problem, fine_scans, los_bias, with_chi2
+from ..match.score import METRICS, scores
+from ..physics.rays import RayModel
+from .tracker import Evidence, Fix
+
+__all__ = ["LocatorMeasurer", "Prepared"]
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """One capture, measured once: what every local search of it shares."""
+
+    meas: Measurement
+    hyp: LosHypothesis
+    window: tuple[float, float]
+    ctx_coarse: MatchContext
+    ctx: MatchContext
+    samples: np.ndarray
+    t0_s: float
+    sample_rate_hz: float | None
+    adc_bits: int
+
+
+def _capture_fields(capture: Any) -> tuple[np.ndarray, float, float | None, int]:
+    """(samples, t0_s, sample_rate_hz, adc_bits) of a CaptureFrame, a wb.Capture or samples."""
+    if hasattr(capture, "t0_ns"):  # a decoded frame
+        return (np.asarray(capture.samples), capture.t0_ns * 1e-9,
+                float(capture.sample_rate_hz), int(getattr(capture, "adc_bits", 12)))
+    if hasattr(capture, "samples"):
+        return (np.asarray(capture.samples), float(getattr(capture, "t0_s", 0.0) or 0.0),
+                getattr(capture, "sample_rate_hz", None), int(getattr(capture, "adc_bits", 12)))
+    return np.asarray(capture), 0.0, None, 12
+
+
+class LocatorMeasurer:
+    """Measures captures for a :class:`~workbench.track.Tracker` with a locator's stages.
+
+    locator : the :class:`~workbench.match.Locator` of the scene (its options:
+        metric, uncertainties, schedule).
+    region_half_m : half-size of the box the local searches' ray model covers.
+    max_scan_points : a region needing more scan points than this at 3 mm is
+        scanned coarser first.
+    """
+
+    def __init__(self, locator: Locator, *, region_half_m: float = 0.4,
+                 max_scan_points: int = 900) -> None:
+        self.locator = locator
+        self.region_half_m = region_half_m
+        self.max_scan_points = max_scan_points
+        self._region: tuple[np.ndarray, np.ndarray, float, RayModel] | None = None
+        self._base = np.asarray(locator.scene.base_position_m, dtype=float)
+        self._room = np.asarray(locator.scene.room.size_m, dtype=float)
+
+    def base_position(self) -> np.ndarray:
+        return self._base
+
+    # -- the three questions ------------------------------------------------------------
+
+    def prepare(self, capture: Any) -> Evidence:
+        loc, opt = self.locator, self.locator.options
+        y, t0, fs, bits = _capture_fields(capture)
+        try:
+            y = check_capture(y, adc_rate_hz=loc.scene.signal.adc_rate_hz,
+                              min_samples=loc.chain.template.size + 16 * loc.chain.decimation,
+                              sample_rate_hz=fs, adc_bits=bits)
+            meas = measure(y, t0_s=t0, pulses=loc.pulses)
+            hyps = detect_los(meas.sig.envelope, meas.sig.time_s, sigma_z=meas.sigma_z,
+                              speed_m_s=loc.chain.speed_m_s, false_alarm=opt.false_alarm,
+                              pulse_samples=loc.table.center, rise_s=loc.pulses.rise_s)
+            if not hyps:
+                return Evidence(status="no_los", message="no credible line of sight")
+            hyp = hyps[0]
+            window = matching_window(meas.sig, meas.sigma_z, hyp.distance_m,
+                                     pulse_m=loc.pulses.pulse_m, chain=loc.chain,
+                                     window_m=opt.window_m, paper_window=opt.metric in ("m1", "m2"),
+                                     max_window_m=opt.max_window_m,
+                                     max_distance_m=opt.max_distance_m)
+            lag = opt.xspec_lag if opt.metric == "xspec" else 0
+            ctx_c = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=loc.coarse,
+                                  window=window, lag=lag, uncertainty=loc.uncertainty)
+            ctx = match_context(meas.sig, meas.sigma_z, chain=loc.chain, window=window,
+                                lag=lag * opt.coarse_factor, uncertainty=loc.uncertainty)
+        except BadCapture as exc:
+            return Evidence(status="bad_capture", message=str(exc))
+        prep = Prepared(meas=meas, hyp=hyp, window=window, ctx_coarse=ctx_c, ctx=ctx, samples=y,
+                        t0_s=t0, sample_rate_hz=fs, adc_bits=bits)
+        return Evidence(status="ok", k_eff=ctx.s.size / loc.pulses.pulse_width,
+                        d_los_m=hyp.distance_m, handle=prep)
+
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
+        prep: Prepared = ev.handle
+        problem = self._problem(prep, np.asarray(centre_m, float), radius_m)
+        sch = problem.schedule
+        c0 = problem.model.speed_m_s
+        x0 = self._on_sphere(problem, np.asarray(centre_m, float))
+        pts = self._disc(problem, x0, radius_m, sch.scan_spacing_m)
+        spacing = sch.scan_spacing_m
+        if len(pts) > self.max_scan_points:
+            spacing = radius_m / np.sqrt(self.max_scan_points / np.pi)
+            pts = self._disc(problem, x0, radius_m, spacing)
+        if len(pts) == 0:
+            return Fix(x0, float("inf"), edge=True)
+        vals = self._values(problem, prep.ctx_coarse, pts, c0)
+        best = [int(np.argmax(vals))]
+        if spacing > sch.scan_spacing_m:  # the best few again every 3 mm
+            for j in np.argsort(-vals):
+                if all(np.linalg.norm(pts[j] - pts[b]) > 2 * spacing for b in best):
+                    best.append(int(j))
+                if len(best) >= 3:
+                    break
+            refined = []
+            for b in best:
+                sub = self._disc(problem, pts[b], 1.5 * spacing, sch.scan_spacing_m)
+                v = self._values(problem, prep.ctx_coarse, sub, c0)
+                refined.append((sub[int(np.argmax(v))], float(np.max(v))))
+            x1 = max(refined, key=lambda t: t[1])[0]
+        else:
+            x1 = pts[best[0]]
+        edge = float(np.linalg.norm(x1 - x0)) > radius_m - 1.5 * spacing
+        scanned = fine_scans(problem, prep.ctx_coarse, x1, c0)
+        fit = polish(problem, prep.ctx_coarse, scanned, step_m=sch.polish_step_m,
+                     reach_m=sch.polish_reach_m)
+        fit = with_chi2(problem, prep.ctx, [fit])[0]
+        return Fix(np.asarray(fit.position_m, float), float(fit.chi2), edge=edge)
+
+    def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
+        prep: Prepared = ev.handle
+        res = self.locator.locate(prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
+                                  adc_bits=prep.adc_bits)
+        ev = dataclasses.replace(ev, result=res)
+        if res.position_m is None or res.chi2 is None:
+            return ev, []
+        fixes = [Fix(np.asarray(res.position_m, float), float(res.chi2))]
+        alt_chi2 = list(getattr(res, "alternatives_chi2", []) or [])
+        for k, a in enumerate(res.alternatives_m):
+            c = alt_chi2[k] if k < len(alt_chi2) else float(res.chi2)
+            fixes.append(Fix(np.asarray(a, float), float(c)))
+        # the chi^2 of the full search is over its own window: put the fixes on the
+        # prepared capture's window, so that they compare with the local fixes
+        if res.d_los_m is not None and abs(res.d_los_m - prep.hyp.distance_m) > 1e-9:
+            fixes = [dataclasses.replace(f, chi2=self._chi2_at(prep, f.position_m)) for f in fixes]
+        return ev, fixes
+
+    # -- helpers --------------------------------------------------------------------------
+
+    def _chi2_at(self, prep: Prepared, x: np.ndarray) -> float:
+        problem = self._problem(prep, x, 0.05)
+        fit = ModeFit(np.asarray(x, float), problem.model.speed_m_s, 0.0)
+        return float(with_chi2(problem, prep.ctx, [fit])[0].chi2)
+
+    def _problem(self, prep: Prepared, centre: np.ndarray, radius: float) -> Problem:
+        loc, opt = self.locator, self.locator.options
+        reach = radius + opt.schedule.polish_reach_m + 0.05
+        win_end = prep.window[1]
+        r = self._region
+        if r is None or np.any(centre - reach < r[0]) or np.any(centre + reach > r[1]) \
+                or win_end > r[2]:
+            half = max(self.region_half_m, reach + 0.1)
+            lo = np.maximum(centre - half, 0.0)
+            hi = np.minimum(centre + half, self._room)
+            max_d = min(max(win_end, 8.0) + loc.pulses.pulse_m + opt.schedule.region_margin_m,
+                        opt.max_distance_m)
+            model = RayModel.build(loc.scene, max_distance=max_d, region=(lo, hi))
+            self._region = r = (lo, hi, max_d - loc.pulses.pulse_m - opt.schedule.region_margin_m,
+                                model)
+        step = opt.grid_step_rad if opt.grid_step_rad else 0.017
+        return Problem(model=r[3], los_model=loc.model, axis=loc.receiver_axis, pulses=loc.pulses,
+                       metric=METRICS[opt.metric], base_m=self._base, room_m=self._room,
+                       r_los=prep.hyp.distance_m, step_rad=float(step),
+                       speed_rel_unc=loc.uncertainty.speed_rel, estimate_speed=opt.estimate_speed,
+                       false_alarm=opt.false_alarm, schedule=opt.schedule)
+
+    def _on_sphere(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+        """x moved radially onto the LoS sphere (its radius corrected for the LoS bias there)."""
+        u = x - self._base
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        y = self._base + problem.r_los * u
+        y = np.clip(y, 1e-3, self._room - 1e-3)
+        r = problem.r_los - los_bias(problem, y)
+        return np.clip(self._base + r * u, 1e-3, self._room - 1e-3)
+
+    def _disc(self, problem: Problem, x: np.ndarray, radius: float, step: float) -> np.ndarray:
+        """Points of the sphere through x (about the base) within radius of x, every step."""
+        th0, ph0, r0 = to_angles(self._base, x)
+        a = np.arange(-radius, radius + 1e-12, step) / float(r0)
+        th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
+        th, ph = th_g.ravel(), ph_g.ravel()
+        pts = self._base + float(r0) * np.stack([np.cos(ph) * np.cos(th),
+                                                 np.cos(ph) * np.sin(th), np.sin(ph)], axis=1)
+        keep = (np.linalg.norm(pts - x, axis=1) <= radius + 1e-9) \
+            & np.all((pts > 0) & (pts < self._room), axis=1)
+        return pts[keep]
+
+    def _values(self, problem: Problem, ctx: MatchContext, pts: np.ndarray, c0: float
+                ) -> np.ndarray:
+        return scores(problem.model, pts, np.full(len(pts), c0), ctx, problem.pulses.coarse_table,
+                      problem.metric, axis=problem.axis, interp=False)
