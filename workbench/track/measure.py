@@ -9,9 +9,8 @@
   contexts (:func:`~workbench.match.measure.match_context`).
 * :meth:`~LocatorMeasurer.local`: a search about a prediction, over only the
   region it allows: a scan of the LoS sphere within ``radius_m`` of the
-  prediction (every 3 mm, the refinement's spacing, for a small region; coarser
-  for a larger one, then the best few again at 3 mm), then the refinement's
-  fine scans with the LoS-bias correction and its polish
+  prediction every 3 mm (the refinement's spacing), then, for its best two
+  points, the refinement's fine scans with the LoS-bias correction and its polish
   (:func:`~workbench.match.refine.fine_scans`,
   :func:`~workbench.match.polish.polish`), and the fit's chi^2 at full rate
   (:func:`~workbench.match.refine.with_chi2`). A few hundred poses instead of
@@ -33,10 +32,16 @@ from typing import Any
 import numpy as np
 
 from ..match import Locator
-from ..match.candidates import to_angles
 from ..match.los import LosHypothesis, detect_los
-from ..match.measure import BadCapture, MatchContext, Measurement, check_capture, match_context, \
-    matching_window, measure
+from ..match.measure import (
+    BadCapture,
+    MatchContext,
+    Measurement,
+    check_capture,
+    match_context,
+    matching_window,
+    measure,
+)
 from ..match.polish import polish
 from ..match.refine import ModeFit, Problem, fine_scans, los_bias, with_chi2
 from ..match.score import METRICS, scores
@@ -78,15 +83,15 @@ class LocatorMeasurer:
     locator : the :class:`~workbench.match.Locator` of the scene (its options:
         metric, uncertainties, schedule).
     region_half_m : half-size of the box the local searches' ray model covers.
-    max_scan_points : a region needing more scan points than this at 3 mm is
-        scanned coarser first.
+    n_refined : the best this many points of the region's scan (a narrow scan's
+        span apart) are refined like modes; the best fit is the fix.
     """
 
     def __init__(self, locator: Locator, *, region_half_m: float = 0.4,
-                 max_scan_points: int = 900) -> None:
+                 n_refined: int = 2) -> None:
         self.locator = locator
         self.region_half_m = region_half_m
-        self.max_scan_points = max_scan_points
+        self.n_refined = n_refined
         self._region: tuple[np.ndarray, np.ndarray, float, RayModel] | None = None
         self._base = np.asarray(locator.scene.base_position_m, dtype=float)
         self._room = np.asarray(locator.scene.room.size_m, dtype=float)
@@ -133,34 +138,28 @@ class LocatorMeasurer:
         sch = problem.schedule
         c0 = problem.model.speed_m_s
         x0 = self._on_sphere(problem, np.asarray(centre_m, float))
-        pts = self._disc(problem, x0, radius_m, sch.scan_spacing_m)
-        spacing = sch.scan_spacing_m
-        if len(pts) > self.max_scan_points:
-            spacing = radius_m / np.sqrt(self.max_scan_points / np.pi)
-            pts = self._disc(problem, x0, radius_m, spacing)
+        # The whole region at the refinement's scan spacing (3 mm, below the ripple
+        # period: coarser scans alias the ripples and rank the wrong places first).
+        pts = self._disc(x0, radius_m, sch.scan_spacing_m)
         if len(pts) == 0:
             return Fix(x0, float("inf"), edge=True)
         vals = self._values(problem, prep.ctx_coarse, pts, c0)
-        best = [int(np.argmax(vals))]
-        if spacing > sch.scan_spacing_m:  # the best few again every 3 mm
-            for j in np.argsort(-vals):
-                if all(np.linalg.norm(pts[j] - pts[b]) > 2 * spacing for b in best):
-                    best.append(int(j))
-                if len(best) >= 3:
-                    break
-            refined = []
-            for b in best:
-                sub = self._disc(problem, pts[b], 1.5 * spacing, sch.scan_spacing_m)
-                v = self._values(problem, prep.ctx_coarse, sub, c0)
-                refined.append((sub[int(np.argmax(v))], float(np.max(v))))
-            x1 = max(refined, key=lambda t: t[1])[0]
-        else:
-            x1 = pts[best[0]]
-        edge = float(np.linalg.norm(x1 - x0)) > radius_m - 1.5 * spacing
-        scanned = fine_scans(problem, prep.ctx_coarse, x1, c0)
-        fit = polish(problem, prep.ctx_coarse, scanned, step_m=sch.polish_step_m,
-                     reach_m=sch.polish_reach_m)
-        fit = with_chi2(problem, prep.ctx, [fit])[0]
+        # the best few, a narrow scan's span apart, each refined like a mode: fine
+        # scans with the LoS-bias correction, the polish, the full-rate fit
+        span = sch.narrow_span_steps * problem.step_rad * problem.r_los
+        tops: list[int] = []
+        for j in np.argsort(-vals):
+            if all(np.linalg.norm(pts[j] - pts[t]) > span for t in tops):
+                tops.append(int(j))
+            if len(tops) >= self.n_refined:
+                break
+        fits = []
+        for t in tops:
+            scanned = fine_scans(problem, prep.ctx_coarse, pts[t], c0)
+            fits.append(polish(problem, prep.ctx_coarse, scanned, step_m=sch.polish_step_m,
+                               reach_m=sch.polish_reach_m))
+        fit = min(with_chi2(problem, prep.ctx, fits), key=lambda f: f.chi2)
+        edge = float(np.linalg.norm(fit.position_m - x0)) > radius_m - 2 * sch.scan_spacing_m
         return Fix(np.asarray(fit.position_m, float), float(fit.chi2), edge=edge)
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
@@ -219,14 +218,24 @@ class LocatorMeasurer:
         r = problem.r_los - los_bias(problem, y)
         return np.clip(self._base + r * u, 1e-3, self._room - 1e-3)
 
-    def _disc(self, problem: Problem, x: np.ndarray, radius: float, step: float) -> np.ndarray:
-        """Points of the sphere through x (about the base) within radius of x, every step."""
-        th0, ph0, r0 = to_angles(self._base, x)
-        a = np.arange(-radius, radius + 1e-12, step) / float(r0)
-        th_g, ph_g = np.meshgrid(float(th0) + a, float(ph0) + a, indexing="ij")
-        th, ph = th_g.ravel(), ph_g.ravel()
-        pts = self._base + float(r0) * np.stack([np.cos(ph) * np.cos(th),
-                                                 np.cos(ph) * np.sin(th), np.sin(ph)], axis=1)
+    def _disc(self, x: np.ndarray, radius: float, step: float) -> np.ndarray:
+        """Points of the sphere through x (about the base) within radius of x, every step.
+
+        The grid is laid in the tangent plane at x and projected onto the sphere, so its
+        spacing is the same in every direction, also where the sphere's azimuth lines
+        converge (under the base station, where most receivers are): a (theta, phi)
+        grid there covers a fraction cos(phi) of the span across.
+        """
+        u = x - self._base
+        r0 = float(np.linalg.norm(u))
+        u = u / r0
+        e1 = np.cross(u, [0.0, 0.0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        a = np.arange(-radius, radius + 1e-12, step)
+        ga, gb = (g.ravel() for g in np.meshgrid(a, a, indexing="ij"))
+        d = u + (ga[:, None] * e1 + gb[:, None] * e2) / r0
+        pts = self._base + r0 * d / np.linalg.norm(d, axis=1, keepdims=True)
         keep = (np.linalg.norm(pts - x, axis=1) <= radius + 1e-9) \
             & np.all((pts > 0) & (pts < self._room), axis=1)
         return pts[keep]

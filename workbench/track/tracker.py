@@ -78,7 +78,7 @@ class TrackOptions:
     tangential_std_m: float = 0.02
     gate_sigma: float = 3.0
     min_search_m: float = 0.03
-    max_search_m: float = 0.5
+    max_search_m: float = 0.25
     max_hypotheses: int = 4
     birth_evidence: float = 1e3
     ambiguity_evidence: float = 100.0
