@@ -66,3 +66,38 @@ def test_jump_and_no_los_run_with_the_locator(setup):
     assert all(u.coasted for u in ups[11:14])
     assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups[15:], truth[15:],
                                                                         strict=True))
+
+
+def test_locate_track_cli_rows_and_smoothing(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from workbench.capture import Recorder
+    from workbench.device import Emulator
+
+    # a short walk (0.8 m/s), recorded from the emulator's frames (truth annotations too)
+    csv = tmp_path / "walk.csv"
+    csv.write_text("t_s,x,y,z\n0,1.2,2.0,1.2\n1.0,2.0,2.0,1.2\n")
+    emu = Emulator(load_scene("dijk2003-office"), path=csv, seed=2)
+    rec2 = tmp_path / "walk.usig"
+    with Recorder(rec2) as recorder:
+        for _ in range(8):
+            ann, cap = emu.next_frames()
+            recorder.write_frame(ann)
+            recorder.write_frame(cap)
+    for extra in ([], ["--smooth"]):
+        r = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
+                            str(rec2), "--track", "--json", *extra], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        rows = [json.loads(line) for line in r.stdout.splitlines()]
+        caps, summ = rows[:-1], rows[-1]["summary"]
+        assert len(caps) == 8 and summ["frames"] == 8
+        for row in caps:
+            assert {"velocity_mps", "accuracy_m", "coasted", "chi2", "model_error", "speed_m_s",
+                    "alternative_scores", "error_m"} <= set(row)
+            assert row["status"] == "ok" and row["error_m"] < 0.05
+        assert caps[-1]["velocity_mps"] is not None
+    bad = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
+                          str(rec2), "--smooth"], capture_output=True, text=True)
+    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1

@@ -40,6 +40,8 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise UsageError("--smooth needs --track")
     if args.smooth and args.serial is not None:
         raise UsageError("--smooth needs a whole recording, not --serial")
+    if args.track and args.export is not None:
+        raise UsageError("--export is not available with --track (export untracked captures)")
     positive("--rate-hz", args.rate_hz)
 
 
@@ -50,14 +52,20 @@ def row(upd: TrackUpdate, truth: list[float] | None, n_candidates: int) -> dict[
     err = None
     if truth is not None and upd.position_m is not None:
         err = round(float(np.linalg.norm(upd.position_m - np.asarray(truth))), 4)
-    res = upd.result
+    res = upd.result  # the full search's LocateResult, on captures that had one
+    full = res is not None and res.position_m is not None
     return {"seq": upd.seq, "status": upd.status, "position_m": r4(upd.position_m),
             "alternatives": [r4(a) for a in upd.alternatives_m],
+            # tracked: each alternative's log likelihood ratio against the estimate
+            "alternative_scores": [round(v, 3) for v in upd.alternatives_log_ratio],
             "los_distance_m": None if upd.d_los_m is None else round(upd.d_los_m, 4),
-            "match": None if res is None or res.match_value is None else round(res.match_value, 5),
+            "match": round(res.match_value, 5) if full and res.match_value is not None else None,
+            "model_error": [round(float(v), 5) for v in res.model_error]
+            if full and res.model_error is not None else None,
+            "speed_m_s": round(res.speed_m_s, 3) if full and res.speed_m_s is not None else None,
             "candidates": n_candidates, "truth_m": truth, "error_m": err,
             "elapsed_ms": round(upd.elapsed_s * 1e3, 1), "message": upd.message,
-            "chi2": None if upd.chi2 is None else round(upd.chi2, 4),
+            "chi2": None if upd.chi2 is None else round(upd.chi2, 5),
             "velocity_mps": r4(upd.velocity_mps),
             "accuracy_m": None if upd.accuracy_m is None else round(upd.accuracy_m, 4),
             "coasted": upd.coasted, "searched": upd.searched, "gap": upd.gap}

@@ -24,6 +24,7 @@ from ..capture import (
 from ..errors import WorkbenchError
 from ..match import METRICS, LocateOptions, LocateResult, Locator
 from ..scene import Scene
+from . import _tracking
 from ._common import UsageError, add_scene_argument, output_folder, positive, scene_from
 from ._export import export_capture
 
@@ -60,6 +61,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--export", metavar="DIR", default=None,
                    help="write per capture DIR/seq-N.npz (match map, measured and predicted "
                         "signatures) and CSVs, and DIR/locate.jsonl (docs/commands.md)")
+    _tracking.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -123,6 +125,7 @@ def _check(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.connect_timeout) and args.connect_timeout >= 0):
         raise UsageError(f"--connect-timeout must be zero or more seconds, got "
                          f"{args.connect_timeout}")
+    _tracking.check_arguments(args)
 
 
 def _row(locator: Locator, cap: CaptureFrame, res: LocateResult, truth: list[float] | None,
@@ -192,7 +195,14 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         out.write(f"{'seq':>5} {'status':<11} {'x':>7} {'y':>7} {'z':>7} {'d_los':>7} "
                   f"{'error_m':>8} {'ms':>7}\n")
+    def emit(row: dict[str, Any]) -> None:
+        out.write((json.dumps(row) if args.json else _table_line(row)) + "\n")
+        out.flush()
+
     try:
+        if args.track:  # a motion model and hypotheses bound each search (docs/tracking.md)
+            rows = _tracking.tracked_rows(args, locator, frames, emit)
+            frames = iter(())
         for fr in frames:
             if isinstance(fr, AnnotationFrame):
                 t = fr.data.get("truth_m")

@@ -155,7 +155,9 @@ class TrackUpdate:
     accuracy_m: the 1-sigma accuracy radius, sqrt(trace of the position
     covariance); coasted: predicted over, not measured; searched: "local",
     "full" or "none"; alternatives_m: other hypotheses' positions that fit
-    nearly as well; gap: captures missing (by sequence number) before this one.
+    nearly as well, with alternatives_log_ratio, the log likelihood ratio of each
+    against the best (negative); gap: captures missing (by sequence number)
+    before this one.
     """
 
     seq: int
@@ -168,6 +170,7 @@ class TrackUpdate:
     coasted: bool = False
     searched: str = "none"
     alternatives_m: list[np.ndarray] = field(default_factory=list)
+    alternatives_log_ratio: list[float] = field(default_factory=list)
     n_hypotheses: int = 0
     gap: int = 0
     d_los_m: float | None = None
@@ -338,9 +341,10 @@ class Tracker:
         best = self.hypotheses[0]
         self.best_history.append((seq, best))
         coasted = bool(best.history[-1].coasted)
-        alts = [h.position_m for h in self.hypotheses[1:]
-                if h.log_w > best.log_w - np.log(o.ambiguity_evidence)
-                and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m]
+        rivals = [h for h in self.hypotheses[1:]
+                  if h.log_w > best.log_w - np.log(o.ambiguity_evidence)
+                  and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m]
+        alts = [h.position_m.copy() for h in rivals]
         if coasted:
             status, msg = "coasted", (ev.message or "not measured") + ": predicted over"
         elif alts:
@@ -351,7 +355,9 @@ class Tracker:
         return TrackUpdate(seq=seq, status=status, message=msg, position_m=best.position_m.copy(),
                            velocity_mps=best.velocity_mps.copy(), covariance=cov,
                            accuracy_m=float(np.sqrt(np.trace(cov[:3, :3]))), coasted=coasted,
-                           searched=searched, alternatives_m=alts, n_hypotheses=len(self.hypotheses),
+                           searched=searched, alternatives_m=alts,
+                           alternatives_log_ratio=[float(h.log_w - best.log_w) for h in rivals],
+                           n_hypotheses=len(self.hypotheses),
                            gap=gap, d_los_m=ev.d_los_m, chi2=chi2, result=result,
                            elapsed_s=time.perf_counter() - t_start)
 
