@@ -73,9 +73,14 @@ class Problem:
     schedule: RefineSchedule
 
     @property
+    def scan_step_rad(self) -> float:
+        """The grid step the scans are sized by: the grid's, at most ``scan_grid_step_rad``."""
+        return min(self.step_rad, self.schedule.scan_grid_step_rad)
+
+    @property
     def near_m(self) -> float:
-        """Distance below which two fits are one mode (``near_steps`` grid steps), m."""
-        return self.schedule.near_steps * self.step_rad * self.r_los
+        """Distance below which two fits are one mode (``near_steps`` scan grid steps), m."""
+        return self.schedule.near_steps * self.scan_step_rad * self.r_los
 
 
 @dataclass(frozen=True)
@@ -152,10 +157,24 @@ def first_scan(problem: Problem, ctx: MatchContext, x0: np.ndarray, c0: float, *
     half a step of its nearest grid point, and the edge allows for the mode being
     a neighbour of that point). wide (the second opinion, for a capture the model
     does not explain): +-``wide_span_steps`` every ``wide_spacing`` spacings, the
-    best ``wide_top`` scanned again every spacing.
+    best ``wide_top`` scanned again every spacing. A grid coarser than
+    ``scan_grid_step_rad`` is re-gridded at that step first (issue 14, item 13).
     """
     sch = problem.schedule
     spacing, r_meas = sch.scan_spacing_m, float(problem.r_los)
+    if problem.step_rad > problem.scan_step_rad:
+        # A grid coarser than the scans are sized for: a scan of +-0.75 of its steps
+        # every 3 mm would score (0.5 step d_LoS / 1.5 mm)^2 points (63,000 per mode
+        # for a 0.5 m grid). So the mode's cell (or the wide scan's area) is first
+        # re-gridded at the scans' grid step, and the usual first scan runs about
+        # its best points as if they were grid points of that finer grid.
+        fine = dataclasses.replace(problem, step_rad=problem.scan_step_rad)
+        steps = sch.narrow_span_steps if start == "narrow" else sch.wide_span_steps
+        tops = _scan(problem, ctx, x0, c0, steps * problem.step_rad * r_meas,
+                     fine.step_rad * r_meas, bias_at=x0,
+                     top=1 if start == "narrow" else sch.wide_top)
+        fits = [first_scan(fine, ctx, p, c0, start=start) for p, _ in tops]
+        return max(fits, key=lambda f: f.value)
     if start == "narrow":
         x1, v1 = _scan(problem, ctx, x0, c0, sch.narrow_span_steps * problem.step_rad * r_meas,
                        spacing, bias_at=x0)[0]

@@ -24,6 +24,10 @@ class RefineSchedule:
     near_steps: float = 2.0
     #: The region model covers the grid's bounding box grown by this much, m.
     region_margin_m: float = 0.3
+    #: The scans are sized for a grid step of at most this, rad (the paper's): the
+    #: modes of a coarser grid are first re-gridded at this step within their cell,
+    #: so that the scans' cost does not grow with the square of the grid step.
+    scan_grid_step_rad: float = 0.017
     #: Scan spacing, m: below the coherent landscape's ripple period (4.3 mm).
     scan_spacing_m: float = 3e-3
     #: The narrow first scan covers +- this many grid steps about a mode's grid point.
