@@ -12,7 +12,7 @@ from workbench.match import METRICS, LocateOptions, Locator
 from workbench.match.candidates import sphere_grid, to_angles
 from workbench.match.decide import decide
 from workbench.match.los import detect_los
-from workbench.match.modes import Mirror, mirror_images, mirror_planes, pick_modes
+from workbench.match.modes import mirror_images, mirror_planes, pick_modes
 from workbench.match.refine import ModeFit, los_bias
 from workbench.match.schedule import RefineSchedule
 from workbench.match.score import scores
@@ -359,18 +359,22 @@ def test_modes_are_separated_and_near_modes_added():
     assert pick_modes(grid, match, n=1, separation_m=0.2, picked=modes) == [0, 2, 3]
 
 
-def test_mirror_planes_only_for_a_base_station_on_a_vertical_mid_plane():
+def test_mirror_planes_of_a_base_station_on_a_vertical_mid_plane():
     room = np.array([4.0, 6.0, 3.0])
     assert mirror_planes(np.array([0.95, 0.04, 2.95]), room, near_m=0.1) == []
-    assert mirror_planes(np.array([2.0, 0.04, 2.95]), room, near_m=0.1) == [Mirror((0,))]
-    both = mirror_planes(np.array([2.0, 3.0, 2.95]), room, near_m=0.1)
-    assert both == [Mirror((0,)), Mirror((1,)), Mirror((0, 1))]
-    imgs = mirror_images(np.array([1.0, 1.0, 1.2]), both, base_m=np.array([2.0, 3.0, 2.95]),
-                         room_m=room, near_m=0.1)
+    one = mirror_planes(np.array([2.0, 0.04, 2.95]), room, near_m=0.1)
+    assert [m.name for m in one] == ["x = const"]
+    base = np.array([2.0, 3.0, 2.95])
+    both = mirror_planes(base, room, near_m=0.1)
+    assert len(both) == 3  # x, y and the half turn
+    imgs = mirror_images(np.array([1.0, 1.0, 1.2]), both, room_m=room, near_m=0.1)
     np.testing.assert_allclose(imgs, [[3.0, 1.0, 1.2], [1.0, 5.0, 1.2], [3.0, 5.0, 1.2]])
-    on_plane = mirror_images(np.array([2.02, 1.0, 1.2]), both[:1], base_m=np.array([2.0, 3.0, 2.95]),
-                             room_m=room, near_m=0.1)
+    on_plane = mirror_images(np.array([2.02, 1.0, 1.2]), both[:1], room_m=room, near_m=0.1)
     assert on_plane == []  # 4 cm from its image: its own image
+    # an axis the plane turns (office: tilted towards +y) rules the y mid-plane out
+    tilted = mirror_planes(base, room, near_m=0.1, base_axis=np.array([0.0, 0.8, -0.6]),
+                           max_axis_deg=10.0)
+    assert [m.name for m in tilted] == ["x = const"]
 
 
 def test_schedule_is_an_option(office):

@@ -351,7 +351,10 @@ class Locator:
         match = grid_match(problem, ctx_c, grid)
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
-        mirrors = mirror_planes(problem.base_m, problem.room_m, near_m=problem.near_m)
+        mirrors = mirror_planes(problem.base_m, problem.room_m, near_m=problem.near_m,
+                                base_axis=np.asarray(scene.base_axis, dtype=float),
+                                max_axis_deg=opt.schedule.mirror_axis_deg,
+                                diagonals=opt.schedule.mirror_diagonals)
         modes = pick_modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m,
                            pool=opt.schedule.mode_pool)
         if mirrors:
@@ -446,8 +449,8 @@ def refine_modes(problem: Problem, ctx_coarse: MatchContext, ctx: MatchContext,
     # the scans find them only by luck of the ripples; nothing is assumed about
     # their fit. A mode already there keeps the better of the two fits.
     b = _best(fits)
-    for xm in mirror_images(fits[b].position_m, mirrors, base_m=problem.base_m,
-                            room_m=problem.room_m, near_m=problem.near_m):
+    for xm in mirror_images(fits[b].position_m, mirrors, room_m=problem.room_m,
+                            near_m=problem.near_m):
         rm = finish(ModeFit(xm, c0, -np.inf), weights, h, reach)
         near = [j for j, f in enumerate(fits)
                 if np.linalg.norm(f.position_m - xm) <= problem.near_m]

@@ -22,6 +22,16 @@ class RefineSchedule:
     #: The near modes and mirror images are this many grid steps apart (about
     #: the reach of one mode's scans).
     near_steps: float = 2.0
+    #: A mirror plane qualifies only if it turns the base station's axis by at most
+    #: this, degrees: turned by 10 degrees, the transmitter's beam (ka 3.7) is 5 %
+    #: weaker on its axis and 29 % weaker 30 degrees off it, more than the stated
+    #: 10 % amplitude uncertainty, so a larger turn makes the image's signature
+    #: unlike the position's.
+    mirror_axis_deg: float = 10.0
+    #: Whether the 45-degree planes through the room's vertical edges are mirror
+    #: candidates (False, with ``mirror_axis_deg=180``: the vertical mid-planes only,
+    #: as before issue 14 item 17).
+    mirror_diagonals: bool = True
     #: The region model covers the grid's bounding box grown by this much, m.
     region_margin_m: float = 0.3
     #: The scans are sized for a grid step of at most this, rad (the paper's): the
