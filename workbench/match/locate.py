@@ -473,7 +473,7 @@ def _total(timings: dict[str, float], t_start: float) -> dict[str, float]:
     return out
 
 
-def locate(scene: Scene, samples: ArrayLike | CaptureLike, *, t0_s: float = 0.0,
+def locate(scene: Scene, samples: ArrayLike | CaptureLike, *, t0_s: float | None = None,
            options: LocateOptions | None = None, **kwargs: Any) -> LocateResult:
     """One-shot convenience: ``Locator(scene, options).locate(samples, t0_s=t0_s)``."""
     return Locator(scene, options).locate(samples, t0_s=t0_s, **kwargs)
