@@ -382,3 +382,7 @@ def test_schedule_is_an_option(office):
     loc = Locator(office, LocateOptions(schedule=sch))
     assert loc.options.schedule.scan_spacing_m == 2e-3
     assert LocateOptions().schedule == RefineSchedule()
+    with pytest.raises(ParameterError, match="scan_spacing_m"):
+        Locator(office, LocateOptions(schedule=RefineSchedule(scan_spacing_m=0.0)))
+    with pytest.raises(ParameterError, match="fractions"):
+        LocateOptions(schedule=RefineSchedule(model_error_fractions=(0.0, 2.0))).validated()

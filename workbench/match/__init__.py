@@ -6,3 +6,4 @@ from .locate import LocateResult as LocateResult
 from .locate import Locator as Locator
 from .locate import MatchContext as MatchContext
 from .locate import locate as locate
+from .schedule import RefineSchedule as RefineSchedule

@@ -19,8 +19,8 @@ module with small frozen dataclasses in and out:
    loop (:mod:`~workbench.match.score`), on a coarse signature (4x lower rate,
    narrower low-pass).
 5. **Modes** (:mod:`~workbench.match.modes`): the best well-separated
-   candidates (and, with the base station on a vertical mid-plane, two nearer
-   ones and the mirror images of the estimate).
+   candidates (and, with the base station on a mirror plane of the room, two
+   nearer ones and the mirror images of the estimate; docs/mirror-ambiguity.md).
 6. **Refinement** (:func:`refine_modes`): each mode scanned densely (3 mm, then
    1.5 mm) on the sphere whose radius is the LoS distance corrected by the
    detector's modelled bias (:mod:`~workbench.match.refine`), polished by a
@@ -154,7 +154,7 @@ class LocateOptions:
     ambiguity_evidence: float = 100.0
     separation_m: float = 0.5
     n_modes: int = 4
-    n_near_modes: int = 2  # used when the base station is on a vertical mid-plane
+    n_near_modes: int = 2  # used when the base station is on a mirror plane
     xspec_lag: int = 2
     coarse_factor: int = 4
     max_distance_m: float = 15.0
@@ -185,6 +185,7 @@ class LocateOptions:
             raise ParameterError("ambiguity_evidence must be >= 1")
         if self.n_modes < 1 or self.coarse_factor < 1 or self.xspec_lag < 0:
             raise ParameterError("n_modes and coarse_factor must be >= 1, xspec_lag >= 0")
+        self.schedule.validated()
         return self
 
 
@@ -326,20 +327,10 @@ class Locator:
     def _search(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
                 timings: dict[str, float]) -> LocateResult:
         """One LoS hypothesis: window, candidates, grid match, modes, refinement, decision."""
-        opt, scene = self.options, self.scene
+        opt = self.options
         t = time.perf_counter()
-        window = matching_window(meas.sig, meas.sigma_z, hyp.distance_m,
-                                 pulse_m=self.pulses.pulse_m, chain=self.chain,
-                                 window_m=opt.window_m, paper_window=opt.metric in ("m1", "m2"),
-                                 max_window_m=opt.max_window_m, max_distance_m=opt.max_distance_m)
-        lag = opt.xspec_lag if opt.metric == "xspec" else 0
-        ctx_c = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=self.coarse,
-                              window=window, lag=lag, uncertainty=self.uncertainty)
-        ctx = match_context(meas.sig, meas.sigma_z, chain=self.chain, window=window,
-                            lag=lag * opt.coarse_factor, uncertainty=self.uncertainty)
-        grid = sphere_grid(scene.base_position_m, hyp.distance_m, scene.room.size_m,
-                           step_rad=opt.grid_step_rad, step_m=opt.grid_step_m,
-                           min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
+        window, ctx_coarse, ctx = self._contexts(meas, hyp.distance_m)
+        grid = self._candidates(hyp.distance_m)
         if len(grid) == 0:
             return LocateResult(status="no_los", message=f"the sphere of radius "
                                 f"{hyp.distance_m:.3f} m about the base station has no candidate "
@@ -348,21 +339,14 @@ class Locator:
         problem = self.problem(grid, hyp.distance_m, window)
         timings["setup"] = timings.get("setup", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
-        match = grid_match(problem, ctx_c, grid)
+        match = grid_match(problem, ctx_coarse, grid)
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
-        mirrors = mirror_planes(problem.base_m, problem.room_m, near_m=problem.near_m,
-                                base_axis=np.asarray(scene.base_axis, dtype=float),
-                                max_axis_deg=opt.schedule.mirror_axis_deg,
-                                diagonals=opt.schedule.mirror_diagonals)
-        modes = pick_modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m,
-                           pool=opt.schedule.mode_pool)
-        if mirrors:
-            modes = pick_modes(grid, match, n=opt.n_near_modes, separation_m=problem.near_m,
-                               picked=modes, pool=opt.schedule.mode_pool)
+        mirrors = self._mirrors(problem)
+        modes = self._modes(grid, match, near_m=problem.near_m, mirrors=mirrors)
         starts = [ModeFit(grid.positions[i], problem.model.speed_m_s, float(match[i]))
                   for i in modes]
-        fits, model_error = refine_modes(problem, ctx_c, ctx, starts, mirrors=mirrors,
+        fits, model_error = refine_modes(problem, ctx_coarse, ctx, starts, mirrors=mirrors,
                                          options=opt)
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         dec = decide(fits, k_eff=ctx.s.size / self.pulses.pulse_width,
@@ -377,6 +361,46 @@ class Locator:
             phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
             signature=meas.sig, context=ctx, los=hyps, noise_std=meas.sigma_raw,
             metric=opt.metric)
+
+    def _contexts(self, meas: Measurement, d_los: float
+                  ) -> tuple[tuple[float, float], MatchContext, MatchContext]:
+        """Stage 1b: the matching window, and the coarse and full-rate contexts on it."""
+        opt = self.options
+        window = matching_window(meas.sig, meas.sigma_z, d_los, pulse_m=self.pulses.pulse_m,
+                                 chain=self.chain, window_m=opt.window_m,
+                                 paper_window=opt.metric in ("m1", "m2"),
+                                 max_window_m=opt.max_window_m, max_distance_m=opt.max_distance_m)
+        lag = opt.xspec_lag if opt.metric == "xspec" else 0
+        ctx_coarse = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=self.coarse,
+                                   window=window, lag=lag, uncertainty=self.uncertainty)
+        ctx = match_context(meas.sig, meas.sigma_z, chain=self.chain, window=window,
+                            lag=lag * opt.coarse_factor, uncertainty=self.uncertainty)
+        return window, ctx_coarse, ctx
+
+    def _candidates(self, d_los: float) -> SphereGrid:
+        """Stage 3: the grid on the LoS sphere (a prior over the position restricts it here)."""
+        opt, scene = self.options, self.scene
+        return sphere_grid(scene.base_position_m, d_los, scene.room.size_m,
+                           step_rad=opt.grid_step_rad, step_m=opt.grid_step_m,
+                           min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
+
+    def _mirrors(self, problem: Problem) -> list[Mirror]:
+        """Stage 5a: the scene's mirror planes (docs/mirror-ambiguity.md)."""
+        sch = self.options.schedule
+        return mirror_planes(problem.base_m, problem.room_m, near_m=problem.near_m,
+                             base_axis=np.asarray(self.scene.base_axis, dtype=float),
+                             max_axis_deg=sch.mirror_axis_deg, diagonals=sch.mirror_diagonals)
+
+    def _modes(self, grid: SphereGrid, match: np.ndarray, *, near_m: float,
+               mirrors: list[Mirror]) -> list[int]:
+        """Stage 5b: the best well-separated candidates, and two near ones with a mirror."""
+        opt = self.options
+        modes = pick_modes(grid, match, n=opt.n_modes, separation_m=opt.separation_m,
+                           pool=opt.schedule.mode_pool)
+        if mirrors:
+            modes = pick_modes(grid, match, n=opt.n_near_modes, separation_m=near_m,
+                               picked=modes, pool=opt.schedule.mode_pool)
+        return modes
 
     def problem(self, grid: SphereGrid, r_los: float, window: tuple[float, float]) -> Problem:
         """The refinement problem of one LoS hypothesis: the ray model of the region of

@@ -6,14 +6,16 @@ modes are picked at least ``separation_m`` apart (four modes at 0.5 m: a
 choice made after seeing development set 1, where three at 0.25 m missed the
 true region of one capture under model mismatch).
 
-A base station on a vertical mid-plane of the room makes the mirror image of
-the receiver in that plane match (nearly, or exactly when walls and axes are
-symmetric) as well as the receiver itself. Two things follow
-(:func:`mirror_planes`): the modes get two *near* ones, nearer than the
-separation but outside each other's scans (a receiver 5-25 cm from the plane
-has its mirror 10-50 cm away, inside one wide mode), and the estimate's mirror
-images are refined and judged as modes too (:func:`mirror_images`).
-Elsewhere there is no mirror to find, and they would cost time.
+A base station on a mirror plane of the room (a vertical mid-plane, or the
+45-degree plane of the corner it sits in; :func:`mirror_planes`) makes the
+mirror image of the receiver in that plane match (nearly, or exactly when
+walls and axes are symmetric) as well as the receiver itself. Two things
+follow: the modes get two *near* ones, nearer than the separation but outside
+each other's scans (a receiver 5-25 cm from the plane has its mirror 10-50 cm
+away, inside one wide mode), and the estimate's mirror images are refined and
+judged as modes too (:func:`mirror_images`). Elsewhere there is no mirror to
+find, and they would cost time. Which mountings have which mirrors:
+``docs/mirror-ambiguity.md``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,9 @@ sphere, ``grid step (rad) x d_LoS``; "in spacings" are multiples of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+
+from ..errors import ParameterError
 
 __all__ = ["RefineSchedule"]
 
@@ -89,3 +91,18 @@ class RefineSchedule:
     #: The fitted model error is used only when one scale is below this fraction
     #: of the stated one (otherwise little would change).
     model_error_keep: float = 0.8
+
+    def validated(self) -> RefineSchedule:
+        """Raise :class:`ParameterError` for constants that make no sense (all must be
+        positive; ``mirror_diagonals`` is a flag, ``model_error_fractions`` in [0, 1])."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "mirror_diagonals":
+                continue
+            if f.name == "model_error_fractions":
+                if not v or any(not 0.0 <= a <= 1.0 for a in v):
+                    raise ParameterError("model_error_fractions must be fractions in [0, 1]")
+                continue
+            if not v > 0:
+                raise ParameterError(f"schedule.{f.name} must be positive, got {v!r}")
+        return self
