@@ -8,7 +8,9 @@ sphere, ``grid step (rad) x d_LoS``; "in spacings" are multiples of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+
+from ..errors import ParameterError
 
 __all__ = ["RefineSchedule"]
 
@@ -22,8 +24,22 @@ class RefineSchedule:
     #: The near modes and mirror images are this many grid steps apart (about
     #: the reach of one mode's scans).
     near_steps: float = 2.0
+    #: A mirror plane qualifies only if it turns the base station's axis by at most
+    #: this, degrees: turned by 10 degrees, the transmitter's beam (ka 3.7) is 5 %
+    #: weaker on its axis and 29 % weaker 30 degrees off it, more than the stated
+    #: 10 % amplitude uncertainty, so a larger turn makes the image's signature
+    #: unlike the position's.
+    mirror_axis_deg: float = 10.0
+    #: Whether the 45-degree planes through the room's vertical edges are mirror
+    #: candidates (False, with ``mirror_axis_deg=180``: the vertical mid-planes only,
+    #: as before issue 14 item 17).
+    mirror_diagonals: bool = True
     #: The region model covers the grid's bounding box grown by this much, m.
     region_margin_m: float = 0.3
+    #: The scans are sized for a grid step of at most this, rad (the paper's): the
+    #: modes of a coarser grid are first re-gridded at this step within their cell,
+    #: so that the scans' cost does not grow with the square of the grid step.
+    scan_grid_step_rad: float = 0.017
     #: Scan spacing, m: below the coherent landscape's ripple period (4.3 mm).
     scan_spacing_m: float = 3e-3
     #: The narrow first scan covers +- this many grid steps about a mode's grid point.
@@ -75,3 +91,18 @@ class RefineSchedule:
     #: The fitted model error is used only when one scale is below this fraction
     #: of the stated one (otherwise little would change).
     model_error_keep: float = 0.8
+
+    def validated(self) -> RefineSchedule:
+        """Raise :class:`ParameterError` for constants that make no sense (all must be
+        positive; ``mirror_diagonals`` is a flag, ``model_error_fractions`` in [0, 1])."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "mirror_diagonals":
+                continue
+            if f.name == "model_error_fractions":
+                if not v or any(not 0.0 <= a <= 1.0 for a in v):
+                    raise ParameterError("model_error_fractions must be fractions in [0, 1]")
+                continue
+            if not v > 0:
+                raise ParameterError(f"schedule.{f.name} must be positive, got {v!r}")
+        return self
