@@ -27,6 +27,17 @@ public contract::
     burst_cycles = 10
     adc_rate_hz = 250000
     signature_rate_hz = 50000
+    [[obstacles]]                      # optional, any number (docs/obstacles.md)
+    name = "table"
+    kind = "box"                       # axis-aligned: min_m, max_m
+    min_m = [1.4, 3.2, 0.72]
+    max_m = [2.6, 4.0, 0.76]
+    reflection = 0.6                   # pressure reflection factor of its faces
+    [[obstacles]]
+    name = "cabinet"
+    kind = "mesh"                      # file: relative to the scene file; any
+    file = "cabinet.stl"               # format trimesh loads; must be watertight
+    reflection = 0.5
 
 :func:`load_scene` reads and validates such a file into the frozen dataclasses
 below, raising one :class:`~workbench.errors.SceneError` that names the file,
@@ -39,11 +50,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import SceneError
 
@@ -53,7 +65,14 @@ __all__ = [
     "Air",
     "Transducer",
     "Signal",
+    "Obstacle",
     "Scene",
+    "PERSON_MESH",
+    "box_obstacle",
+    "mesh_obstacle",
+    "person_obstacle",
+    "check_obstacle",
+    "check_receiver",
     "load_scene",
     "parse_scene",
     "find_scene",
@@ -130,6 +149,63 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class Obstacle:
+    """An obstacle in the room: furniture or a person (docs/obstacles.md).
+
+    kind : ``"box"`` (axis-aligned, exactly ``min_m`` .. ``max_m``) or ``"mesh"``
+        (a closed triangle mesh; ``min_m`` / ``max_m`` are its bounds).
+    reflection : pressure reflection factor Gamma of every face, in [0, 1].
+    vertices, faces : (V, 3) float64 metres and (F, 3) int64 of a mesh (None
+        for a box); outward-facing, watertight. Not part of equality or hash.
+    file : the mesh file it was read from, if any.
+    """
+
+    name: str
+    kind: Literal["box", "mesh"]
+    reflection: float
+    min_m: Vec3
+    max_m: Vec3
+    file: str | None = None
+    vertices: np.ndarray | None = field(default=None, compare=False, hash=False, repr=False)
+    faces: np.ndarray | None = field(default=None, compare=False, hash=False, repr=False)
+
+    def triangles(self) -> np.ndarray:
+        """(T, 3, 3) triangles of the surface, counter-clockwise seen from outside."""
+        if self.vertices is not None and self.faces is not None:
+            return np.asarray(self.vertices, dtype=float)[np.asarray(self.faces)]
+        lo, hi = np.asarray(self.min_m), np.asarray(self.max_m)
+        c = np.array([[hi[0] if i & 1 else lo[0], hi[1] if i & 2 else lo[1],
+                       hi[2] if i & 4 else lo[2]] for i in range(8)])
+        quads = ((0, 4, 6, 2), (1, 3, 7, 5), (0, 1, 5, 4), (2, 6, 7, 3), (0, 2, 3, 1),
+                 (4, 5, 7, 6))  # x0, x1, y0, y1, z0, z1, each counter-clockwise from outside
+        return np.array([c[list(t)] for a, b, cc, d in quads for t in ((a, b, cc), (a, cc, d))])
+
+    def contains(self, points: ArrayLike) -> np.ndarray:
+        """Boolean mask of ``points [shape=(..., 3)]`` strictly inside the obstacle.
+
+        A box by its bounds; a mesh by the generalised winding number
+        (Jacobson et al. 2013: solid angles of its triangles, 4 pi inside, 0 outside).
+        """
+        p = np.asarray(points, dtype=float)
+        lo, hi = np.asarray(self.min_m), np.asarray(self.max_m)
+        inside = np.all((p > lo) & (p < hi), axis=-1)
+        if self.kind == "box" or not np.any(inside):
+            return inside
+        q = p.reshape(-1, 3)
+        idx = np.flatnonzero(inside.reshape(-1))
+        tri = self.triangles()
+        a, b, c = (tri[None, :, k, :] - q[idx, None, :] for k in range(3))
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        num = np.einsum("ptk,ptk->pt", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ptk,ptk->pt", a, b) * lc
+               + np.einsum("ptk,ptk->pt", b, c) * la + np.einsum("ptk,ptk->pt", c, a) * lb)
+        winding = np.sum(2.0 * np.arctan2(num, den), axis=1) / (4.0 * np.pi)
+        out = np.zeros(q.shape[0], dtype=bool)
+        out[idx] = winding > 0.5
+        return out.reshape(p.shape[:-1])
+
+
+@dataclass(frozen=True)
 class Scene:
     """Everything the model needs to know about one set-up."""
 
@@ -143,6 +219,7 @@ class Scene:
     receiver: Transducer
     signal: Signal
     source: str = "<memory>"
+    obstacles: tuple[Obstacle, ...] = ()
 
     def replace(self, **changes: Any) -> Scene:
         """A copy with some fields changed (``dataclasses.replace``)."""
@@ -151,6 +228,20 @@ class Scene:
     def with_air(self, **changes: float) -> Scene:
         """A copy with some air fields changed, e.g. ``temperature_c=21.5``."""
         return dataclasses.replace(self, air=dataclasses.replace(self.air, **changes))
+
+    def with_obstacles(self, *extra: Obstacle) -> Scene:
+        """A copy with more obstacles (validated like the scene file's: :func:`check_obstacle`)."""
+        for ob in extra:
+            check_obstacle(self, ob)
+        return dataclasses.replace(self, obstacles=self.obstacles + tuple(extra))
+
+    def obstacle_at(self, point: ArrayLike) -> str | None:
+        """The name of the first obstacle that holds ``point [shape=(3,)]``, or None."""
+        p = np.asarray(point, dtype=float).reshape(3)
+        for ob in self.obstacles:
+            if bool(ob.contains(p)):
+                return ob.name
+        return None
 
 
 # ---------------------------------------------------------------------------
@@ -272,6 +363,136 @@ def _transducer(r: _Reader, base_dir: Path) -> Transducer:
     raise r.fail("kind", f"expected 'resonator' or 'file', got {kind!r}")
 
 
+#: The mesh of a standing person shipped in ``assets/`` (0.45 x 0.30 x 1.80 m, feet at z = 0,
+#: centred on x = y = 0; made by scripts/make_obstacle_meshes.py).
+PERSON_MESH = "person.stl"
+
+
+def _room_check(scene_size: Vec3, ob: Obstacle) -> str | None:
+    lo, hi = np.asarray(ob.min_m), np.asarray(ob.max_m)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return "has non-finite coordinates"
+    if np.any(lo < -1e-6) or np.any(hi > np.asarray(scene_size) + 1e-6):  # 1 um: float32 files
+        return (f"extends outside the room {list(scene_size)}: bounds "
+                f"{[round(float(v), 4) for v in lo]} .. {[round(float(v), 4) for v in hi]}")
+    return None
+
+
+def check_obstacle(scene: Scene, ob: Obstacle) -> None:
+    """Raise :class:`SceneError` unless ``ob`` lies in the room and leaves the base station free."""
+    problem = _room_check(scene.room.size_m, ob)
+    if problem is None and bool(ob.contains(np.asarray(scene.base_position_m))):
+        problem = f"holds the base station {list(scene.base_position_m)}"
+    if problem is None and any(o.name == ob.name for o in scene.obstacles):
+        problem = "is a duplicate name"
+    if problem is not None:
+        raise SceneError(scene.source, f"obstacle {ob.name!r}", problem)
+
+
+def check_receiver(scene: Scene, position_m: ArrayLike, *, what: str = "receiver") -> None:
+    """Raise :class:`SceneError` if ``position_m`` lies inside one of the scene's obstacles."""
+    p = np.asarray(position_m, dtype=float).reshape(3)
+    name = scene.obstacle_at(p)
+    if name is not None:
+        raise SceneError(scene.source, f"obstacle {name!r}",
+                         f"the {what} {[round(float(v), 4) for v in p]} is inside it")
+
+
+def box_obstacle(name: str, min_m: ArrayLike, max_m: ArrayLike, *,
+                 reflection: float = 0.5) -> Obstacle:
+    """An axis-aligned box obstacle (room checks: :meth:`Scene.with_obstacles`)."""
+    lo = np.asarray(min_m, dtype=float).reshape(3)
+    hi = np.asarray(max_m, dtype=float).reshape(3)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+        raise SceneError("<memory>", f"obstacle {name!r}",
+                         f"max_m {hi.tolist()} must exceed min_m {lo.tolist()} in every axis")
+    if not 0.0 <= reflection <= 1.0:
+        raise SceneError("<memory>", f"obstacle {name!r}", f"reflection {reflection} not in [0, 1]")
+    return Obstacle(name=name, kind="box", reflection=float(reflection),
+                    min_m=(float(lo[0]), float(lo[1]), float(lo[2])),
+                    max_m=(float(hi[0]), float(hi[1]), float(hi[2])))
+
+
+def mesh_obstacle(name: str, path: str | Path, *, reflection: float = 0.5,
+                  offset_m: ArrayLike = (0.0, 0.0, 0.0), source: str = "<memory>",
+                  key: str | None = None) -> Obstacle:
+    """A mesh obstacle read with trimesh from ``path`` (any format it loads), moved by ``offset_m``.
+
+    Raises :class:`SceneError` (naming ``source`` and ``key``) if the file is
+    missing or unreadable, or the mesh is empty, not finite or not watertight.
+    """
+    import trimesh  # heavy import, only for scenes with meshes
+
+    key = key or f"obstacle {name!r}"
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(source, key, f"mesh file {str(path)!r} does not exist")
+    if not 0.0 <= reflection <= 1.0:
+        raise SceneError(source, key, f"reflection {reflection} not in [0, 1]")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise SceneError(source, key, f"cannot read mesh {str(path)!r}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                         ) from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise SceneError(source, key, f"mesh {str(path)!r} holds no triangles")
+    v = np.asarray(mesh.vertices, dtype=float) + np.asarray(offset_m, dtype=float).reshape(1, 3)
+    if not np.all(np.isfinite(v)):
+        raise SceneError(source, key, f"mesh {str(path)!r} has non-finite vertices")
+    if not mesh.is_watertight:
+        raise SceneError(source, key, f"mesh {str(path)!r} is not watertight (closed)")
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if mesh.volume < 0:  # inside out: make the faces point outward
+        faces = faces[:, ::-1].copy()
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return Obstacle(name=name, kind="mesh", reflection=float(reflection),
+                    min_m=(float(lo[0]), float(lo[1]), float(lo[2])),
+                    max_m=(float(hi[0]), float(hi[1]), float(hi[2])), file=str(path),
+                    vertices=v, faces=faces)
+
+
+def person_obstacle(x_m: float, y_m: float, *, name: str = "person",
+                    reflection: float = 0.5) -> Obstacle:
+    """The shipped person mesh (:data:`PERSON_MESH`) standing on the floor at (x, y)."""
+    path = Path(__file__).resolve().parent / "data" / "assets" / PERSON_MESH
+    return mesh_obstacle(name, path, reflection=reflection, offset_m=(x_m, y_m, 0.0))
+
+
+def _obstacles(top: _Reader, room: Room, base_dir: Path) -> tuple[Obstacle, ...]:
+    raw = top.raw("obstacles", [])
+    if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
+        raise top.fail("obstacles", "expected an array of tables ([[obstacles]])")
+    out: list[Obstacle] = []
+    names: set[str] = set()
+    for i, table in enumerate(raw):
+        r = _Reader(top.source, table, f"obstacles[{i}].")
+        name = r.string("name", f"obstacle{i}")
+        if name in names:
+            raise r.fail("name", f"duplicate obstacle name {name!r}")
+        names.add(name)
+        kind = r.string("kind")
+        gamma = r.number("reflection", 0.5, lo=0.0, hi=1.0)
+        if kind == "box":
+            r.unknown_keys({"name", "kind", "min_m", "max_m", "reflection"})
+            lo, hi = r.vector("min_m"), r.vector("max_m")
+            if not all(b > a for a, b in zip(lo, hi, strict=True)):
+                raise r.fail("max_m", f"{list(hi)} must exceed min_m {list(lo)} in every axis")
+            ob = Obstacle(name=name, kind="box", reflection=gamma, min_m=lo, max_m=hi)
+        elif kind == "mesh":
+            r.unknown_keys({"name", "kind", "file", "reflection"})
+            rel = Path(r.string("file"))
+            ob = mesh_obstacle(name, rel if rel.is_absolute() else base_dir / rel,
+                               reflection=gamma, source=top.source, key=r.key("file"))
+        else:
+            raise r.fail("kind", f"expected 'box' or 'mesh', got {kind!r}")
+        problem = _room_check(room.size_m, ob)
+        if problem is not None:
+            raise r.fail(None, f"{name!r} {problem}")
+        out.append(ob)
+    return tuple(out)
+
+
 def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
                 base_dir: Path | None = None) -> Scene:
     """Validate a scene given as a parsed TOML dictionary.
@@ -282,7 +503,7 @@ def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
     base_dir = base_dir or Path.cwd()
     top = _Reader(source, data)
     top.unknown_keys({"name", "room", "air", "base_station", "receiver", "transducers",
-                      "signal"})
+                      "signal", "obstacles"})
     name = top.string("name", Path(source).stem)
 
     room_r = top.sub("room")
@@ -329,9 +550,14 @@ def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
                     burst_cycles=sig_r.integer("burst_cycles", 10, positive=True),
                     adc_rate_hz=adc, signature_rate_hz=sig_rate)
 
+    obstacles = _obstacles(top, room, base_dir)
+    for i, ob in enumerate(obstacles):
+        if bool(ob.contains(np.asarray(pos))):
+            raise SceneError(source, f"obstacles[{i}]",
+                             f"{ob.name!r} holds the base station {list(pos)}")
     return Scene(name=name, room=room, air=air, base_position_m=pos, base_axis=base_axis,
                  receiver_axis=rx_axis, transmitter=tx, receiver=rx, signal=signal,
-                 source=source)
+                 source=source, obstacles=obstacles)
 
 
 def shipped_scene_dir() -> Path:

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from ..physics.rays import arrivals
+from ..scene import check_receiver
 from ._common import add_receiver_arguments, add_scene_argument, positive, receiver_pose, scene_from
 
 
@@ -16,7 +17,9 @@ def register(subparsers: Any) -> None:
         "rays", help="list the rays (image sources) reaching a receiver",
         description="The arrivals at a receiver position, sorted by path length: distance, "
                     "delay, amplitude (Gamma x beampatterns x spreading x absorption), "
-                    "reflection order and image-source position.")
+                    "reflection order and image-source position. Paths blocked by the "
+                    "scene's obstacles are left out; a reflection off an obstacle face "
+                    "shows the obstacle's name in the walls column.")
     add_scene_argument(p)
     add_receiver_arguments(p)
     p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
@@ -30,13 +33,15 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     scene = scene_from(args)
     x, v = receiver_pose(scene, args.rx, args.axis)
+    check_receiver(scene, x)
     arr = arrivals(scene, x, receiver_axis=v,
                    max_distance=positive("--max-distance", args.max_distance))
     rows: list[dict[str, Any]] = [{"distance_m": float(arr.distance_m[i]), "delay_s": float(arr.delay_s[i]),
              "amplitude": float(arr.amplitude[i]), "order": int(arr.order[i]),
              "image_m": [float(c) for c in arr.image_m[i]],
              "walls": {s: int(n) for s, n in zip(("x0", "x1", "y0", "y1", "z0", "z1"),
-                                                 arr.wall_counts[i], strict=True) if n}}
+                                                 arr.wall_counts[i], strict=True) if n},
+             "obstacle": (arr.obstacle_names[arr.obstacle[i]] if arr.obstacle[i] >= 0 else None)}
             for i in range(len(arr))]
     if args.json:
         json.dump(rows, sys.stdout, indent=1)
@@ -50,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
               f"{'image_m':<26} walls\n")
     for i, r in enumerate(shown):
         img = "({:7.3f}, {:7.3f}, {:7.3f})".format(*r["image_m"])
-        walls = " ".join(f"{k}x{n}" if n > 1 else k for k, n in r["walls"].items()) or "direct"
+        walls = (r["obstacle"] or " ".join(f"{k}x{n}" if n > 1 else k
+                                           for k, n in r["walls"].items()) or "direct")
         out.write(f"{i:4d} {r['distance_m']:10.4f} {r['delay_s'] * 1e3:9.4f} "
                   f"{r['amplitude']:11.4e} {r['order']:5d}  {img:<26} {walls}\n")
     if len(shown) < len(rows):

@@ -14,6 +14,13 @@ the carrier (a narrow-band approximation: the burst's band is +-3 kHz wide) and
 c the speed of sound. The room impulse response is then eq. 2,
 h(t) = sum_i a_i delta(t - tau_i).
 
+A scene's obstacles (:mod:`workbench.physics.obstacles`) add sources and
+remove rays: each obstacle face that faces the base station is one more image
+source (the base station mirrored in its plane, Gamma the obstacle's), and a
+ray whose path crosses an obstacle, or an obstacle reflection whose point is
+off its face, has amplitude 0. The sources are the wall images first
+(``n_images`` of them), then the obstacle reflectors.
+
 :class:`RayModel` holds everything that does not depend on the receiver
 position (images, Gamma products, beam tables, c, alpha) so the locator's hot
 path, :meth:`RayModel.rays` over (candidates, images), is a handful of
@@ -32,6 +39,7 @@ from ..scene import Scene
 from .air import absorption_db_per_m, speed_of_sound
 from .beampattern import BeamSeries, beampattern, ka_of
 from .images import ImageSources, image_sources_for_box
+from .obstacles import ImageCopies, ObstacleTables, image_copies, obstacle_tables
 
 __all__ = ["RayModel", "RayBatch", "Arrivals", "arrivals"]
 
@@ -41,12 +49,15 @@ class RayBatch:
     """Rays at P receiver positions from M image sources.
 
     distance : (P, M) float32, m. amplitude : (P, M) float32, zero for rays
-    longer than the model's ``max_distance``. The image arrays are the model's.
+    longer than the model's ``max_distance``, blocked by an obstacle, or (an
+    obstacle reflection) not valid at that receiver. Columns are the model's
+    sources: the ``n_images`` wall images, then the obstacle reflectors.
     """
 
     distance: np.ndarray
     amplitude: np.ndarray
     speed_m_s: float
+    n_images: int = -1
 
     @property
     def delay(self) -> np.ndarray:
@@ -59,7 +70,11 @@ class Arrivals:
     """The rays at one receiver, sorted by path length (valid rays only).
 
     distance_m, delay_s, amplitude, cos_tx, cos_rx : (N,). order : (N,) int.
-    image_m : (N, 3). wall_counts : (N, 6).
+    image_m : (N, 3). wall_counts : (N, 6). obstacle : (N,) int, the index
+    into ``obstacle_names`` of an obstacle reflection (order 1, no wall
+    counts), -1 for the LoS and wall images. reflection_m : (N, 3) the
+    reflection point on the obstacle face (NaN for the others).
+    Blocked paths are not listed.
     """
 
     distance_m: np.ndarray
@@ -70,6 +85,9 @@ class Arrivals:
     wall_counts: np.ndarray
     cos_tx: np.ndarray
     cos_rx: np.ndarray
+    obstacle: np.ndarray
+    reflection_m: np.ndarray
+    obstacle_names: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.distance_m.shape[0])
@@ -88,6 +106,22 @@ class RayModel:
     alpha_db_per_m: float
     max_distance: float
     receiver_axis: np.ndarray  # (3,) default receiver axis of the scene
+    source_m: np.ndarray  # (3, M') float32 all sources: wall images, then reflectors
+    source_axes: np.ndarray  # (3, M') float32 their mirrored transmitter axes
+    source_gamma: np.ndarray  # (M',) float32 their reflection-factor products
+    obstacles: ObstacleTables | None = None
+    copies: ImageCopies | None = None  # per wall image, obstacle copies to test
+    source_base_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def n_images(self) -> int:
+        """Number of wall images (the first sources; the rest are obstacle reflectors)."""
+        return len(self.images)
+
+    @property
+    def n_sources(self) -> int:
+        """Number of sources, M' = wall images + obstacle reflectors."""
+        return int(self.source_gamma.size)
 
     @classmethod
     def build(
@@ -120,10 +154,63 @@ class RayModel:
         tx_axes = imgs.mirror * np.asarray(scene.base_axis)[None, :]
         ka_t = ka_of(radius_m=scene.transmitter.piston_radius_m, frequency_hz=fc, speed_m_s=c)
         ka_r = ka_of(radius_m=scene.receiver.piston_radius_m, frequency_hz=fc, speed_m_s=c)
+        pos, axes, gam_all = imgs.positions, tx_axes, gamma
+        tables = copies = None
+        if scene.obstacles:
+            tables = obstacle_tables(scene)
+            box = (np.zeros(3), np.asarray(scene.room.size_m, dtype=float)) if region is None \
+                else (np.asarray(region[0], dtype=float), np.asarray(region[1], dtype=float))
+            copies = image_copies(imgs.positions, np.asarray(scene.room.size_m), tables, box)
+            pos = np.vstack([pos, tables.image])
+            axes = np.vstack([axes, tables.axis])
+            gam_all = np.concatenate([gamma, tables.gamma])
+        f32 = np.float32
         return cls(images=imgs, gamma=gamma, tx_axes=tx_axes,
                    tx_beam=BeamSeries.build(ka=ka_t), rx_beam=BeamSeries.build(ka=ka_r),
                    speed_m_s=c, alpha_db_per_m=alpha, max_distance=float(max_distance),
-                   receiver_axis=np.asarray(scene.receiver_axis, dtype=float))
+                   receiver_axis=np.asarray(scene.receiver_axis, dtype=float),
+                   source_m=np.ascontiguousarray(pos.T, dtype=f32),
+                   source_axes=np.ascontiguousarray(axes.T, dtype=f32),
+                   source_gamma=np.ascontiguousarray(gam_all, dtype=f32),
+                   obstacles=tables, copies=copies,
+                   source_base_m=tuple(float(v) for v in scene.base_position_m))  # type: ignore[arg-type]
+
+    def source_positions(self) -> np.ndarray:
+        """(M', 3) float64 positions of all sources (wall images, then reflector images)."""
+        if self.obstacles is None:
+            return self.images.positions
+        return np.vstack([self.images.positions, self.obstacles.image])
+
+    def source_tx_axes(self) -> np.ndarray:
+        """(M', 3) float64 mirrored transmitter axes of all sources."""
+        if self.obstacles is None:
+            return self.tx_axes
+        return np.vstack([self.tx_axes, self.obstacles.axis])
+
+    def source_gammas(self) -> np.ndarray:
+        """(M',) float64 reflection-factor products of all sources."""
+        if self.obstacles is None:
+            return self.gamma
+        return np.concatenate([self.gamma, self.obstacles.gamma])
+
+    def apply_obstacles(self, receivers: np.ndarray, sources: np.ndarray,
+                        amplitude: np.ndarray) -> None:
+        """Zero, in place, the amplitudes of blocked rays and invalid obstacle reflections.
+
+        receivers : (P, 3); sources : (3, M') the source positions (the dtype
+        of the computation); amplitude : (P, M'). Nothing to do without obstacles.
+        """
+        if self.obstacles is None or self.copies is None:
+            return
+        from ._obstacle_kernels import occlude_images, validate_reflectors
+
+        t, cp = self.obstacles, self.copies
+        occlude_images(receivers, sources, cp.ptr, cp.lo, cp.hi, cp.obstacle, cp.sign, cp.offset,
+                       t.tri_ptr, t.tri, amplitude)
+        if t.offset.size:
+            validate_reflectors(receivers, np.asarray(self.source_base_m, dtype=float), sources,
+                                self.n_images, t.normal, t.offset, t.face_ptr, t.face_tri, t.lo,
+                                t.hi, t.tri_ptr, t.tri, amplitude)
 
     def rays(self, receivers: ArrayLike, *, receiver_axis: ArrayLike | None = None) -> RayBatch:
         """Rays at many receiver positions in one array operation.
@@ -146,16 +233,16 @@ class RayModel:
             raise ParameterError(f"receivers must have shape (P, 3), got {x.shape}")
         v = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
         v = np.ascontiguousarray(np.broadcast_to(v, x.shape), dtype=np.float32)
-        n_m = len(self.images)
+        n_m = self.n_sources
         d = np.empty((x.shape[0], n_m), dtype=np.float32)
         amp = np.empty_like(d)
         beta = self.alpha_db_per_m * np.log(10.0) / 20.0
-        rays_kernel(x, v, np.ascontiguousarray(self.images.positions.T, dtype=np.float32),
-                    np.ascontiguousarray(self.tx_axes.T, dtype=np.float32),
-                    self.gamma.astype(np.float32),
+        rays_kernel(x, v, self.source_m, self.source_axes, self.source_gamma,
                     self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
                     np.float32(self.max_distance), d, amp)
-        return RayBatch(distance=d, amplitude=amp, speed_m_s=self.speed_m_s)
+        self.apply_obstacles(x, self.source_m, amp)
+        return RayBatch(distance=d, amplitude=amp, speed_m_s=self.speed_m_s,
+                        n_images=self.n_images)
 
 
 def arrivals(
@@ -179,20 +266,41 @@ def arrivals(
     if not nv > 0:
         raise ParameterError("receiver_axis must not be the zero vector")
     v = v / nv
-    img = m.images.positions
+    img = m.source_positions()
+    n_img = m.n_images
     diff = x[None, :] - img
     d = np.sqrt(np.sum(diff**2, axis=1))
-    keep = d <= m.max_distance
-    d, diff = d[keep], diff[keep]
-    u = diff / d[:, None]
-    cos_t = np.sum(m.tx_axes[keep] * u, axis=1)
+    u = diff / np.maximum(d, 1e-12)[:, None]
+    cos_t = np.sum(m.source_tx_axes() * u, axis=1)
     cos_r = -(u @ v)
     dt = beampattern(np.arccos(np.clip(cos_t, -1, 1)), ka=m.tx_beam.ka)
     dr = beampattern(np.arccos(np.clip(cos_r, -1, 1)), ka=m.rx_beam.ka)
-    amp = (m.gamma[keep] * dt * dr / d
+    amp = (m.source_gammas() * dt * dr / d
            * 10.0 ** (-m.alpha_db_per_m * d / 20.0))
-    order = np.argsort(d, kind="stable")
-    counts = m.images.wall_counts[keep][order]
-    return Arrivals(distance_m=d[order], delay_s=d[order] / m.speed_m_s, amplitude=amp[order],
-                    order=counts.sum(axis=1), image_m=img[keep][order], wall_counts=counts,
-                    cos_tx=cos_t[order], cos_rx=cos_r[order])
+    clear = np.ones((1, d.size))  # zeroed where blocked or not a valid reflection
+    m.apply_obstacles(x[None, :], np.ascontiguousarray(img.T), clear)
+    keep = (d <= m.max_distance) & (clear[0] != 0)
+    idx = np.flatnonzero(keep)
+    idx = idx[np.argsort(d[idx], kind="stable")]
+    counts = np.zeros((idx.size, 6), dtype=m.images.wall_counts.dtype)
+    wall = idx < n_img
+    counts[wall] = m.images.wall_counts[idx[wall]]
+    order_ = counts.sum(axis=1)
+    obstacle = np.full(idx.size, -1, dtype=np.int64)
+    refl = np.full((idx.size, 3), np.nan)
+    names: tuple[str, ...] = ()
+    if m.obstacles is not None:
+        t = m.obstacles
+        names = t.names
+        r = idx[~wall] - n_img
+        obstacle[~wall] = t.obstacle[r]
+        order_[~wall] = 1
+        # the reflection point: where the segment image -> receiver meets the face's plane
+        h_x = t.normal[r] @ x - t.offset[r]
+        h_i = t.offset[r] - np.sum(t.normal[r] * t.image[r], axis=1)
+        frac = h_i / (h_i + h_x)
+        refl[~wall] = t.image[r] + frac[:, None] * (x[None, :] - t.image[r])
+    return Arrivals(distance_m=d[idx], delay_s=d[idx] / m.speed_m_s, amplitude=amp[idx],
+                    order=order_, image_m=img[idx], wall_counts=counts,
+                    cos_tx=cos_t[idx], cos_rx=cos_r[idx], obstacle=obstacle, reflection_m=refl,
+                    obstacle_names=names)
