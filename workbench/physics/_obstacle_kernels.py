@@ -16,6 +16,12 @@ Three kernels, all over plain arrays:
   image) ray whose unfolded segment crosses a copy: slab test on the copy's box,
   exact for a box obstacle; for a mesh the segment is mapped back into the room
   and tested against its triangles (Moeller-Trumbore).
+- :func:`occlude_images_batch` (hot path, float32): the same test for many
+  receivers, in blocks of :data:`BLOCK` receivers per image so the slab test
+  of one copy runs over the block in SIMD lanes; the mesh copies whose box is
+  hit are then checked triangle by triangle, one receiver at a time.
+  :func:`occlude_images` is the scalar float64 version (one receiver, used by
+  :func:`~workbench.physics.rays.arrivals`); the tests compare the two.
 - :func:`validate_reflectors` (hot path): for each obstacle face plane (its
   image of the base station is an extra source of the ray kernel), zeroes the
   rays whose receiver is behind the plane, whose reflection point is not on the
@@ -247,6 +253,120 @@ def occlude_images(
                     break
 
 
+#: Receivers per block of :func:`occlude_images_batch`.
+BLOCK = 64
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
+def occlude_images_batch(
+    x: np.ndarray,  # (P, 3) float32 receivers
+    img: np.ndarray,  # (3, M') float32 sources; the first M = ptr.size - 1 are wall images
+    ptr: np.ndarray,  # (M + 1,) int64
+    c_lo: np.ndarray,  # (C, 3) float32 copy boxes
+    c_hi: np.ndarray,  # (C, 3) float32
+    c_mesh: np.ndarray,  # (C,) bool: the copy is of a mesh (a box hit is then only a candidate)
+    c_obs: np.ndarray,  # (C,) int64
+    c_sign: np.ndarray,  # (C, 3) float64
+    c_off: np.ndarray,  # (C, 3) float64
+    tri_ptr: np.ndarray,  # (O + 1,) int64
+    tri: np.ndarray,  # (T, 9) float64
+    amp: np.ndarray,  # (P, M') float32, zeroed in place where blocked
+) -> None:
+    n_p = x.shape[0]
+    n_m = ptr.size - 1
+    n_b = (n_p + BLOCK - 1) // BLOCK
+    one = np.float32(1.0)
+    t_min0 = np.float32(EPS)
+    t_max0 = np.float32(1.0 - EPS)
+    big = np.float32(1e30)
+    for b in numba.prange(n_b):
+        p0 = b * BLOCK
+        n = min(BLOCK, n_p - p0)
+        xs0 = x[p0:p0 + n, 0].copy()  # contiguous lanes
+        xs1 = x[p0:p0 + n, 1].copy()
+        xs2 = x[p0:p0 + n, 2].copy()
+        inv0 = np.empty(n, dtype=np.float32)
+        inv1 = np.empty(n, dtype=np.float32)
+        inv2 = np.empty(n, dtype=np.float32)
+        blocked = np.empty(n, dtype=np.uint8)
+        maybe = np.empty(n, dtype=np.uint8)
+        b_lo0, b_hi0 = float(xs0.min()), float(xs0.max())  # the block's bounding box
+        b_lo1, b_hi1 = float(xs1.min()), float(xs1.max())
+        b_lo2, b_hi2 = float(xs2.min()), float(xs2.max())
+        for m in range(n_m):
+            c0, c1 = ptr[m], ptr[m + 1]
+            if c0 == c1:
+                continue
+            i0, i1, i2 = img[0, m], img[1, m], img[2, m]
+            fi0, fi1, fi2 = float(i0), float(i1), float(i2)
+            for k in range(n):
+                d0 = xs0[k] - i0
+                d1 = xs1[k] - i1
+                d2 = xs2[k] - i2
+                # a zero component gives +-inf: the slab test below then needs the
+                # start inside that slab, as it should
+                inv0[k] = one / d0 if d0 != 0 else big
+                inv1[k] = one / d1 if d1 != 0 else big
+                inv2[k] = one / d2 if d2 != 0 else big
+                blocked[k] = 0
+            for c in range(c0, c1):
+                # can any segment from the image into the block's box reach this copy?
+                t_lo, t_hi = _interval(0.0, 1.0, b_lo0 - fi0, c_hi[c, 0] - fi0 + 1e-4)
+                t_lo, t_hi = _interval(t_lo, t_hi, fi0 - b_hi0, fi0 - c_lo[c, 0] + 1e-4)
+                t_lo, t_hi = _interval(t_lo, t_hi, b_lo1 - fi1, c_hi[c, 1] - fi1 + 1e-4)
+                t_lo, t_hi = _interval(t_lo, t_hi, fi1 - b_hi1, fi1 - c_lo[c, 1] + 1e-4)
+                t_lo, t_hi = _interval(t_lo, t_hi, b_lo2 - fi2, c_hi[c, 2] - fi2 + 1e-4)
+                t_lo, t_hi = _interval(t_lo, t_hi, fi2 - b_hi2, fi2 - c_lo[c, 2] + 1e-4)
+                if t_lo > t_hi:
+                    continue
+                l0, l1, l2 = c_lo[c, 0] - i0, c_lo[c, 1] - i1, c_lo[c, 2] - i2
+                h0, h1, h2 = c_hi[c, 0] - i0, c_hi[c, 1] - i1, c_hi[c, 2] - i2
+                n_hit = 0
+                for k in range(n):  # branch-free so that LLVM vectorises it
+                    ta = l0 * inv0[k]
+                    tb = h0 * inv0[k]
+                    tc = l1 * inv1[k]
+                    td = h1 * inv1[k]
+                    te = l2 * inv2[k]
+                    tf = h2 * inv2[k]
+                    a_in = ta if ta < tb else tb
+                    a_out = tb if ta < tb else ta
+                    b_in = tc if tc < td else td
+                    b_out = td if tc < td else tc
+                    c_in = te if te < tf else tf
+                    c_out = tf if te < tf else te
+                    t_in = a_in if a_in > b_in else b_in
+                    t_in = t_in if t_in > c_in else c_in
+                    t_in = t_in if t_in > t_min0 else t_min0
+                    t_out = a_out if a_out < b_out else b_out
+                    t_out = t_out if t_out < c_out else c_out
+                    t_out = t_out if t_out < t_max0 else t_max0
+                    hit = np.uint8(1) if t_in < t_out else np.uint8(0)
+                    maybe[k] = hit
+                    n_hit += hit
+                if n_hit == 0:
+                    continue
+                if not c_mesh[c]:
+                    for k in range(n):
+                        blocked[k] |= maybe[k]
+                    continue
+                o = c_obs[c]
+                s0, s1, s2 = c_sign[c, 0], c_sign[c, 1], c_sign[c, 2]
+                f0, f1, f2 = c_off[c, 0], c_off[c, 1], c_off[c, 2]
+                for k in range(n):
+                    if maybe[k] and not blocked[k]:
+                        a0 = s0 * float(i0) + f0
+                        a1 = s1 * float(i1) + f1
+                        a2 = s2 * float(i2) + f2
+                        if _triangles_hit(a0, a1, a2, s0 * float(xs0[k]) + f0,
+                                          s1 * float(xs1[k]) + f1, s2 * float(xs2[k]) + f2, tri,
+                                          tri_ptr[o], tri_ptr[o + 1]):
+                            blocked[k] = 1
+            for k in range(n):
+                if blocked[k]:
+                    amp[p0 + k, m] = 0
+
+
 @numba.njit(parallel=True, cache=True)
 def validate_reflectors(
     x: np.ndarray,  # (P, 3) receivers
@@ -266,44 +386,67 @@ def validate_reflectors(
     n_p = x.shape[0]
     n_r = offset.size
     s0, s1, s2 = source[0], source[1], source[2]
-    for p in numba.prange(n_p):
-        x0, x1, x2 = float(x[p, 0]), float(x[p, 1]), float(x[p, 2])
+    n_b = (n_p + BLOCK - 1) // BLOCK
+    for b in numba.prange(n_b):
+        p0 = b * BLOCK
+        p1 = min(n_p, p0 + BLOCK)
         for r in range(n_r):
-            col = first + r
-            if amp[p, col] == 0:
-                continue
             n0, n1, n2 = normal[r, 0], normal[r, 1], normal[r, 2]
-            h_x = n0 * x0 + n1 * x1 + n2 * x2 - offset[r]
-            i0, i1, i2 = float(img[0, col]), float(img[1, col]), float(img[2, col])
-            h_i = offset[r] - (n0 * i0 + n1 * i1 + n2 * i2)  # the image is behind the plane
-            ok = h_x > 1e-9 and h_i > 1e-9
-            if ok:
-                t = h_i / (h_i + h_x)
-                q0 = i0 + t * (x0 - i0)
-                q1 = i1 + t * (x1 - i1)
-                q2 = i2 + t * (x2 - i2)
-                ok = False
-                for i in range(f_ptr[r], f_ptr[r + 1]):  # the point lies on the face
-                    inside = True
-                    for e in range(3):
-                        a = 3 * e
-                        b = 3 * ((e + 1) % 3)
-                        u0 = f_tri[i, b] - f_tri[i, a]
-                        u1 = f_tri[i, b + 1] - f_tri[i, a + 1]
-                        u2 = f_tri[i, b + 2] - f_tri[i, a + 2]
-                        w0 = q0 - f_tri[i, a]
-                        w1 = q1 - f_tri[i, a + 1]
-                        w2 = q2 - f_tri[i, a + 2]
-                        cross = ((u1 * w2 - u2 * w1) * n0 + (u2 * w0 - u0 * w2) * n1
-                                 + (u0 * w1 - u1 * w0) * n2)
-                        if cross < -1e-12:
-                            inside = False
-                            break
-                    if inside:
-                        ok = True
+            # the block's box wholly behind the plane: no receiver of it sees this face
+            h_max = -offset[r]
+            for k, nk in enumerate((n0, n1, n2)):
+                col_k = x[p0:p1, k]
+                h_max += nk * float(col_k.max() if nk > 0 else col_k.min())
+            if h_max <= 1e-9:
+                for p in range(p0, p1):
+                    amp[p, first + r] = 0
+                continue
+            _reflector_lanes(x, p0, p1, r, first, s0, s1, s2, img, normal, offset, f_ptr, f_tri,
+                             lo, hi, tri_ptr, tri, amp)
+
+
+@numba.njit(cache=True)
+def _reflector_lanes(x: np.ndarray, p0: int, p1: int, r: int, first: int, s0: float, s1: float,
+                     s2: float, img: np.ndarray, normal: np.ndarray, offset: np.ndarray,
+                     f_ptr: np.ndarray, f_tri: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                     tri_ptr: np.ndarray, tri: np.ndarray, amp: np.ndarray) -> None:
+    n0, n1, n2 = normal[r, 0], normal[r, 1], normal[r, 2]
+    col = first + r
+    for p in range(p0, p1):
+        x0, x1, x2 = float(x[p, 0]), float(x[p, 1]), float(x[p, 2])
+        if amp[p, col] == 0:
+            continue
+        h_x = n0 * x0 + n1 * x1 + n2 * x2 - offset[r]
+        i0, i1, i2 = float(img[0, col]), float(img[1, col]), float(img[2, col])
+        h_i = offset[r] - (n0 * i0 + n1 * i1 + n2 * i2)  # the image is behind the plane
+        ok = h_x > 1e-9 and h_i > 1e-9
+        if ok:
+            t = h_i / (h_i + h_x)
+            q0 = i0 + t * (x0 - i0)
+            q1 = i1 + t * (x1 - i1)
+            q2 = i2 + t * (x2 - i2)
+            ok = False
+            for i in range(f_ptr[r], f_ptr[r + 1]):  # the point lies on the face
+                inside = True
+                for e in range(3):
+                    a = 3 * e
+                    b = 3 * ((e + 1) % 3)
+                    u0 = f_tri[i, b] - f_tri[i, a]
+                    u1 = f_tri[i, b + 1] - f_tri[i, a + 1]
+                    u2 = f_tri[i, b + 2] - f_tri[i, a + 2]
+                    w0 = q0 - f_tri[i, a]
+                    w1 = q1 - f_tri[i, a + 1]
+                    w2 = q2 - f_tri[i, a + 2]
+                    cross = ((u1 * w2 - u2 * w1) * n0 + (u2 * w0 - u0 * w2) * n1
+                             + (u0 * w1 - u1 * w0) * n2)
+                    if cross < -1e-12:
+                        inside = False
                         break
-                if ok:
-                    ok = not (_segment_blocked(s0, s1, s2, q0, q1, q2, lo, hi, tri_ptr, tri)
-                              or _segment_blocked(q0, q1, q2, x0, x1, x2, lo, hi, tri_ptr, tri))
-            if not ok:
-                amp[p, col] = 0
+                if inside:
+                    ok = True
+                    break
+            if ok:
+                ok = not (_segment_blocked(s0, s1, s2, q0, q1, q2, lo, hi, tri_ptr, tri)
+                          or _segment_blocked(q0, q1, q2, x0, x1, x2, lo, hi, tri_ptr, tri))
+        if not ok:
+            amp[p, col] = 0

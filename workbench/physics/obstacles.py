@@ -78,6 +78,9 @@ class ImageCopies:
     obstacle: np.ndarray
     sign: np.ndarray
     offset: np.ndarray
+    lo32: np.ndarray  # float32 copies of lo, hi for the batch kernel
+    hi32: np.ndarray
+    is_mesh: np.ndarray  # (C,) bool
 
     def __len__(self) -> int:
         return int(self.obstacle.size)
@@ -148,4 +151,7 @@ def image_copies(images_m: np.ndarray, size_m: np.ndarray, tables: ObstacleTable
         np.ascontiguousarray(images_m, dtype=float), np.asarray(size_m, dtype=float),
         tables.lo, tables.hi, np.asarray(region[0], dtype=float),
         np.asarray(region[1], dtype=float), 1e-7)
-    return ImageCopies(ptr=ptr, lo=lo, hi=hi, obstacle=ob, sign=sign, offset=off)
+    is_mesh = tables.tri_ptr[ob + 1] > tables.tri_ptr[ob]
+    return ImageCopies(ptr=ptr, lo=lo, hi=hi, obstacle=ob, sign=sign, offset=off,
+                       lo32=np.ascontiguousarray(lo, dtype=np.float32),
+                       hi32=np.ascontiguousarray(hi, dtype=np.float32), is_mesh=is_mesh)
