@@ -67,3 +67,20 @@ def receiver_pose(scene: Scene, rx: Sequence[float] | None, axis: Sequence[float
 
 def scene_from(args: argparse.Namespace) -> Scene:
     return load_scene(args.scene)
+
+
+def add_person_argument(parser: argparse.ArgumentParser) -> None:
+    """--person X Y: a person (the shipped mesh) in the world but not in the locator's scene."""
+    parser.add_argument("--person", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                        help="a person (assets/person.stl, 0.45 x 0.30 x 1.80 m) standing at "
+                             "X, Y on the floor: in the synthesised world only, not in the scene")
+
+
+def world_scene(scene: Scene, person: Sequence[float] | None) -> Scene:
+    """The scene the captures are synthesised in: ``scene`` plus the person, if any."""
+    if person is None:
+        return scene
+    from ..scene import person_obstacle
+
+    x, y = (finite("--person", float(v)) for v in person)
+    return scene.with_obstacles(person_obstacle(x, y))

@@ -26,7 +26,16 @@ from ..device.path import load_path
 from ..device.port import DevicePort, PtyPort, SerialPort
 from ..device.stream import StreamStats, stream
 from ..errors import WorkbenchError
-from ._common import UsageError, add_receiver_arguments, add_scene_argument, receiver_pose, scene_from
+from ..scene import check_receiver
+from ._common import (
+    UsageError,
+    add_person_argument,
+    add_receiver_arguments,
+    add_scene_argument,
+    receiver_pose,
+    scene_from,
+    world_scene,
+)
 
 #: Baud rate of ``--port`` when ``--baud`` is not given.
 DEFAULT_PORT_BAUD = 921_600
@@ -56,6 +65,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--snr-db", type=float, default=30.0,
                    help="peak-to-noise ratio at the ADC in dB (default 30); 'inf' for none")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="noise and fault seed")
+    add_person_argument(p)
     p.add_argument("--frames", type=int, default=None, metavar="N", help="stop after N captures")
     p.add_argument("--baud", type=int, default=None, metavar="B",
                    help=f"baud rate: of --port (default {DEFAULT_PORT_BAUD}); on a pty, pace the "
@@ -131,13 +141,14 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
 
 def run(args: argparse.Namespace) -> int:
     _validate(args)
-    scene = scene_from(args)
+    scene = world_scene(scene_from(args), args.person)
     snr = None if args.snr_db == float("inf") else float(args.snr_db)
     if args.path_file is not None:
         emulator = Emulator(scene, path=load_path(args.path_file, at_end=args.at_end),
                             receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed)
     else:
         x, v = receiver_pose(scene, args.rx, args.axis)
+        check_receiver(scene, x)
         emulator = Emulator(scene, receiver_m=x, receiver_axis=v, rate_hz=args.rate_hz,
                             snr_db=snr, seed=args.seed)
     faults = _faults(args)

@@ -10,7 +10,7 @@ from typing import Any
 
 from ..match import METRICS, LocateOptions
 from ..match.evaluate import PERTURBATIONS, evaluate, make_set, summary, write_figures
-from ._common import UsageError, add_scene_argument, scene_from
+from ._common import UsageError, add_person_argument, add_scene_argument, scene_from, world_scene
 
 
 def register(subparsers: Any) -> None:
@@ -32,6 +32,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--figures", default="evaluate", metavar="STEM",
                    help="PNG file stem (default ./evaluate-topview.png, ./evaluate-errors.png)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_person_argument(p)
     p.set_defaults(func=run)
 
 
@@ -64,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
     def progress(i: int, n: int) -> None:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
-    caps = make_set(scene, args.positions, seed=args.seed, snr_db=snr, heights_m=(lo, hi),
+    world = world_scene(scene, args.person)  # the locator is given scene, not the person
+    caps = make_set(world, args.positions, seed=args.seed, snr_db=snr, heights_m=(lo, hi),
                     perturb=perturb)
     ev = evaluate(scene, caps, options=LocateOptions(metric=args.metric), progress=progress)
     s = summary(ev)

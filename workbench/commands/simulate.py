@@ -13,13 +13,16 @@ from ..capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_c
 from ..physics.rays import arrivals
 from ..physics.synth import add_noise_and_quantise, clean_capture
 from ..physics.transducer import ray_waveform
+from ..scene import check_receiver
 from ._common import (
     UsageError,
+    add_person_argument,
     add_receiver_arguments,
     add_scene_argument,
     positive,
     receiver_pose,
     scene_from,
+    world_scene,
 )
 
 
@@ -41,14 +44,16 @@ def register(subparsers: Any) -> None:
                    help="time of sample 0 after the emission, microseconds (default 0)")
     p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
                    help="longest ray path in metres (default 15)")
+    add_person_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    scene = scene_from(args)
+    scene = world_scene(scene_from(args), args.person)
     x, v = receiver_pose(scene, args.rx, args.axis)
+    check_receiver(scene, x)
     if args.frames < 1:
         raise UsageError(f"--frames must be at least 1, got {args.frames}")
     if not 0 < args.samples <= 2**24:
@@ -71,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     truth = {"truth_m": [float(c) for c in x], "axis": [float(c) for c in v],
              "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
+    if args.person is not None:
+        truth["person_m"] = [float(c) for c in args.person]
     tmp = out.with_name(out.name + ".part")
     try:
         with open(tmp, "wb") as f:

@@ -341,7 +341,7 @@ def occlude_images_batch(
                     t_out = a_out if a_out < b_out else b_out
                     t_out = t_out if t_out < c_out else c_out
                     t_out = t_out if t_out < t_max0 else t_max0
-                    hit = np.uint8(1) if t_in < t_out else np.uint8(0)
+                    hit = 1 if t_in < t_out else 0
                     maybe[k] = hit
                     n_hit += hit
                 if n_hit == 0:
