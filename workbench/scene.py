@@ -168,6 +168,10 @@ class Obstacle:
     file: str | None = None
     vertices: np.ndarray | None = field(default=None, compare=False, hash=False, repr=False)
     faces: np.ndarray | None = field(default=None, compare=False, hash=False, repr=False)
+    #: a mesh's planar faces: (outward normal (3,), indices into faces) per plane, merged
+    #: once at load with trimesh's coplanar ``facets``
+    planes: tuple[tuple[np.ndarray, np.ndarray], ...] | None = field(
+        default=None, compare=False, hash=False, repr=False)
 
     def triangles(self) -> np.ndarray:
         """(T, 3, 3) triangles of the surface, counter-clockwise seen from outside."""
@@ -446,10 +450,18 @@ def mesh_obstacle(name: str, path: str | Path, *, reflection: float = 0.5,
     if mesh.volume < 0:  # inside out: make the faces point outward
         faces = faces[:, ::-1].copy()
     lo, hi = v.min(axis=0), v.max(axis=0)
+    merged = trimesh.Trimesh(vertices=v, faces=faces, process=False)
+    planes: list[tuple[np.ndarray, np.ndarray]] = []
+    grouped = np.zeros(len(faces), dtype=bool)
+    for facet, n in zip(merged.facets, merged.facets_normal, strict=True):
+        grouped[facet] = True
+        planes.append((np.asarray(n, dtype=float), np.asarray(facet, dtype=np.int64)))
+    for f in np.flatnonzero(~grouped):
+        planes.append((np.asarray(merged.face_normals[f], dtype=float), np.array([f])))
     return Obstacle(name=name, kind="mesh", reflection=float(reflection),
                     min_m=(float(lo[0]), float(lo[1]), float(lo[2])),
                     max_m=(float(hi[0]), float(hi[1]), float(hi[2])), file=str(path),
-                    vertices=v, faces=faces)
+                    vertices=v, faces=faces, planes=tuple(planes))
 
 
 def person_obstacle(x_m: float, y_m: float, *, name: str = "person",

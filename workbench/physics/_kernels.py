@@ -35,7 +35,15 @@ def rays_kernel(
     dist: np.ndarray,  # (P, M) float32 out: path lengths, m
     amp: np.ndarray,  # (P, M) float32 out: amplitudes, 0 past max_distance
 ) -> None:
-    n_p = x.shape[0]
+    for p in numba.prange(x.shape[0]):
+        ray_row(x, v, p, img, axes, gamma, tx_poly, rx_poly, beta, max_distance, dist, amp)
+
+
+@numba.njit(fastmath=True, cache=True, error_model="numpy", inline="always")
+def ray_row(x: np.ndarray, v: np.ndarray, p: int, img: np.ndarray, axes: np.ndarray,
+            gamma: np.ndarray, tx_poly: np.ndarray, rx_poly: np.ndarray, beta: np.float32,
+            max_distance: np.float32, dist: np.ndarray, amp: np.ndarray) -> None:
+    """Row p of :func:`rays_kernel`: the rays of one receiver from every source."""
     n_m = img.shape[1]
     one = np.float32(1.0)
     kd0 = np.float32(0.525)
@@ -44,26 +52,25 @@ def rays_kernel(
     zero = np.float32(0.0)
     ix, iy, iz = img[0], img[1], img[2]
     ax, ay, az = axes[0], axes[1], axes[2]
-    for p in numba.prange(n_p):
-        x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
-        v0, v1, v2 = v[p, 0], v[p, 1], v[p, 2]
-        drow = dist[p]
-        arow = amp[p]
-        for m in range(n_m):
-            e0 = x0 - ix[m]
-            e1 = x1 - iy[m]
-            e2 = x2 - iz[m]
-            d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            drow[m] = d
-            inv = one / (d if d > tiny else tiny)
-            ct = min(max((ax[m] * e0 + ay[m] * e1 + az[m] * e2) * inv, -one), one)
-            cr = min(max(-(v0 * e0 + v1 * e1 + v2 * e2) * inv, -one), one)
-            ut = one - ct * ct
-            ur = one - cr * cr
-            bt = tx_poly[N_BEAM - 1]
-            br = rx_poly[N_BEAM - 1]
-            for j in range(N_BEAM - 2, -1, -1):
-                bt = bt * ut + tx_poly[j]
-                br = br * ur + rx_poly[j]
-            a = gamma[m] * bt * (kd0 + kd1 * ct) * br * (kd0 + kd1 * cr) * math.exp(-beta * d) * inv
-            arow[m] = a if d <= max_distance else zero
+    x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
+    v0, v1, v2 = v[p, 0], v[p, 1], v[p, 2]
+    drow = dist[p]
+    arow = amp[p]
+    for m in range(n_m):
+        e0 = x0 - ix[m]
+        e1 = x1 - iy[m]
+        e2 = x2 - iz[m]
+        d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        drow[m] = d
+        inv = one / (d if d > tiny else tiny)
+        ct = min(max((ax[m] * e0 + ay[m] * e1 + az[m] * e2) * inv, -one), one)
+        cr = min(max(-(v0 * e0 + v1 * e1 + v2 * e2) * inv, -one), one)
+        ut = one - ct * ct
+        ur = one - cr * cr
+        bt = tx_poly[N_BEAM - 1]
+        br = rx_poly[N_BEAM - 1]
+        for j in range(N_BEAM - 2, -1, -1):
+            bt = bt * ut + tx_poly[j]
+            br = br * ur + rx_poly[j]
+        a = gamma[m] * bt * (kd0 + kd1 * ct) * br * (kd0 + kd1 * cr) * math.exp(-beta * d) * inv
+        arow[m] = a if d <= max_distance else zero

@@ -38,6 +38,8 @@ import math
 import numba
 import numpy as np
 
+from ._kernels import ray_row
+
 #: Parametric tolerance of the segment tests: hits within EPS of either end are ignored.
 EPS = 1e-5
 
@@ -257,7 +259,7 @@ def occlude_images(
 BLOCK = 64
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
+@numba.njit(parallel=True, cache=True)
 def occlude_images_batch(
     x: np.ndarray,  # (P, 3) float32 receivers
     img: np.ndarray,  # (3, M') float32 sources; the first M = ptr.size - 1 are wall images
@@ -272,99 +274,108 @@ def occlude_images_batch(
     tri: np.ndarray,  # (T, 9) float64
     amp: np.ndarray,  # (P, M') float32, zeroed in place where blocked
 ) -> None:
+    n_b = (x.shape[0] + BLOCK - 1) // BLOCK
+    for b in numba.prange(n_b):
+        _occlude_block(x, b * BLOCK, img, ptr, c_lo, c_hi, c_mesh, c_obs, c_sign, c_off, tri_ptr,
+                       tri, amp)
+
+
+@numba.njit(fastmath=True, cache=True, error_model="numpy")
+def _occlude_block(x: np.ndarray, p0: int, img: np.ndarray, ptr: np.ndarray, c_lo: np.ndarray,
+                   c_hi: np.ndarray, c_mesh: np.ndarray, c_obs: np.ndarray, c_sign: np.ndarray,
+                   c_off: np.ndarray, tri_ptr: np.ndarray, tri: np.ndarray,
+                   amp: np.ndarray) -> None:
+    """:func:`occlude_images_batch` for the receivers p0 .. p0 + BLOCK."""
     n_p = x.shape[0]
     n_m = ptr.size - 1
-    n_b = (n_p + BLOCK - 1) // BLOCK
     one = np.float32(1.0)
     t_min0 = np.float32(EPS)
     t_max0 = np.float32(1.0 - EPS)
     big = np.float32(1e30)
-    for b in numba.prange(n_b):
-        p0 = b * BLOCK
-        n = min(BLOCK, n_p - p0)
-        xs0 = x[p0:p0 + n, 0].copy()  # contiguous lanes
-        xs1 = x[p0:p0 + n, 1].copy()
-        xs2 = x[p0:p0 + n, 2].copy()
-        inv0 = np.empty(n, dtype=np.float32)
-        inv1 = np.empty(n, dtype=np.float32)
-        inv2 = np.empty(n, dtype=np.float32)
-        blocked = np.empty(n, dtype=np.uint8)
-        maybe = np.empty(n, dtype=np.uint8)
-        b_lo0, b_hi0 = float(xs0.min()), float(xs0.max())  # the block's bounding box
-        b_lo1, b_hi1 = float(xs1.min()), float(xs1.max())
-        b_lo2, b_hi2 = float(xs2.min()), float(xs2.max())
-        for m in range(n_m):
-            c0, c1 = ptr[m], ptr[m + 1]
-            if c0 == c1:
+    n = min(BLOCK, n_p - p0)
+    xs0 = x[p0:p0 + n, 0].copy()  # contiguous lanes
+    xs1 = x[p0:p0 + n, 1].copy()
+    xs2 = x[p0:p0 + n, 2].copy()
+    inv0 = np.empty(n, dtype=np.float32)
+    inv1 = np.empty(n, dtype=np.float32)
+    inv2 = np.empty(n, dtype=np.float32)
+    blocked = np.empty(n, dtype=np.uint8)
+    maybe = np.empty(n, dtype=np.uint8)
+    b_lo0, b_hi0 = float(xs0.min()), float(xs0.max())  # the block's bounding box
+    b_lo1, b_hi1 = float(xs1.min()), float(xs1.max())
+    b_lo2, b_hi2 = float(xs2.min()), float(xs2.max())
+    for m in range(n_m):
+        c0, c1 = ptr[m], ptr[m + 1]
+        if c0 == c1:
+            continue
+        i0, i1, i2 = img[0, m], img[1, m], img[2, m]
+        fi0, fi1, fi2 = float(i0), float(i1), float(i2)
+        for k in range(n):
+            d0 = xs0[k] - i0
+            d1 = xs1[k] - i1
+            d2 = xs2[k] - i2
+            # a zero component gives +-inf: the slab test below then needs the
+            # start inside that slab, as it should
+            inv0[k] = one / d0 if d0 != 0 else big
+            inv1[k] = one / d1 if d1 != 0 else big
+            inv2[k] = one / d2 if d2 != 0 else big
+            blocked[k] = 0
+        for c in range(c0, c1):
+            # can any segment from the image into the block's box reach this copy?
+            t_lo, t_hi = _interval(0.0, 1.0, b_lo0 - fi0, c_hi[c, 0] - fi0 + 1e-4)
+            t_lo, t_hi = _interval(t_lo, t_hi, fi0 - b_hi0, fi0 - c_lo[c, 0] + 1e-4)
+            t_lo, t_hi = _interval(t_lo, t_hi, b_lo1 - fi1, c_hi[c, 1] - fi1 + 1e-4)
+            t_lo, t_hi = _interval(t_lo, t_hi, fi1 - b_hi1, fi1 - c_lo[c, 1] + 1e-4)
+            t_lo, t_hi = _interval(t_lo, t_hi, b_lo2 - fi2, c_hi[c, 2] - fi2 + 1e-4)
+            t_lo, t_hi = _interval(t_lo, t_hi, fi2 - b_hi2, fi2 - c_lo[c, 2] + 1e-4)
+            if t_lo > t_hi:
                 continue
-            i0, i1, i2 = img[0, m], img[1, m], img[2, m]
-            fi0, fi1, fi2 = float(i0), float(i1), float(i2)
-            for k in range(n):
-                d0 = xs0[k] - i0
-                d1 = xs1[k] - i1
-                d2 = xs2[k] - i2
-                # a zero component gives +-inf: the slab test below then needs the
-                # start inside that slab, as it should
-                inv0[k] = one / d0 if d0 != 0 else big
-                inv1[k] = one / d1 if d1 != 0 else big
-                inv2[k] = one / d2 if d2 != 0 else big
-                blocked[k] = 0
-            for c in range(c0, c1):
-                # can any segment from the image into the block's box reach this copy?
-                t_lo, t_hi = _interval(0.0, 1.0, b_lo0 - fi0, c_hi[c, 0] - fi0 + 1e-4)
-                t_lo, t_hi = _interval(t_lo, t_hi, fi0 - b_hi0, fi0 - c_lo[c, 0] + 1e-4)
-                t_lo, t_hi = _interval(t_lo, t_hi, b_lo1 - fi1, c_hi[c, 1] - fi1 + 1e-4)
-                t_lo, t_hi = _interval(t_lo, t_hi, fi1 - b_hi1, fi1 - c_lo[c, 1] + 1e-4)
-                t_lo, t_hi = _interval(t_lo, t_hi, b_lo2 - fi2, c_hi[c, 2] - fi2 + 1e-4)
-                t_lo, t_hi = _interval(t_lo, t_hi, fi2 - b_hi2, fi2 - c_lo[c, 2] + 1e-4)
-                if t_lo > t_hi:
-                    continue
-                l0, l1, l2 = c_lo[c, 0] - i0, c_lo[c, 1] - i1, c_lo[c, 2] - i2
-                h0, h1, h2 = c_hi[c, 0] - i0, c_hi[c, 1] - i1, c_hi[c, 2] - i2
-                n_hit = 0
-                for k in range(n):  # branch-free so that LLVM vectorises it
-                    ta = l0 * inv0[k]
-                    tb = h0 * inv0[k]
-                    tc = l1 * inv1[k]
-                    td = h1 * inv1[k]
-                    te = l2 * inv2[k]
-                    tf = h2 * inv2[k]
-                    a_in = ta if ta < tb else tb
-                    a_out = tb if ta < tb else ta
-                    b_in = tc if tc < td else td
-                    b_out = td if tc < td else tc
-                    c_in = te if te < tf else tf
-                    c_out = tf if te < tf else te
-                    t_in = a_in if a_in > b_in else b_in
-                    t_in = t_in if t_in > c_in else c_in
-                    t_in = t_in if t_in > t_min0 else t_min0
-                    t_out = a_out if a_out < b_out else b_out
-                    t_out = t_out if t_out < c_out else c_out
-                    t_out = t_out if t_out < t_max0 else t_max0
-                    hit = 1 if t_in < t_out else 0
-                    maybe[k] = hit
-                    n_hit += hit
-                if n_hit == 0:
-                    continue
-                if not c_mesh[c]:
-                    for k in range(n):
-                        blocked[k] |= maybe[k]
-                    continue
-                o = c_obs[c]
-                s0, s1, s2 = c_sign[c, 0], c_sign[c, 1], c_sign[c, 2]
-                f0, f1, f2 = c_off[c, 0], c_off[c, 1], c_off[c, 2]
+            l0, l1, l2 = c_lo[c, 0] - i0, c_lo[c, 1] - i1, c_lo[c, 2] - i2
+            h0, h1, h2 = c_hi[c, 0] - i0, c_hi[c, 1] - i1, c_hi[c, 2] - i2
+            n_hit = 0
+            for k in range(n):  # branch-free so that LLVM vectorises it
+                ta = l0 * inv0[k]
+                tb = h0 * inv0[k]
+                tc = l1 * inv1[k]
+                td = h1 * inv1[k]
+                te = l2 * inv2[k]
+                tf = h2 * inv2[k]
+                a_in = ta if ta < tb else tb
+                a_out = tb if ta < tb else ta
+                b_in = tc if tc < td else td
+                b_out = td if tc < td else tc
+                c_in = te if te < tf else tf
+                c_out = tf if te < tf else te
+                t_in = a_in if a_in > b_in else b_in
+                t_in = t_in if t_in > c_in else c_in
+                t_in = t_in if t_in > t_min0 else t_min0
+                t_out = a_out if a_out < b_out else b_out
+                t_out = t_out if t_out < c_out else c_out
+                t_out = t_out if t_out < t_max0 else t_max0
+                hit = 1 if t_in < t_out else 0
+                maybe[k] = hit
+                n_hit += hit
+            if n_hit == 0:
+                continue
+            if not c_mesh[c]:
                 for k in range(n):
-                    if maybe[k] and not blocked[k]:
-                        a0 = s0 * float(i0) + f0
-                        a1 = s1 * float(i1) + f1
-                        a2 = s2 * float(i2) + f2
-                        if _triangles_hit(a0, a1, a2, s0 * float(xs0[k]) + f0,
-                                          s1 * float(xs1[k]) + f1, s2 * float(xs2[k]) + f2, tri,
-                                          tri_ptr[o], tri_ptr[o + 1]):
-                            blocked[k] = 1
+                    blocked[k] |= maybe[k]
+                continue
+            o = c_obs[c]
+            s0, s1, s2 = c_sign[c, 0], c_sign[c, 1], c_sign[c, 2]
+            f0, f1, f2 = c_off[c, 0], c_off[c, 1], c_off[c, 2]
             for k in range(n):
-                if blocked[k]:
-                    amp[p0 + k, m] = 0
+                if maybe[k] and not blocked[k]:
+                    a0 = s0 * float(i0) + f0
+                    a1 = s1 * float(i1) + f1
+                    a2 = s2 * float(i2) + f2
+                    if _triangles_hit(a0, a1, a2, s0 * float(xs0[k]) + f0,
+                                      s1 * float(xs1[k]) + f1, s2 * float(xs2[k]) + f2, tri,
+                                      tri_ptr[o], tri_ptr[o + 1]):
+                        blocked[k] = 1
+        for k in range(n):
+            if blocked[k]:
+                amp[p0 + k, m] = 0
 
 
 @numba.njit(parallel=True, cache=True)
@@ -383,26 +394,34 @@ def validate_reflectors(
     tri: np.ndarray,  # (T, 9) float64
     amp: np.ndarray,  # (P, M') amplitudes, zeroed in place where invalid
 ) -> None:
-    n_p = x.shape[0]
+    n_b = (x.shape[0] + BLOCK - 1) // BLOCK
+    for b in numba.prange(n_b):
+        _reflect_block(x, b * BLOCK, source, img, first, normal, offset, f_ptr, f_tri, lo, hi,
+                       tri_ptr, tri, amp)
+
+
+@numba.njit(cache=True)
+def _reflect_block(x: np.ndarray, p0: int, source: np.ndarray, img: np.ndarray, first: int,
+                   normal: np.ndarray, offset: np.ndarray, f_ptr: np.ndarray, f_tri: np.ndarray,
+                   lo: np.ndarray, hi: np.ndarray, tri_ptr: np.ndarray, tri: np.ndarray,
+                   amp: np.ndarray) -> None:
+    """:func:`validate_reflectors` for the receivers p0 .. p0 + BLOCK."""
     n_r = offset.size
     s0, s1, s2 = source[0], source[1], source[2]
-    n_b = (n_p + BLOCK - 1) // BLOCK
-    for b in numba.prange(n_b):
-        p0 = b * BLOCK
-        p1 = min(n_p, p0 + BLOCK)
-        for r in range(n_r):
-            n0, n1, n2 = normal[r, 0], normal[r, 1], normal[r, 2]
-            # the block's box wholly behind the plane: no receiver of it sees this face
-            h_max = -offset[r]
-            for k, nk in enumerate((n0, n1, n2)):
-                col_k = x[p0:p1, k]
-                h_max += nk * float(col_k.max() if nk > 0 else col_k.min())
-            if h_max <= 1e-9:
-                for p in range(p0, p1):
-                    amp[p, first + r] = 0
-                continue
-            _reflector_lanes(x, p0, p1, r, first, s0, s1, s2, img, normal, offset, f_ptr, f_tri,
-                             lo, hi, tri_ptr, tri, amp)
+    p1 = min(x.shape[0], p0 + BLOCK)
+    for r in range(n_r):
+        n0, n1, n2 = normal[r, 0], normal[r, 1], normal[r, 2]
+        # the block's box wholly behind the plane: no receiver of it sees this face
+        h_max = -offset[r]
+        for k, nk in enumerate((n0, n1, n2)):
+            col_k = x[p0:p1, k]
+            h_max += nk * float(col_k.max() if nk > 0 else col_k.min())
+        if h_max <= 1e-9:
+            for p in range(p0, p1):
+                amp[p, first + r] = 0
+            continue
+        _reflector_lanes(x, p0, p1, r, first, s0, s1, s2, img, normal, offset, f_ptr, f_tri,
+                         lo, hi, tri_ptr, tri, amp)
 
 
 @numba.njit(cache=True)
@@ -450,3 +469,36 @@ def _reflector_lanes(x: np.ndarray, p0: int, p1: int, r: int, first: int, s0: fl
                           or _segment_blocked(q0, q1, q2, x0, x1, x2, lo, hi, tri_ptr, tri))
         if not ok:
             amp[p, col] = 0
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy")
+def rays_obstacles_kernel(
+    x: np.ndarray, v: np.ndarray, img: np.ndarray, axes: np.ndarray, gamma: np.ndarray,
+    tx_poly: np.ndarray, rx_poly: np.ndarray, beta: np.float32, max_distance: np.float32,
+    dist: np.ndarray, amp: np.ndarray,  # the arguments of rays_kernel
+    ptr: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray, c_mesh: np.ndarray, c_obs: np.ndarray,
+    c_sign: np.ndarray, c_off: np.ndarray,  # of occlude_images_batch
+    source: np.ndarray, normal: np.ndarray, offset: np.ndarray, f_ptr: np.ndarray,
+    f_tri: np.ndarray, lo: np.ndarray, hi: np.ndarray, tri_ptr: np.ndarray,
+    tri: np.ndarray,  # of validate_reflectors
+) -> None:
+    """The ray kernel, the occlusion and the reflector checks fused: one parallel pass.
+
+    Per block of :data:`BLOCK` receivers: their rays (as
+    :func:`~workbench.physics._kernels.rays_kernel`), then the blocked wall
+    images zeroed, then the invalid obstacle reflections (columns from
+    ``ptr.size - 1`` on). One parallel region instead of three keeps the
+    threads' start-up and join (costly on a loaded machine) to one.
+    """
+    n_b = (x.shape[0] + BLOCK - 1) // BLOCK
+    first = ptr.size - 1
+    for b in numba.prange(n_b):
+        p0 = b * BLOCK
+        p1 = min(x.shape[0], p0 + BLOCK)
+        for p in range(p0, p1):
+            ray_row(x, v, p, img, axes, gamma, tx_poly, rx_poly, beta, max_distance, dist, amp)
+        _occlude_block(x, p0, img, ptr, c_lo, c_hi, c_mesh, c_obs, c_sign, c_off, tri_ptr, tri,
+                       amp)
+        if offset.size:
+            _reflect_block(x, p0, source, img, first, normal, offset, f_ptr, f_tri, lo, hi,
+                           tri_ptr, tri, amp)

@@ -93,17 +93,9 @@ def _planes(ob: Obstacle) -> list[tuple[np.ndarray, np.ndarray]]:
         normals = np.repeat(np.array([[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, -1],
                                       [0, 0, 1]], dtype=float), 2, axis=0)
         return [(normals[2 * f], tri[2 * f:2 * f + 2]) for f in range(6)]
-    import trimesh
-
-    mesh = trimesh.Trimesh(vertices=ob.vertices, faces=ob.faces, process=False)
-    out: list[tuple[np.ndarray, np.ndarray]] = []
-    grouped = np.zeros(len(mesh.faces), dtype=bool)
-    for facet, n in zip(mesh.facets, mesh.facets_normal, strict=True):
-        grouped[facet] = True
-        out.append((np.asarray(n, dtype=float), tri[facet]))
-    for f in np.flatnonzero(~grouped):
-        out.append((np.asarray(mesh.face_normals[f], dtype=float), tri[f:f + 1]))
-    return out
+    if ob.planes is None:
+        raise ValueError(f"mesh obstacle {ob.name!r} has no planes (make it with mesh_obstacle)")
+    return [(n, tri[idx]) for n, idx in ob.planes]
 
 
 def obstacle_tables(scene: Scene) -> ObstacleTables:

@@ -242,10 +242,18 @@ class RayModel:
         d = np.empty((x.shape[0], n_m), dtype=np.float32)
         amp = np.empty_like(d)
         beta = self.alpha_db_per_m * np.log(10.0) / 20.0
-        rays_kernel(x, v, self.source_m, self.source_axes, self.source_gamma,
-                    self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
-                    np.float32(self.max_distance), d, amp)
-        self.apply_obstacles(x, self.source_m, amp)
+        args = (x, v, self.source_m, self.source_axes, self.source_gamma,
+                self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
+                np.float32(self.max_distance), d, amp)
+        if self.obstacles is None or self.copies is None:
+            rays_kernel(*args)
+        else:  # one fused pass: rays, occlusion, obstacle reflections
+            from ._obstacle_kernels import rays_obstacles_kernel
+
+            t, cp = self.obstacles, self.copies
+            rays_obstacles_kernel(*args, cp.ptr, cp.lo32, cp.hi32, cp.is_mesh, cp.obstacle,
+                                  cp.sign, cp.offset, np.asarray(self.source_base_m), t.normal,
+                                  t.offset, t.face_ptr, t.face_tri, t.lo, t.hi, t.tri_ptr, t.tri)
         return RayBatch(distance=d, amplitude=amp, speed_m_s=self.speed_m_s,
                         n_images=self.n_images)
 
