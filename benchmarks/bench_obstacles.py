@@ -10,6 +10,11 @@ office plus a person mesh (128 triangles), interleaved in one run: medians of
 repeated calls. Also the model build for the grid's region (done once per
 capture) and one whole ``Locator.locate`` of a synthetic capture with its grid
 stage time. Target (issue 13): furnished within 2x of empty.
+
+The machine this runs on may be shared: the ray calls are timed with numba's
+default thread count and again with one thread (less sensitive to other
+processes' load); the ratio against the empty room, measured in the same
+rounds, is the figure to read.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import platform
 import sys
 import time
 
+import numba
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -61,22 +67,26 @@ def main() -> None:
               f"{n_c} obstacle copies to test ({n_c / m.n_images:.2f} per image)")
     for m in models.values():  # compile and warm up
         grid_rays(m, x)
-    times: dict[str, list[float]] = {k: [] for k in models}
-    builds: dict[str, list[float]] = {k: [] for k in models}
-    for _ in range(15):  # interleaved: every round times each scene once
-        for k, m in models.items():
-            t = time.perf_counter()
-            grid_rays(m, x)
-            times[k].append((time.perf_counter() - t) * 1e3)
-            t = time.perf_counter()
-            RayModel.build(scenes[k], max_distance=15.0, region=(lo, hi))
-            builds[k].append((time.perf_counter() - t) * 1e3)
-    base = float(np.median(times["empty"]))
-    for k in models:
-        med = float(np.median(times[k]))
-        print(f"grid-stage rays, {k:<24}: median {med:7.2f} ms  (p90 "
-              f"{np.percentile(times[k], 90):6.2f})  {med / base:5.2f} x empty   "
-              f"build {np.median(builds[k]):5.2f} ms")
+    n_threads = numba.get_num_threads()
+    for threads in (n_threads, 1):
+        numba.set_num_threads(threads)
+        times: dict[str, list[float]] = {k: [] for k in models}
+        builds: dict[str, list[float]] = {k: [] for k in models}
+        for _ in range(15):  # interleaved: every round times each scene once
+            for k, m in models.items():
+                t = time.perf_counter()
+                grid_rays(m, x)
+                times[k].append((time.perf_counter() - t) * 1e3)
+                t = time.perf_counter()
+                RayModel.build(scenes[k], max_distance=15.0, region=(lo, hi))
+                builds[k].append((time.perf_counter() - t) * 1e3)
+        base = float(np.median(times["empty"]))
+        for k in models:
+            med = float(np.median(times[k]))
+            print(f"grid-stage rays, {threads} thread(s), {k:<24}: median {med:7.2f} ms  (p90 "
+                  f"{np.percentile(times[k], 90):7.2f})  {med / base:5.2f} x empty   "
+                  f"build {np.median(builds[k]):5.2f} ms")
+    numba.set_num_threads(n_threads)
     # whole locate of one capture, interleaved
     locs = {k: Locator(sc) for k, sc in scenes.items() if k != "furnished + person"}
     caps = {k: synthesise_capture(scenes[k], RX, snr_db=30, rng=1) for k in locs}
