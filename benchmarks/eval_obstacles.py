@@ -1,6 +1,6 @@
 """Accuracy of the (unchanged) locator in non-empty rooms, on our own synthetic captures.
 
-    python benchmarks/eval_obstacles.py [N] [SEED]
+    python benchmarks/eval_obstacles.py [N] [SEED] [SET ...]
 
 Two sets of N captures (default 20, seed 1313) at uniform random positions
 (heights 1.0-1.6 m, outside every obstacle; SNR 24-30 dB; unknown gain), as
@@ -8,6 +8,8 @@ Two sets of N captures (default 20, seed 1313) at uniform random positions
 
 - furnished: dijk2003-office-furnished, the furniture known to the locator
   (its expected signatures include the occlusions and obstacle reflections);
+- unknown-furniture: the same captures (same seed), located with the empty
+  office: what the locator does where it cannot be told of the furniture;
 - person: the empty office with a person (assets/person.stl) standing at
   (1.8, 2.6) in the world only: the locator does not know of it.
 
@@ -70,8 +72,13 @@ def main() -> None:
     seed = int(sys.argv[2]) if len(sys.argv) > 2 else 1313
     furnished = load_scene("dijk2003-office-furnished")
     office = load_scene("dijk2003-office")
-    run("furnished", furnished, furnished, n, seed)
-    run("person", office.with_obstacles(person_obstacle(1.8, 2.6)), office, n, seed + 1)
+    sets = sys.argv[3:] or ["furnished", "person"]
+    if "furnished" in sets:
+        run("furnished", furnished, furnished, n, seed)
+    if "unknown-furniture" in sets:
+        run("unknown-furniture", furnished, office, n, seed)
+    if "person" in sets:
+        run("person", office.with_obstacles(person_obstacle(1.8, 2.6)), office, n, seed + 1)
 
 
 if __name__ == "__main__":
