@@ -16,11 +16,13 @@ Three kernels, all over plain arrays:
   image) ray whose unfolded segment crosses a copy: slab test on the copy's box,
   exact for a box obstacle; for a mesh the segment is mapped back into the room
   and tested against its triangles (Moeller-Trumbore).
-- :func:`occlude_images_batch` (hot path, float32): the same test for many
-  receivers, in blocks of :data:`BLOCK` receivers per image so the slab test
-  of one copy runs over the block in SIMD lanes; the mesh copies whose box is
-  hit are then checked triangle by triangle, one receiver at a time.
-  :func:`occlude_images` is the scalar float64 version (one receiver, used by
+- :func:`rays_obstacles_kernel` (hot path, float32): the ray kernel fused with
+  the same occlusion test for many receivers, in blocks of :data:`BLOCK`
+  receivers per image so the slab test of one copy runs over the block in
+  SIMD lanes (copies no segment into the block's box can reach are skipped);
+  the mesh copies whose box is hit are then checked triangle by triangle, one
+  receiver at a time; then the reflector checks. :func:`occlude_images` is
+  the scalar version (used in float64 by
   :func:`~workbench.physics.rays.arrivals`); the tests compare the two.
 - :func:`validate_reflectors` (hot path): for each obstacle face plane (its
   image of the base station is an extra source of the ray kernel), zeroes the
@@ -255,29 +257,8 @@ def occlude_images(
                     break
 
 
-#: Receivers per block of :func:`occlude_images_batch`.
+#: Receivers per block of :func:`rays_obstacles_kernel`.
 BLOCK = 64
-
-
-@numba.njit(parallel=True, cache=True)
-def occlude_images_batch(
-    x: np.ndarray,  # (P, 3) float32 receivers
-    img: np.ndarray,  # (3, M') float32 sources; the first M = ptr.size - 1 are wall images
-    ptr: np.ndarray,  # (M + 1,) int64
-    c_lo: np.ndarray,  # (C, 3) float32 copy boxes
-    c_hi: np.ndarray,  # (C, 3) float32
-    c_mesh: np.ndarray,  # (C,) bool: the copy is of a mesh (a box hit is then only a candidate)
-    c_obs: np.ndarray,  # (C,) int64
-    c_sign: np.ndarray,  # (C, 3) float64
-    c_off: np.ndarray,  # (C, 3) float64
-    tri_ptr: np.ndarray,  # (O + 1,) int64
-    tri: np.ndarray,  # (T, 9) float64
-    amp: np.ndarray,  # (P, M') float32, zeroed in place where blocked
-) -> None:
-    n_b = (x.shape[0] + BLOCK - 1) // BLOCK
-    for b in numba.prange(n_b):
-        _occlude_block(x, b * BLOCK, img, ptr, c_lo, c_hi, c_mesh, c_obs, c_sign, c_off, tri_ptr,
-                       tri, amp)
 
 
 @numba.njit(fastmath=True, cache=True, error_model="numpy")
@@ -285,7 +266,7 @@ def _occlude_block(x: np.ndarray, p0: int, img: np.ndarray, ptr: np.ndarray, c_l
                    c_hi: np.ndarray, c_mesh: np.ndarray, c_obs: np.ndarray, c_sign: np.ndarray,
                    c_off: np.ndarray, tri_ptr: np.ndarray, tri: np.ndarray,
                    amp: np.ndarray) -> None:
-    """:func:`occlude_images_batch` for the receivers p0 .. p0 + BLOCK."""
+    """:func:`occlude_images` for the float32 receivers p0 .. p0 + BLOCK, in SIMD lanes."""
     n_p = x.shape[0]
     n_m = ptr.size - 1
     one = np.float32(1.0)
@@ -477,7 +458,7 @@ def rays_obstacles_kernel(
     tx_poly: np.ndarray, rx_poly: np.ndarray, beta: np.float32, max_distance: np.float32,
     dist: np.ndarray, amp: np.ndarray,  # the arguments of rays_kernel
     ptr: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray, c_mesh: np.ndarray, c_obs: np.ndarray,
-    c_sign: np.ndarray, c_off: np.ndarray,  # of occlude_images_batch
+    c_sign: np.ndarray, c_off: np.ndarray,  # of occlude_images (float32 boxes, mesh flags)
     source: np.ndarray, normal: np.ndarray, offset: np.ndarray, f_ptr: np.ndarray,
     f_tri: np.ndarray, lo: np.ndarray, hi: np.ndarray, tri_ptr: np.ndarray,
     tri: np.ndarray,  # of validate_reflectors

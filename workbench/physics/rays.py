@@ -197,21 +197,18 @@ class RayModel:
                         amplitude: np.ndarray) -> None:
         """Zero, in place, the amplitudes of blocked rays and invalid obstacle reflections.
 
+        The scalar kernels, one receiver after another (float64 in
+        :func:`arrivals`; :meth:`rays` uses the fused float32 kernel instead).
         receivers : (P, 3); sources : (3, M') the source positions; amplitude :
-        (P, M'), float32 (the blocked SIMD kernel) or float64 (the scalar one).
-        Nothing to do without obstacles.
+        (P, M'). Nothing to do without obstacles.
         """
         if self.obstacles is None or self.copies is None:
             return
-        from ._obstacle_kernels import occlude_images, occlude_images_batch, validate_reflectors
+        from ._obstacle_kernels import occlude_images, validate_reflectors
 
         t, cp = self.obstacles, self.copies
-        if amplitude.dtype == np.float32:
-            occlude_images_batch(receivers, sources, cp.ptr, cp.lo32, cp.hi32, cp.is_mesh,
-                                 cp.obstacle, cp.sign, cp.offset, t.tri_ptr, t.tri, amplitude)
-        else:
-            occlude_images(receivers, sources, cp.ptr, cp.lo, cp.hi, cp.obstacle, cp.sign,
-                           cp.offset, t.tri_ptr, t.tri, amplitude)
+        occlude_images(receivers, sources, cp.ptr, cp.lo, cp.hi, cp.obstacle, cp.sign,
+                       cp.offset, t.tri_ptr, t.tri, amplitude)
         if t.offset.size:
             validate_reflectors(receivers, np.asarray(self.source_base_m, dtype=float), sources,
                                 self.n_images, t.normal, t.offset, t.face_ptr, t.face_tri, t.lo,
