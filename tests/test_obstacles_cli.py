@@ -6,10 +6,11 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from workbench.capture import AnnotationFrame, CaptureFrame, read_usig
 from workbench.physics.rays import arrivals
-from workbench.scene import load_scene, person_obstacle
+from workbench.scene import holder_obstacle, load_scene, person_obstacle
 
 
 def wb(*args, check=True):
@@ -67,3 +68,18 @@ def test_evaluate_accepts_a_person_unknown_to_the_locator(tmp_path):
     bad = wb("evaluate", "dijk2003-office", "--positions", "1", "--person", "9", "2",
              "--figures", str(tmp_path / "ev"), check=False)
     assert bad.returncode != 0 and "outside the room" in bad.stderr
+
+
+def test_holder_body_blocks_the_los_of_a_receiver_held_low(tmp_path):
+    s = load_scene("dijk2003-office")
+    rx = np.array([1.9, 3.5, 1.1])
+    body = holder_obstacle(s.base_position_m, rx)
+    centre = 0.5 * (np.array(body.min_m) + np.array(body.max_m))
+    to_base = np.array(s.base_position_m)[:2] - rx[:2]
+    assert np.dot(centre[:2] - rx[:2], to_base) > 0  # on the base station's side
+    assert np.linalg.norm(centre[:2] - rx[:2]) == pytest.approx(0.25, abs=0.01)
+    assert 0 not in arrivals(s.with_obstacles(body), rx).order.tolist()
+    out = tmp_path / "h.usig"
+    wb("simulate", "dijk2003-office", "--rx", *map(str, rx), "--holder", "-o", str(out))
+    frames, _ = read_usig(out)
+    assert frames[0].data["holder"] is True

@@ -71,6 +71,7 @@ __all__ = [
     "box_obstacle",
     "mesh_obstacle",
     "person_obstacle",
+    "holder_obstacle",
     "check_obstacle",
     "check_receiver",
     "load_scene",
@@ -469,6 +470,25 @@ def person_obstacle(x_m: float, y_m: float, *, name: str = "person",
     """The shipped person mesh (:data:`PERSON_MESH`) standing on the floor at (x, y)."""
     path = Path(__file__).resolve().parent / "data" / "assets" / PERSON_MESH
     return mesh_obstacle(name, path, reflection=reflection, offset_m=(x_m, y_m, 0.0))
+
+
+def holder_obstacle(base_m: ArrayLike, receiver_m: ArrayLike, *, gap_m: float = 0.25,
+                    name: str = "holder") -> Obstacle:
+    """The person holding the receiver, standing ``gap_m`` behind it as seen from the base station.
+
+    The shipped person mesh stands on the floor with its centre ``gap_m`` from
+    the receiver in plan view, on the side of the base station: the body is
+    between the two (it blocks the LoS where the LoS passes through it).
+    """
+    b = np.asarray(base_m, dtype=float).reshape(3)
+    r = np.asarray(receiver_m, dtype=float).reshape(3)
+    u = b[:2] - r[:2]
+    n = float(np.linalg.norm(u))
+    if not n > 1e-9:
+        raise SceneError("<memory>", f"obstacle {name!r}",
+                         "the receiver is right under the base station: no side to stand on")
+    c = r[:2] + gap_m * u / n
+    return person_obstacle(float(c[0]), float(c[1]), name=name)
 
 
 def _obstacles(top: _Reader, room: Room, base_dir: Path) -> tuple[Obstacle, ...]:

@@ -76,11 +76,21 @@ def add_person_argument(parser: argparse.ArgumentParser) -> None:
                              "X, Y on the floor: in the synthesised world only, not in the scene")
 
 
-def world_scene(scene: Scene, person: Sequence[float] | None) -> Scene:
-    """The scene the captures are synthesised in: ``scene`` plus the person, if any."""
-    if person is None:
-        return scene
-    from ..scene import person_obstacle
+def add_holder_argument(parser: argparse.ArgumentParser) -> None:
+    """--holder: the body of the person holding the receiver, between it and the base station."""
+    parser.add_argument("--holder", action="store_true",
+                        help="put the holder's body (assets/person.stl) 0.25 m from the receiver "
+                             "towards the base station, in the synthesised world only (--rx only)")
 
-    x, y = (finite("--person", float(v)) for v in person)
-    return scene.with_obstacles(person_obstacle(x, y))
+
+def world_scene(scene: Scene, person: Sequence[float] | None, *,
+                holder_at: Sequence[float] | np.ndarray | None = None) -> Scene:
+    """The scene the captures are synthesised in: ``scene`` plus the person and the holder, if any."""
+    from ..scene import holder_obstacle, person_obstacle
+
+    if person is not None:
+        x, y = (finite("--person", float(v)) for v in person)
+        scene = scene.with_obstacles(person_obstacle(x, y))
+    if holder_at is not None:
+        scene = scene.with_obstacles(holder_obstacle(scene.base_position_m, holder_at))
+    return scene

@@ -29,6 +29,7 @@ from ..errors import WorkbenchError
 from ..scene import check_receiver
 from ._common import (
     UsageError,
+    add_holder_argument,
     add_person_argument,
     add_receiver_arguments,
     add_scene_argument,
@@ -66,6 +67,7 @@ def register(subparsers: Any) -> None:
                    help="peak-to-noise ratio at the ADC in dB (default 30); 'inf' for none")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="noise and fault seed")
     add_person_argument(p)
+    add_holder_argument(p)
     p.add_argument("--frames", type=int, default=None, metavar="N", help="stop after N captures")
     p.add_argument("--baud", type=int, default=None, metavar="B",
                    help=f"baud rate: of --port (default {DEFAULT_PORT_BAUD}); on a pty, pace the "
@@ -144,10 +146,14 @@ def run(args: argparse.Namespace) -> int:
     scene = world_scene(scene_from(args), args.person)
     snr = None if args.snr_db == float("inf") else float(args.snr_db)
     if args.path_file is not None:
+        if args.holder:
+            raise UsageError("--holder is for --rx only (the body does not follow a --path)")
         emulator = Emulator(scene, path=load_path(args.path_file, at_end=args.at_end),
                             receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed)
     else:
         x, v = receiver_pose(scene, args.rx, args.axis)
+        if args.holder:
+            scene = world_scene(scene, None, holder_at=x)
         check_receiver(scene, x)
         emulator = Emulator(scene, receiver_m=x, receiver_axis=v, rate_hz=args.rate_hz,
                             snr_db=snr, seed=args.seed)

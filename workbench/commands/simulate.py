@@ -16,6 +16,7 @@ from ..physics.transducer import ray_waveform
 from ..scene import check_receiver
 from ._common import (
     UsageError,
+    add_holder_argument,
     add_person_argument,
     add_receiver_arguments,
     add_scene_argument,
@@ -45,6 +46,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
                    help="longest ray path in metres (default 15)")
     add_person_argument(p)
+    add_holder_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.set_defaults(func=run)
@@ -53,6 +55,8 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     scene = world_scene(scene_from(args), args.person)
     x, v = receiver_pose(scene, args.rx, args.axis)
+    if args.holder:
+        scene = world_scene(scene, None, holder_at=x)
     check_receiver(scene, x)
     if args.frames < 1:
         raise UsageError(f"--frames must be at least 1, got {args.frames}")
@@ -78,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
              "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
     if args.person is not None:
         truth["person_m"] = [float(c) for c in args.person]
+    if args.holder:
+        truth["holder"] = True
     tmp = out.with_name(out.name + ".part")
     try:
         with open(tmp, "wb") as f:
