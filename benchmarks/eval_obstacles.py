@@ -13,6 +13,9 @@ Two sets of N captures (default 20, seed 1313) at uniform random positions
 - person: the empty office with a person (assets/person.stl) standing at
   (1.8, 2.6) in the world only: the locator does not know of it.
 
+- holder (only when asked): the empty office, poses where the holder's body
+  (holder_obstacle, unknown to the locator) blocks the LoS.
+
 Prints status counts, ok fraction, median / p90 / max error of the ok answers
 and the number of ok answers beyond 30 cm (issue 13's targets).
 """
@@ -28,10 +31,11 @@ from workbench.match import Locator
 from workbench.physics.rays import RayModel
 from workbench.physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from workbench.physics.transducer import ray_waveform
-from workbench.scene import Scene, load_scene, person_obstacle
+from workbench.scene import Scene, holder_obstacle, load_scene, person_obstacle
 
 
-def run(name: str, world: Scene, model_scene: Scene, n: int, seed: int) -> None:
+def run(name: str, world: Scene, model_scene: Scene, n: int, seed: int, *,
+        holder: bool = False) -> None:
     rng = np.random.default_rng(seed)
     model = RayModel.build(world)
     table = oversampled_template(ray_waveform(world), factor=OVERSAMPLE)
@@ -43,11 +47,18 @@ def run(name: str, world: Scene, model_scene: Scene, n: int, seed: int) -> None:
         while True:
             x = np.array([rng.uniform(0.2, size[0] - 0.2), rng.uniform(0.2, size[1] - 0.2),
                           rng.uniform(1.0, 1.6)])
+            if holder:  # keep only poses where the holder's body blocks the LoS
+                w = world.with_obstacles(holder_obstacle(world.base_position_m, x))
+                if RayModel.build(w).rays(x[None]).amplitude[0, 0] != 0:
+                    continue
             if world.obstacle_at(x) is None:
                 break
+        w = world.with_obstacles(holder_obstacle(world.base_position_m, x)) if holder else world
+        if holder:
+            model = RayModel.build(w)
         clear = model.rays(x[None]).amplitude[0, 0] != 0
         los_blocked += int(not clear)
-        y = synthesise_capture(world, x, snr_db=float(rng.uniform(24, 30)),
+        y = synthesise_capture(w, x, snr_db=float(rng.uniform(24, 30)),
                                headroom=float(rng.uniform(0.2, 0.9)), rng=rng, model=model,
                                table=table)
         r = loc.locate(y, t0_s=0.0)
@@ -77,6 +88,8 @@ def main() -> None:
         run("furnished", furnished, furnished, n, seed)
     if "unknown-furniture" in sets:
         run("unknown-furniture", furnished, office, n, seed)
+    if "holder" in sets:  # the holder's body blocks the LoS, unknown to the locator
+        run("holder", office, office, n, seed + 2, holder=True)
     if "person" in sets:
         run("person", office.with_obstacles(person_obstacle(1.8, 2.6)), office, n, seed + 1)
 

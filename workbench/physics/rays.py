@@ -135,7 +135,8 @@ class RayModel:
         """Precompute images, Gamma products and beam tables for ``scene``.
 
         region : (lo, hi) box that will hold every receiver asked about; the
-            room by default. speed_m_s : override the sound speed of the
+            room by default. Images and obstacle copies are pruned to it: rays
+            at receivers outside it are not guaranteed. speed_m_s : override the sound speed of the
             scene's air temperature (the locator estimates it).
         """
         air = scene.air
