@@ -159,3 +159,30 @@ def receiver_pose(scene: Scene, rx: Sequence[float] | None, axis: Sequence[float
 
 def scene_from(args: argparse.Namespace) -> Scene:
     return load_scene(args.scene)
+
+
+def add_person_argument(parser: argparse.ArgumentParser) -> None:
+    """--person X Y: a person (the shipped mesh) in the world but not in the locator's scene."""
+    parser.add_argument("--person", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                        help="a person (assets/person.stl, 0.45 x 0.30 x 1.80 m) standing at "
+                             "X, Y on the floor: in the synthesised world only, not in the scene")
+
+
+def add_holder_argument(parser: argparse.ArgumentParser) -> None:
+    """--holder: the body of the person holding the receiver, between it and the base station."""
+    parser.add_argument("--holder", action="store_true",
+                        help="put the holder's body (assets/person.stl) 0.25 m from the receiver "
+                             "towards the base station, in the synthesised world only (--rx only)")
+
+
+def world_scene(scene: Scene, person: Sequence[float] | None, *,
+                holder_at: Sequence[float] | np.ndarray | None = None) -> Scene:
+    """The scene the captures are synthesised in: ``scene`` plus the person and the holder, if any."""
+    from ..scene import holder_obstacle, person_obstacle
+
+    if person is not None:
+        x, y = (finite("--person", float(v)) for v in person)
+        scene = scene.with_obstacles(person_obstacle(x, y))
+    if holder_at is not None:
+        scene = scene.with_obstacles(holder_obstacle(scene.base_position_m, holder_at))
+    return scene

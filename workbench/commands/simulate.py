@@ -11,8 +11,11 @@ from ..capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_c
 from ..physics.rays import arrivals
 from ..physics.synth import add_noise_and_quantise, clean_capture
 from ..physics.transducer import ray_waveform
+from ..scene import check_receiver
 from ._common import (
     UsageError,
+    add_holder_argument,
+    add_person_argument,
     add_receiver_arguments,
     add_scene_argument,
     max_distance,
@@ -20,6 +23,7 @@ from ._common import (
     receiver_pose,
     scene_from,
     snr_db,
+    world_scene,
 )
 
 #: Largest recording one ``simulate`` writes (int16 samples plus frame overhead).
@@ -44,14 +48,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="time of sample 0 after the emission, microseconds (default 0)")
     p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
                    help="longest ray path in metres (default 15)")
+    add_person_argument(p)
+    add_holder_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    scene = scene_from(args)
+    scene = world_scene(scene_from(args), args.person)
     x, v = receiver_pose(scene, args.rx, args.axis)
+    if args.holder:
+        scene = world_scene(scene, None, holder_at=x)
+    check_receiver(scene, x)
     if not 1 <= args.frames <= 1_000_000:
         raise UsageError(f"--frames must be in [1, 1000000], got {args.frames}")
     if args.seed is not None and args.seed < 0:
@@ -77,6 +86,10 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     truth = {"truth_m": [float(c) for c in x], "axis": [float(c) for c in v],
              "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
+    if args.person is not None:
+        truth["person_m"] = [float(c) for c in args.person]
+    if args.holder:
+        truth["holder"] = True
     tmp = out.with_name(out.name + ".part")
     try:
         with open(tmp, "wb") as f:
