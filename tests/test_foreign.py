@@ -319,3 +319,26 @@ def test_interpolated_ray_amplitudes_match_the_direct_evaluation(world: World) -
     y_direct, _ = world.clean_capture(x, amp_step=1)
     y_fast, _ = world.clean_capture(x)
     assert np.max(np.abs(y_fast - y_direct)) < 1e-4 * np.max(np.abs(y_direct))
+
+
+def test_furnished_scene_rays_agree_with_the_project_obstacle_physics() -> None:
+    """Issue 13's ray check across two implementations: in the shipped furnished office the
+    project's arrivals and the foreign simulator list the same clear paths (none blocked),
+    obstacle reflections included, with the same carrier amplitudes."""
+    from workbench.physics.rays import arrivals
+    from workbench.scene import load_scene
+
+    sc = load_scene("dijk2003-office-furnished")
+    w = World.from_scene(sc)
+    assert {type(o).__name__ for o in w.obstacles} == {"BoxObstacle", "MeshObstacle"}
+    rng = np.random.default_rng(13)
+    n_obstacle_rays = n_blocked = 0
+    for x in random_positions(w, 12, rng, heights_m=(0.8, 1.6)):
+        arr = arrivals(sc, x)
+        rays = w.rays(x)
+        assert np.allclose(arr.distance_m, rays.length_m, atol=1e-9), x
+        assert np.array_equal(arr.obstacle >= 0, rays.order == -1), x
+        assert np.allclose(arr.amplitude, w.carrier_amplitudes(rays), rtol=1e-6), x
+        n_obstacle_rays += int(np.sum(rays.order == -1))
+        n_blocked += len(rays.blocked_m)
+    assert n_obstacle_rays > 0 and n_blocked > 0  # the check saw both kinds

@@ -177,7 +177,10 @@ class World:
 
     @classmethod
     def from_scene(cls, scene: Scene, **overrides: Any) -> World:
-        """The world a scene describes (resonator transducers only), with fields overridden."""
+        """The world a scene describes (resonator transducers only), with fields overridden.
+
+        The scene's obstacles (boxes and meshes) become this simulator's own obstacles.
+        """
         for t in (scene.transmitter, scene.receiver):
             if t.kind != "resonator":
                 raise ParameterError("the foreign simulator models resonator transducers only, "
@@ -192,6 +195,17 @@ class World:
             receiver=Resonator(scene.receiver.center_hz, scene.receiver.q, scene.receiver.piston_radius_m),
             carrier_hz=scene.signal.carrier_hz, burst_cycles=scene.signal.burst_cycles,
             adc_rate_hz=scene.signal.adc_rate_hz, n_samples=int(round(0.05 * scene.signal.adc_rate_hz)))
+        obstacles: list[Obstacle] = []
+        for ob in getattr(scene, "obstacles", ()):  # the scene's furniture, as this simulator's own
+            if ob.kind == "box":
+                obstacles.append(BoxObstacle(ob.min_m, ob.max_m, reflection=ob.reflection, name=ob.name))
+            else:
+                import trimesh
+
+                mesh = trimesh.Trimesh(vertices=np.asarray(ob.vertices, float), faces=np.asarray(ob.faces),
+                                       process=False)
+                obstacles.append(MeshObstacle(mesh, reflection=ob.reflection, name=ob.name))
+        kw["obstacles"] = tuple(obstacles)
         unknown = set(overrides) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise ParameterError(f"unknown World field {sorted(unknown)[0]!r}")
@@ -210,7 +224,7 @@ class World:
     def as_scene(self, base_scene: Scene) -> Scene:
         """A workbench Scene with this world's true room-wide parameters.
 
-        Obstacles are not carried over (the scene format has none); the receiver axis
+        The obstacles are the base scene's (the world's are not converted back); the receiver axis
         is the world's default axis, the signature rate the base scene's.
         """
         def tr(r: Resonator) -> Transducer:
