@@ -31,6 +31,9 @@ Sets:
       direction; rows split by whether the body blocks the LoS            seed 1007
   e-b as e-h, the holder facing away from the base station (the body between them:
       the LoS is blocked unless the receiver is near the base station)   seed 1008
+  e-k the shipped furnished office (dijk2003-office-furnished: table, shelf, cabinet
+      mesh), its furniture in the scene the locator is given             seed 1009
+  e-u the same captures located with the empty office (furniture unknown)
 
 Columns: ok and ambiguous counts; median and p90 of the error over ok and ambiguous
 captures (cm); the largest error among ok; ok answers more than 30 cm off; ok within
@@ -74,6 +77,8 @@ def sets(scene: Scene) -> dict[str, tuple[int, Maker, Scene | None]]:
     narrow = World.from_scene(scene, narrowband=True)
     mism = mismatched_office(scene)
     furn = furnished_office(scene)
+    furnished_scene = load_scene("dijk2003-office-furnished")
+    furn_known = World.from_scene(furnished_scene)
     axis0 = np.asarray(scene.receiver_axis)
 
     def one(world: World, rng: np.random.Generator, **kw: object) -> tuple[World, ForeignCapture]:
@@ -142,6 +147,9 @@ def sets(scene: Scene) -> dict[str, tuple[int, Maker, Scene | None]]:
                 break
         return exact, exact.capture(p, snr_db=_snr(rng), seed=rng, extra_obstacles=(body,))
 
+    def furnished_known(i: int, rng: np.random.Generator) -> tuple[World, ForeignCapture]:
+        return one(furn_known, rng, snr_db=_snr(rng))
+
     return {
         "a clean exact": (1001, clean, None),
         "a-n clean narrowband": (1001, clean_narrow, None),
@@ -154,6 +162,8 @@ def sets(scene: Scene) -> dict[str, tuple[int, Maker, Scene | None]]:
         "e-p person in room": (1006, bystander, None),
         "e-h holder's body": (1007, holder, None),
         "e-b holder's back to base": (1008, back_to_base, None),
+        "e-k furniture in scene": (1009, furnished_known, furnished_scene),
+        "e-u same, not in scene": (1009, furnished_known, None),
     }
 
 
