@@ -31,3 +31,13 @@ def test_locates_over_the_table_with_the_furniture_known(furnished):
     y = synthesise_capture(furnished, x, snr_db=30, rng=11)
     r = Locator(furnished).locate(y)
     assert r.status == "ok" and np.linalg.norm(r.position_m - x) < 0.03
+
+
+def test_make_set_draws_no_receiver_inside_furniture():
+    """Regression: make_set put about 2 % of receivers inside the cabinet (every path blocked)."""
+    from workbench.match.evaluate import make_set
+    from workbench.scene import load_scene
+
+    scene = load_scene("dijk2003-office-furnished")
+    caps = make_set(scene, 60, seed=3, heights_m=(0.3, 1.8))
+    assert all(scene.obstacle_at(c.truth_m) is None for c in caps)

@@ -104,6 +104,11 @@ def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (
     for _ in range(n):
         x = np.array([rng.uniform(margin_m, size[0] - margin_m),
                       rng.uniform(margin_m, size[1] - margin_m), rng.uniform(*heights_m)])
+        # a receiver inside furniture records nothing: draw again (an empty room never
+        # redraws, so its sets are those of before obstacles existed)
+        while world.obstacle_at(x) is not None:
+            x = np.array([rng.uniform(margin_m, size[0] - margin_m),
+                          rng.uniform(margin_m, size[1] - margin_m), rng.uniform(*heights_m)])
         axis = _tilted(np.asarray(scene.receiver_axis), perturb.get("tilt_deg", 0.0), rng)
         snr = float(rng.uniform(*snr_db))
         # the gain is unknown to the locator: the clean peak lands anywhere in 20-90 % of full scale
