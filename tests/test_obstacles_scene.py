@@ -13,7 +13,7 @@ from workbench.errors import SceneError
 from workbench.scene import PERSON_MESH, box_obstacle, check_receiver, load_scene, person_obstacle
 
 ROOT = Path(__file__).resolve().parents[1]
-OFFICE = ROOT / "scenes" / "dijk2003-office.toml"
+OFFICE = ROOT / "workbench" / "data" / "scenes" / "dijk2003-office.toml"
 
 
 def scene_text(obstacles: str) -> str:
@@ -133,5 +133,5 @@ def test_cli_error_for_receiver_in_obstacle_is_one_line():
 
 
 def test_shipped_scene_file_documents_itself():
-    data = tomllib.loads((ROOT / "scenes" / "dijk2003-office-furnished.toml").read_text())
+    data = tomllib.loads((OFFICE.parent / "dijk2003-office-furnished.toml").read_text())
     assert len(data["obstacles"]) == 3

@@ -65,8 +65,10 @@ def test_one_file_per_shipped_scene_and_the_wheel_holds_it(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     built = tmp_path / "workbench" / "data" / "scenes"
-    assert sorted(p.name for p in built.glob("*.toml")) == [f"{n}.toml" for n in shipped_scenes()]
+    assert sorted(p.name for p in built.glob("*.toml")) == sorted(f"{n}.toml" for n in shipped_scenes())
     assert (built / "dijk2003-office.toml").read_bytes() == SHIPPED.read_bytes()
+    # the furnished scene's mesh (a path relative to the scene file) is in the wheel too
+    assert (built.parent / "assets" / "office-cabinet.stl").is_file()
 
 
 def test_axis_is_normalised(tmp_path):
