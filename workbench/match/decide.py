@@ -21,7 +21,7 @@ from .refine import ModeFit
 
 __all__ = ["Decision", "Status", "decide"]
 
-Status = Literal["ok", "no_los", "ambiguous", "bad_capture"]
+Status = Literal["ok", "no_los", "ambiguous", "bad_capture", "los_blocked"]
 
 
 @dataclass(frozen=True)

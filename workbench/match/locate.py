@@ -36,6 +36,10 @@ module with small frozen dataclasses in and out:
    estimate; another mode whose fit is not clearly worse (likelihood ratio
    below ``ambiguity_evidence``) makes the result ``ambiguous`` and is listed
    as an alternative.
+8. **Goodness of fit** (section 4.1; :mod:`~workbench.match.blocked`): a best
+   fit far worse than the noise and the stated model errors explain (chi^2
+   test, p below ``fit_false_alarm``) means no position on the first arrival's
+   sphere explains the capture: status ``los_blocked``, no position.
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
@@ -89,6 +93,7 @@ from ..errors import ParameterError
 from ..physics.rays import RayModel
 from ..scene import Scene
 from . import _kernels as K
+from .blocked import los_check
 from .candidates import SphereGrid, sphere_grid
 from .decide import Status, decide
 from .grid import grid_match, region_model
@@ -134,6 +139,8 @@ class LocateOptions:
         the stated model uncertainty it needs, and refine the estimate again
         with those weights (:func:`workbench.match.polish.model_error_scales`).
     schedule : the refinement's constants (:class:`RefineSchedule`).
+    fit_false_alarm : level of the goodness-of-fit test of the best fit (wls only;
+        below it the status is ``los_blocked``, :mod:`~workbench.match.blocked`).
     """
 
     metric: str = "wls"
@@ -151,6 +158,7 @@ class LocateOptions:
     temperature_uncertainty_c: float = 1.0
     geometry_uncertainty_m: float = 0.01
     false_alarm: float = 1e-3
+    fit_false_alarm: float = 1e-6
     ambiguity_evidence: float = 100.0
     separation_m: float = 0.5
     n_modes: int = 4
@@ -181,6 +189,8 @@ class LocateOptions:
                 raise ParameterError(f"{name} must be >= 0")
         if not 0 < self.false_alarm < 1:
             raise ParameterError(f"false_alarm must be in (0, 1), got {self.false_alarm}")
+        if not 0 < self.fit_false_alarm < 1:
+            raise ParameterError(f"fit_false_alarm must be in (0, 1), got {self.fit_false_alarm}")
         if self.ambiguity_evidence < 1:
             raise ParameterError("ambiguity_evidence must be >= 1")
         if self.n_modes < 1 or self.coarse_factor < 1 or self.xspec_lag < 0:
@@ -195,7 +205,8 @@ class LocateResult:
 
     candidates_m (N, 3), theta, phi, match (N,): the grid stage (match higher
     is better; the heat map). position_m: the refined estimate (None unless
-    status is "ok" or "ambiguous"). alternatives_m: other modes that fit
+    status is "ok" or "ambiguous"; "los_blocked": no position on the first
+    arrival's sphere explains the capture, docs/blocked-los.md). alternatives_m: other modes that fit
     (nearly) as well, and alternatives_chi2 their chi2. chi2: WLS chi^2 of the
     estimate over the window, per sample (with the stated model uncertainties:
     about 1 or less when the model explains the capture). model_error:
@@ -349,10 +360,14 @@ class Locator:
         fits, model_error = refine_modes(problem, ctx_coarse, ctx, starts, mirrors=mirrors,
                                          options=opt)
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
-        dec = decide(fits, k_eff=ctx.s.size / self.pulses.pulse_width,
-                     ambiguity_evidence=opt.ambiguity_evidence, near_m=problem.near_m)
+        k_eff = ctx.s.size / self.pulses.pulse_width
+        dec = decide(fits, k_eff=k_eff, ambiguity_evidence=opt.ambiguity_evidence,
+                     near_m=problem.near_m)
+        if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
+            dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
         return LocateResult(
-            status=dec.status, message=dec.message, position_m=dec.best.position_m,
+            status=dec.status, message=dec.message,
+            position_m=None if dec.status == "los_blocked" else dec.best.position_m,
             grid_position_m=grid.positions[modes[0]],
             alternatives_m=[a.position_m for a in dec.alternatives],
             alternatives_chi2=[a.chi2 for a in dec.alternatives], d_los_m=hyp.distance_m,

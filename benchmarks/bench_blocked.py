@@ -1,0 +1,121 @@
+"""A blocked line of sight (issue 13, deliverable 3): the locator on foreign captures
+where a person the scene does not know of stands between the receiver and the base
+station, and on a clear-LoS control set.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_blocked.py [--n 20] [--seeds 2001,2002] [--detail]
+
+Captures from :mod:`workbench.testing.foreign` in the exact world of the shipped scene
+``dijk2003-office``, SNR 24-30 dB, positions uniform in the room (0.2 m from the walls,
+heights 1.0-1.6 m).
+
+* **blocked**: a person box (0.45 x 0.30 x 1.80 m, :func:`workbench.testing.person`)
+  centred ``0.35-0.6 m`` from the receiver on the horizontal line towards the base
+  station, facing it; positions are redrawn until the foreign simulator reports the LoS
+  blocked (``ForeignCapture.los_blocked``).
+* **clear**: the same person placed 0.35-0.6 m from the receiver on the horizontal line
+  *away* from the base station (behind the holder); the LoS stays clear (redrawn otherwise).
+
+Seeds: blocked set ``seed``, clear set ``seed + 500``. Development looked at seeds 2001
+and 2002 (blocked 2001, 2002; clear 2501, 2502); seed 2003 (2003 / 2503) was kept
+unseen until the end and run once.
+
+Columns: counts per status; median and p90 error (cm) of the reported positions; the
+largest error among ``ok``; ``ok`` answers more than 30 cm off; median locate time.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+
+from workbench.match import Locator
+from workbench.scene import load_scene
+from workbench.testing import ForeignCapture, World, person, random_positions
+
+
+def blocked_capture(world: World, rng: np.random.Generator, *, towards: bool) -> ForeignCapture:
+    """One capture with a person on the horizontal line receiver -> base station
+    (``towards``: between them, LoS blocked; else behind the receiver, LoS clear)."""
+    base = np.asarray(world.base_position_m)
+    size = np.asarray(world.room_m)
+    while True:
+        p = random_positions(world, 1, rng)[0]
+        h = base[:2] - p[:2]
+        if np.linalg.norm(h) < 0.8:
+            continue
+        u = h / np.linalg.norm(h) * (1.0 if towards else -1.0)
+        c = p[:2] + float(rng.uniform(0.35, 0.6)) * u
+        facing = "y" if abs(u[1]) >= abs(u[0]) else "x"
+        body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
+        if not (np.all(c > 0.25) and np.all(c < size[:2] - 0.25)) or body.contains(base) \
+                or body.contains(p):
+            continue
+        cap = world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
+                            extra_obstacles=(body,))
+        if cap.los_blocked == towards:
+            return cap
+
+
+def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail: bool
+        ) -> list[tuple[str, float, float | None]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        cap = blocked_capture(world, rng, towards=towards)
+        t = time.perf_counter()
+        r = loc.locate(cap.samples, t0_s=cap.t0_s)
+        dt = time.perf_counter() - t
+        err = (float(np.linalg.norm(r.position_m - cap.position_m)) if r.position_m is not None
+               else float("nan"))
+        out.append((r.status, err, dt))
+        if detail:
+            k_eff = r.context.s.size / loc.pulses.pulse_width if r.context is not None else np.nan
+            print(f"    #{i:<2} {r.status:<10} err {err * 100:7.1f} cm  chi2 {r.chi2 or np.nan:7.3f} "
+                  f"k_eff {k_eff:6.1f} me {r.model_error}  d {r.d_los_m}  true d "
+                  f"{np.linalg.norm(cap.position_m - np.asarray(world.base_position_m)):.3f} "
+                  f"| {r.message}", flush=True)
+        print(f"\r  {i + 1}/{n}", end="", file=sys.stderr, flush=True)
+    print("\r", end="", file=sys.stderr)
+    return out
+
+
+def row(name: str, seed: int, res: list[tuple[str, float, float | None]]) -> str:
+    st = Counter(s for s, _, _ in res)
+    err = np.array([e for _, e, _ in res])
+    have = np.isfinite(err)
+    ok = np.array([s == "ok" for s, _, _ in res])
+    med = np.median(err[have]) * 100 if have.any() else np.nan
+    p90 = np.percentile(err[have], 90) * 100 if have.any() else np.nan
+    mx = np.max(err[ok]) * 100 if ok.any() else np.nan
+    over = int(np.sum(ok & (err > 0.30)))
+    ms = np.median([t for _, _, t in res]) * 1000
+    counts = " ".join(f"{k}={v}" for k, v in sorted(st.items()))
+    return (f"{name:<8} {seed:>5} {len(res):>3}  {counts:<44} {med:9.1f} {p90:8.1f} {mx:9.1f} "
+            f"{over:>7} {ms:7.0f}")
+
+
+def main() -> None:
+    args = sys.argv[1:]
+    n = int(args[args.index("--n") + 1]) if "--n" in args else 20
+    seeds = ([int(s) for s in args[args.index("--seeds") + 1].split(",")] if "--seeds" in args
+             else [2001, 2002, 2003])
+    detail = "--detail" in args
+    scene = load_scene("dijk2003-office")
+    world = World.from_scene(scene)
+    loc = Locator(scene)
+    print(f"# blocked LoS: locator on foreign captures, {n} per set, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f} at the start")
+    print(f"{'set':<8} {'seed':>5} {'n':>3}  {'statuses':<44} {'median_cm':>9} {'p90_cm':>8} "
+          f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>7}", flush=True)
+    for seed in seeds:
+        for name, towards, s in (("blocked", True, seed), ("clear", False, seed + 500)):
+            res = run(loc, world, s, n, towards=towards, detail=detail)
+            print(row(name, s, res), flush=True)
+
+
+if __name__ == "__main__":
+    main()

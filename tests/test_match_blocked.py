@@ -1,0 +1,116 @@
+"""A blocked line of sight (issue 13 deliverable 3; paper section 4.1): the goodness-of-fit
+test of :mod:`workbench.match.blocked`.
+
+Captures come from the foreign simulator (pyroomacoustics image sources), with a person
+the locator's scene does not know of standing between the receiver and the base station
+(the LoS blocked, as the simulator reports) or behind the receiver (the LoS clear). The
+positions are those of ``benchmarks/bench_blocked.py``'s development seed 2001.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from workbench.errors import ParameterError
+from workbench.match import LocateOptions, Locator
+from workbench.match.blocked import fit_p_value, los_check
+from workbench.match.decide import Decision
+from workbench.match.refine import ModeFit
+from workbench.scene import Scene
+from workbench.testing import ForeignCapture, World, person, random_positions
+
+
+def _capture(world: World, rng: np.random.Generator, *, towards: bool) -> ForeignCapture:
+    """As benchmarks/bench_blocked.py: a person 0.35-0.6 m from the receiver on the
+    horizontal line towards the base station (LoS blocked) or away from it (clear)."""
+    base = np.asarray(world.base_position_m)
+    size = np.asarray(world.room_m)
+    while True:
+        p = random_positions(world, 1, rng)[0]
+        h = base[:2] - p[:2]
+        if np.linalg.norm(h) < 0.8:
+            continue
+        u = h / np.linalg.norm(h) * (1.0 if towards else -1.0)
+        c = p[:2] + float(rng.uniform(0.35, 0.6)) * u
+        facing = "y" if abs(u[1]) >= abs(u[0]) else "x"
+        body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
+        if not (np.all(c > 0.25) and np.all(c < size[:2] - 0.25)) or body.contains(base) \
+                or body.contains(p):
+            continue
+        cap = world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
+                            extra_obstacles=(body,))
+        if cap.los_blocked == towards:
+            return cap
+
+
+@pytest.fixture(scope="module")
+def world(office: Scene) -> World:
+    return World.from_scene(office)
+
+
+@pytest.fixture(scope="module")
+def locator(office: Scene) -> Locator:
+    return Locator(office)
+
+
+def _set(world: World, seed: int, n: int, *, towards: bool) -> list[ForeignCapture]:
+    rng = np.random.default_rng(seed)
+    return [_capture(world, rng, towards=towards) for _ in range(n)]
+
+
+def test_p_value_against_the_closed_form_for_two_degrees_of_freedom() -> None:
+    # chi^2 with 2 dof: P(X >= x) = exp(-x / 2), x = chi2_per_sample * k_eff
+    for c in (0.1, 1.0, 3.0, 10.0):
+        assert fit_p_value(c, 2.0) == pytest.approx(np.exp(-c), rel=1e-12)
+    assert fit_p_value(1.0, 60.0) == pytest.approx(chi2.sf(60.0, 60.0))
+    assert fit_p_value(5.0, 0.0) == 1.0
+
+
+def test_los_check_keeps_a_good_fit_and_rejects_a_bad_one() -> None:
+    x = np.array([1.0, 2.0, 1.2])
+    good = Decision(status="ok", best=ModeFit(x, 343.0, -0.9, chi2=0.9))
+    assert los_check(good, k_eff=60.0, false_alarm=1e-6) is good
+    bad = Decision(status="ambiguous", best=ModeFit(x, 343.0, -3.0, chi2=3.0),
+                   alternatives=[ModeFit(x + 1, 343.0, -3.1, chi2=3.1)])
+    out = los_check(bad, k_eff=60.0, false_alarm=1e-6)  # p = sf(180, 60) ~ 1e-13
+    assert out.status == "los_blocked" and out.alternatives == [] and "blocked" in out.message
+    nan = Decision(status="ok", best=ModeFit(x, 343.0, -1.0))  # no chi^2: nothing to test
+    assert los_check(nan, k_eff=60.0, false_alarm=1e-6) is nan
+
+
+def test_fit_false_alarm_is_validated(office: Scene) -> None:
+    for bad in (0.0, 1.0, -1e-3):
+        with pytest.raises(ParameterError, match="fit_false_alarm"):
+            LocateOptions(fit_false_alarm=bad).validated()
+
+
+def test_blocked_los_is_not_reported_ok_far_off(world: World, locator: Locator) -> None:
+    """Seed 2001 captures 1 and 2: before this test existed, 1 was ``ok`` 1.57 m off and
+    2 ``ambiguous`` 1.29 m off (both with chi^2 >= 5 per sample)."""
+    caps = _set(world, 2001, 3, towards=True)[1:]
+    for cap in caps:
+        assert cap.los_blocked
+        r = locator.locate(cap.samples, t0_s=cap.t0_s)
+        assert r.status == "los_blocked", (r.status, r.chi2)
+        assert r.position_m is None and r.chi2 is not None and "blocked" in r.message
+
+
+@pytest.mark.xfail(strict=True, reason="known miss: chi^2 1.54 per sample (p = 1.6e-3) is "
+                   "within what a model mismatch gives; docs/blocked-los.md")
+def test_blocked_los_with_a_moderate_misfit_is_not_ok_far_off(world: World,
+                                                              locator: Locator) -> None:
+    cap = _set(world, 2001, 1, towards=True)[0]
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert not (r.status == "ok" and r.position_m is not None
+                and np.linalg.norm(r.position_m - cap.position_m) > 0.30)
+
+
+def test_clear_los_with_a_person_behind_stays_ok(world: World, locator: Locator) -> None:
+    for cap in _set(world, 2501, 3, towards=False):
+        assert not cap.los_blocked
+        r = locator.locate(cap.samples, t0_s=cap.t0_s)
+        assert r.status == "ok", (r.status, r.chi2)
+        assert r.position_m is not None
+        assert np.linalg.norm(r.position_m - cap.position_m) < 0.05
