@@ -29,6 +29,9 @@ class Scripted:
     def base_position(self) -> np.ndarray:
         return BASE
 
+    def plausible(self, ev: Evidence, chi2: float) -> bool:
+        return chi2 < 50.0  # the scripted landscape: 1 at the truth
+
     def prepare(self, capture: dict) -> Evidence:
         if not capture.get("los", True):
             return Evidence(status="no_los", message="no credible line of sight")
@@ -39,7 +42,7 @@ class Scripted:
         # a landscape: 1 at the truth, rising with the distance from it (and from the
         # capture's decoys, which fit as well as the truth if 'decoy_chi2' says so)
         d = np.linalg.norm(x - capture["truth"])
-        best = 1.0 + (d / 0.05) ** 2
+        best = 1.0 + capture.get("misfit", 0.0) + (d / 0.05) ** 2
         for dec, c in capture.get("decoys", []):
             best = min(best, c + (np.linalg.norm(x - dec) / 0.05) ** 2)
         return float(best)
@@ -62,7 +65,7 @@ class Scripted:
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         self.full_calls += 1
         cap = ev.handle
-        fixes = [Fix(cap["truth"] + self.rng.normal(0, self.noise_m, 3), 1.0)]
+        fixes = [Fix(cap["truth"] + self.rng.normal(0, self.noise_m, 3), 1.0 + cap.get("misfit", 0.0))]
         fixes += [Fix(np.asarray(d, float), c) for d, c in cap.get("decoys", [])]
         fixes.sort(key=lambda f: f.chi2)
         return ev, fixes
@@ -179,6 +182,17 @@ def test_smoothing_is_at_least_as_good_as_filtering_on_a_noisy_walk():
     e_s = np.median([np.linalg.norm(u.position_m - x) for u, x in zip(sm, truth, strict=True)])
     assert e_s < e_f
     assert [u.seq for u in sm] == [u.seq for u in ups]
+
+
+def test_a_capture_nothing_explains_is_coasted_over():
+    """A blocked LoS: every searched position fits badly; the track must not follow it."""
+    truth = walk(30)
+    caps = [{"truth": x} for x in truth]
+    for k in (15, 16):  # no position fits: the best fit there is 100 times worse than noise
+        caps[k] = {"truth": truth[k] + [0, 4.0, 0], "misfit": 100.0}
+    ups = run(Tracker(Scripted()), caps)
+    assert [u.status for u in ups[15:17]] == ["coasted", "coasted"]
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups, truth, strict=True))
 
 
 def test_no_track_reports_the_captures_status():

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..match import Locator
+from ..match.blocked import fit_p_value
 from ..match.los import LosHypothesis, detect_los
 from ..match.measure import (
     BadCapture,
@@ -98,6 +99,14 @@ class LocatorMeasurer:
 
     def base_position(self) -> np.ndarray:
         return self._base
+
+    def plausible(self, ev: Evidence, chi2: float) -> bool:
+        """The locator's goodness-of-fit test (:func:`~workbench.match.blocked.fit_p_value`):
+        False where even the best fit is far worse than the capture's error budget."""
+        opt = self.locator.options
+        if opt.metric != "wls":
+            return True
+        return fit_p_value(chi2, ev.k_eff) >= opt.fit_false_alarm
 
     # -- the three questions ------------------------------------------------------------
 

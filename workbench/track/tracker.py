@@ -145,6 +145,9 @@ class Measurer(Protocol):
     def base_position(self) -> np.ndarray:
         """The base station's position (the centre of the LoS sphere)."""
 
+    def plausible(self, ev: Evidence, chi2: float) -> bool:
+        """Whether a fit of chi^2 per sample explains the capture at all (goodness of fit)."""
+
 
 @dataclass(frozen=True)
 class TrackUpdate:
@@ -294,7 +297,15 @@ class Tracker:
                 self._since_full = 0
             else:
                 self._since_full += 1
+            # A capture that no searched position explains (the locator's goodness-of-fit
+            # test: a blocked LoS puts every candidate on a reflection's sphere) measures
+            # nothing: the hypotheses coast over it.
             chi2_all = [f.chi2 for _, f in fixes] + [f.chi2 for f in full_fixes]
+            if chi2_all and not self.measurer.plausible(ev, min(chi2_all)):
+                chi2_best = float(min(chi2_all))
+                fixes, full_fixes, chi2_all = [], [], []
+                ev = dataclasses.replace(ev, message="no searched position explains the capture "
+                                         "(line of sight blocked?)")
             if chi2_all:
                 chi2_min = float(min(chi2_all))
                 chi2_best = chi2_min
