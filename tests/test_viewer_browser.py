@@ -4,11 +4,17 @@ Needs ``/usr/bin/chromium`` (``apt-get install -y chromium``) and the Python
 packages ``playwright`` and ``pillow``. They are not optional: without them this
 test fails, it is never skipped. WebGL runs through SwiftShader (software), so
 the viewer's environment map and shadows are off.
+
+The screenshot goes to the test's temporary folder; with
+``WORKBENCH_UPDATE_SCREENSHOT=1`` it also replaces the shipped
+``assets/screenshot.png`` (on purpose only: a test run leaves the tree clean).
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
+import os
 import socket
 import time
 from collections.abc import Callable, Iterator
@@ -21,7 +27,7 @@ from PIL import Image
 from playwright.sync_api import Browser, Page, sync_playwright
 
 from workbench.app import state
-from workbench.app.viewer import Viewer
+from workbench.app.viewer import GIZMO_SCALE_PX, Viewer
 from workbench.capture import ReplaySource
 from workbench.cli import main as cli_main
 from workbench.scene import load_scene
@@ -77,7 +83,12 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
 
 
 def canvas_pixels(page: Page) -> np.ndarray:
-    png = page.locator(CANVAS).first.screenshot()
+    """The canvas as RGB. A page screenshot clipped to the canvas: an element screenshot
+    waits for the element to be 'stable' over two frames, which a software renderer busy
+    with a live source may not give within its timeout."""
+    box = page.locator(CANVAS).first.bounding_box(timeout=60_000)
+    assert box is not None
+    png = page.screenshot(clip=box, timeout=60_000)
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
@@ -93,6 +104,14 @@ def project(cam: Any, points: np.ndarray, width: float, height: float) -> np.nda
     f = 0.5 * height / np.tan(0.5 * float(cam.fov))
     return np.stack([width / 2 + f * p_cam[:, 0] / p_cam[:, 2],
                      height / 2 + f * p_cam[:, 1] / p_cam[:, 2]], axis=1)
+
+
+def gizmo_length_m(cam: Any, origin: np.ndarray, height: float) -> float:
+    """World length of a gizmo arrow at ``origin``: its scale is in pixels (``fixed``)."""
+    r = _quat_matrix(np.asarray(cam.wxyz, float))
+    z = float(((np.asarray(origin, float) - np.asarray(cam.position, float)) @ r)[2])
+    f = 0.5 * height / np.tan(0.5 * float(cam.fov))
+    return GIZMO_SCALE_PX * z / f
 
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -111,7 +130,7 @@ def drag_gizmo(page: Page, viewer: Viewer) -> bool:
     box = page.locator(CANVAS).first.bounding_box()
     assert box is not None
     start = np.asarray(viewer.h_receiver.position, float).copy()
-    scale = 0.45  # the gizmo's scale in the viewer
+    scale = gizmo_length_m(cam, start, box["height"])
     for axis in np.eye(3):
         for frac in (0.75, 0.55, 0.9, 0.4):
             a, b = project(cam, np.stack([start + frac * scale * axis,
@@ -130,7 +149,13 @@ def drag_gizmo(page: Page, viewer: Viewer) -> bool:
     return False
 
 
-def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
+def model_field(page: Page, label: str) -> Any:
+    """A text field of the GUI by its label (viser's text inputs are not linked to it)."""
+    return page.locator("label", has_text=label).locator("xpath=following::input[1]")
+
+
+def test_viewer_in_chromium(browser: Browser, viewer: Viewer, tmp_path: Path) -> None:
+    shipped = SCREENSHOT.read_bytes() if SCREENSHOT.exists() else b""
     page = browser.new_page(viewport={"width": 1400, "height": 850})
     page.goto(viewer.url)
     page.wait_for_selector(CANVAS, timeout=60_000)
@@ -144,7 +169,7 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
     assert viewer.h_sphere.visible and len(viewer.sphere_mesh[1]) > 100
     assert any(h.visible for h in viewer.h_images)
     page.wait_for_selector(".uplot", timeout=30_000)
-    assert page.get_by_text("signature (compensated envelope)").count() >= 1
+    assert page.get_by_text("signature (compensated envelope").count() >= 1
     for tab in ("Receiver", "Match map", "Source", "Model", "Display"):
         assert page.get_by_role("tab", name=tab).count() == 1
 
@@ -155,18 +180,18 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
     assert viewer.captures_shown >= 1, viewer.errors
     assert viewer.sphere_values is not None and np.isfinite(viewer.sphere_values).any()
     page.get_by_role("tab", name="Match map").click()
-    # the flat (theta, phi) map and the colour legend are images in the GUI panel
-    assert wait_for(lambda: page.locator("img:visible").count() >= 2, 30)
+    # the flat (theta, phi) map, with its colour bar, is an image in the GUI panel
+    assert wait_for(lambda: page.locator("img:visible").count() >= 1, 30)
     assert page.get_by_text("colour scale").count() >= 1
 
     # a GUI control: the model's air temperature, typed into the Model tab
     assert viewer.session is not None and viewer.panels is not None
     c0 = viewer.session.chain.speed_m_s
     page.get_by_role("tab", name="Model").click()
-    field = page.get_by_label("air temperature (C)")
+    field = model_field(page, "air temperature (C)")
     field.fill("35")
     field.press("Enter")
-    assert wait_for(lambda: viewer.panels is not None and viewer.panels.g_temp.value == 35.0,
+    assert wait_for(lambda: viewer.panels is not None and viewer.panels.g_temp.value == "35",
                     30), "the temperature typed in the browser did not reach the server"
     assert wait_for(lambda: viewer.session is not None
                     and viewer.session.chain.speed_m_s > c0 + 5, 60)
@@ -201,7 +226,13 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer) -> None:
     if close.count():
         close.first.click()
     time.sleep(1.0)  # let the last handle updates render
-    SCREENSHOT.parent.mkdir(exist_ok=True)
-    page.screenshot(path=str(SCREENSHOT))
-    assert not_blank(np.asarray(Image.open(SCREENSHOT).convert("RGB")))
+    shot = tmp_path / "screenshot.png"
+    page.screenshot(path=str(shot))
+    assert not_blank(np.asarray(Image.open(shot).convert("RGB")))
     page.close()
+    if os.environ.get("WORKBENCH_UPDATE_SCREENSHOT") == "1":
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        SCREENSHOT.write_bytes(shot.read_bytes())
+    else:  # regression (issue 14 item 14): the test run rewrote the tracked file
+        now = SCREENSHOT.read_bytes() if SCREENSHOT.exists() else b""
+        assert hashlib.sha256(now).digest() == hashlib.sha256(shipped).digest()

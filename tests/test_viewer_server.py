@@ -43,7 +43,9 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def viewer(recording: Path) -> Iterator[Viewer]:
     scene = load_scene("dijk2003-office")
     src = ReplaySource(recording, rate_hz=None)
-    v = Viewer(scene, source=src, source_kind="replay", port=free_port(), receiver_m=RX)
+    # no browser here: locate without one (the default waits for a browser)
+    v = Viewer(scene, source=src, source_kind="replay", port=free_port(), receiver_m=RX,
+               require_client=False)
     v.replay_control(paused=True)  # nothing arrives until the test steps
     v.start()
     try:
@@ -79,12 +81,13 @@ def test_handles_after_start_up(viewer: Viewer) -> None:
     r = np.linalg.norm(v[np.unique(f)] - base, axis=1)
     d_rx = np.linalg.norm(np.asarray(RX) - base)
     assert np.all(r <= d_rx + 1e-6) and np.all(r >= 0.99 * d_rx)
-    # image sources: the visible classes hold the arrivals selected for display
+    # image sources: the visible classes hold the arrivals selected for display, but
+    # order 0 (the base station itself, drawn as its box)
     pv = viewer.last_pose
     assert pv is not None and viewer.pose_updates >= 1
     shown = sum(len(h.points) for h in viewer.h_images if h.visible)
     mask = state.select_arrivals(pv.arrivals.distance_m, pv.arrivals.order,
-                                 max_distance_m=10.0, max_order=3)
+                                 max_distance_m=10.0, max_order=3) & (pv.arrivals.order > 0)
     assert shown == int(mask.sum()) > 1
     np.testing.assert_allclose(
         sorted(np.linalg.norm(np.concatenate([h.points for h in viewer.h_images if h.visible])
@@ -113,7 +116,7 @@ def test_drag_updates_the_prediction(viewer: Viewer) -> None:
     # a model change (temperature) re-runs the prediction with the new sound speed
     assert viewer.session is not None and viewer.panels is not None
     c0 = viewer.session.chain.speed_m_s
-    viewer.panels.g_temp.value = 35.0
+    viewer.panels.g_temp.value = "35"
     assert wait_for(lambda: viewer.session is not None
                     and viewer.session.chain.speed_m_s > c0 + 5)
     assert viewer.wait_idle(30)

@@ -92,10 +92,51 @@ def test_mesh_glb_is_binary_gltf_with_colours() -> None:
     data = state.mesh_glb(v, f, state.colormap(v[:, 2]))
     assert data[:4] == b"glTF"
     loaded = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="glb", force="mesh")
-    assert len(loaded.faces) == 2 * len(f)  # both windings
-    one = state.mesh_glb(v, f, state.colormap(v[:, 2]), double_sided=False)
-    loaded = trimesh.load(trimesh.util.wrap_as_stream(one), file_type="glb", force="mesh")
     assert len(loaded.faces) == len(f)
+
+
+def test_los_sphere_glb_has_no_reversed_duplicate_faces_and_an_unlit_matte_material() -> None:
+    """Regression (issue 14 item 5): every triangle was written twice with reversed
+    winding (the copies z-fight) and the GLB had no material (glTF's default is fully
+    metallic: black without an environment map)."""
+    import trimesh
+
+    v, f = state.los_sphere(BASE, 2.0, SIZE, subdivisions=3)
+    data = state.mesh_glb(v, f, state.colormap(v[:, 2]))
+    loaded = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="glb", force="mesh",
+                          process=False)
+    faces = np.asarray(loaded.faces)
+    canon = {tuple(sorted(t)) for t in faces.tolist()}
+    assert len(canon) == len(faces)  # no triangle twice, in either winding
+    doc = state.glb_json(data)
+    (mat,) = doc["materials"]
+    assert mat["doubleSided"] is True
+    assert mat["pbrMetallicRoughness"]["metallicFactor"] == 0.0
+    assert mat["pbrMetallicRoughness"]["roughnessFactor"] == 1.0
+    assert "KHR_materials_unlit" in mat["extensions"]
+    assert "KHR_materials_unlit" in doc["extensionsUsed"]
+    assert all(p["material"] == 0 for m in doc["meshes"] for p in m["primitives"])
+    one = state.mesh_glb(v, f, state.colormap(v[:, 2]), double_sided=False)
+    assert state.glb_json(one)["materials"][0]["doubleSided"] is False
+
+
+def test_srgb_to_linear_matches_the_standard() -> None:
+    lin = state.srgb_to_linear(np.array([[0, 10, 255], [128, 188, 255]], np.uint8))
+    # IEC 61966-2-1 values: 10/255 is on the linear segment, 128 -> 0.2158, 188 -> 0.5029
+    np.testing.assert_allclose(lin, [[0.0, 10 / 255 / 12.92, 1.0], [0.21586, 0.50289, 1.0]],
+                               atol=1e-4)
+
+
+def test_scale_values_rank_and_relative() -> None:
+    m = np.array([-5.0, -1.0, np.nan, -3.0, -0.5])
+    r, lo, hi, text = state.scale_values(m, "rank")
+    np.testing.assert_allclose(r[[0, 3, 1, 4]], [0.0, 1 / 3, 2 / 3, 1.0])
+    assert np.isnan(r[2]) and (lo, hi) == (0.0, 1.0) and "rank" in text
+    rel, lo, hi, text = state.scale_values(m, "relative")
+    np.testing.assert_allclose(rel[[0, 1, 3, 4]], [-4.5, -0.5, -2.5, 0.0])
+    assert hi == 0.0 and lo == pytest.approx(np.percentile([-4.5, -0.5, -2.5, 0.0], 5))
+    with pytest.raises(ParameterError):
+        state.scale_values(m, "bogus")
 
 
 def test_heatmap_grid_places_candidates_by_angle() -> None:

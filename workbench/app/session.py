@@ -10,8 +10,8 @@ error when an annotation gives one). The model panel's settings
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
-import typing
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,15 +19,53 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..capture import AnnotationFrame, CaptureFrame
-from ..dsp.chain import Signature, build_chain
-from ..dsp.expected import expected_signature
+from ..dsp.chain import Chain, Signature, build_chain
+from ..match import METRICS, LocateOptions, LocateResult, Locator
 from ..physics.rays import Arrivals, RayModel, arrivals
-from ..scene import Room, Scene
+from ..scene import SURFACES, Room, Scene, parse_scene
 
-__all__ = ["ModelSettings", "PoseView", "CaptureView", "Session", "metric_choices"]
+__all__ = ["ModelSettings", "PoseView", "CaptureView", "Session", "metric_choices",
+           "validate_model_fields", "MATCH_VALUE_HELP"]
 
 #: length of the signature plotted before any capture came (50 ms at 250 kHz)
 DEFAULT_N_SAMPLES = 12500
+
+#: what the match value of a pose is, per metric (the GUI says it next to the number)
+MATCH_VALUE_HELP = {
+    "wls": "-chi^2/K: the weighted squared misfit per window sample, negated; "
+           "higher is better, 0 is a perfect fit, about -1 fits to the noise",
+    "m1": "the paper's M_1 match (eq. 4) on unit-RMS signatures; higher is better",
+    "m2": "the paper's M_2 match (eq. 4) on unit-RMS signatures; higher is better",
+    "ncc": "normalised cross-correlation; higher is better",
+    "xspec": "peak of the cross-correlation within the allowed lag; higher is better",
+}
+
+
+def validate_model_fields(base: Scene, *, temperature_c: Any, humidity_pct: Any,
+                          gammas: tuple[Any, ...]) -> tuple[float, float, tuple[float, ...]]:
+    """The model panel's fields checked by the scene file's own rules (:func:`parse_scene`).
+
+    Values may be numbers or the text typed into a field. Raises
+    :class:`~workbench.errors.SceneError` with the scene loader's message (key,
+    allowed range, the value) for the first bad one.
+    """
+    def num(x: Any) -> Any:
+        if isinstance(x, str):
+            try:
+                return float(x.strip())
+            except ValueError:
+                return x.strip()  # the loader says "expected a number, got 'abc'"
+        return x
+
+    data = {"room": {"size_m": [float(v) for v in base.room.size_m],
+                     "reflection": {k: num(g) for k, g in zip(SURFACES, gammas, strict=True)}},
+            "air": {"temperature_c": num(temperature_c), "humidity_pct": num(humidity_pct),
+                    "pressure_kpa": float(base.air.pressure_kpa)},
+            "base_station": {"position_m": [float(v) for v in base.base_position_m],
+                             "axis": [float(v) for v in base.base_axis]},
+            "receiver": {"axis": [float(v) for v in base.receiver_axis]}}
+    s = parse_scene(data, source="model panel")
+    return s.air.temperature_c, s.air.humidity_pct, tuple(s.room.reflection)
 
 
 @dataclass(frozen=True)
@@ -42,20 +80,20 @@ class ModelSettings:
     window_m: tuple[float, float] | None = None
 
     @classmethod
-    def of(cls, scene: Scene, options: Any | None = None) -> ModelSettings:
+    def of(cls, scene: Scene, options: LocateOptions | None = None) -> ModelSettings:
         return cls(temperature_c=scene.air.temperature_c, humidity_pct=scene.air.humidity_pct,
                    gammas=tuple(scene.room.reflection),  # type: ignore[arg-type]
-                   metric=getattr(options, "metric", None),
-                   grid_step_rad=getattr(options, "grid_step_rad", None),
-                   window_m=getattr(options, "window_m", None))
+                   metric=options.metric if options is not None else None,
+                   grid_step_rad=options.grid_step_rad if options is not None else None,
+                   window_m=options.window_m if options is not None else None)
 
     def scene(self, base: Scene) -> Scene:
         """``base`` with this air and these reflection factors."""
         s = base.with_air(temperature_c=self.temperature_c, humidity_pct=self.humidity_pct)
         return s.replace(room=Room(size_m=base.room.size_m, reflection=self.gammas))
 
-    def options(self, base: Any) -> Any:
-        """``base`` (a LocateOptions) with the metric, grid and window set here."""
+    def options(self, base: LocateOptions) -> LocateOptions:
+        """``base`` with the metric, grid and window set here."""
         changes: dict[str, Any] = {"window_m": self.window_m}  # None: the locator's own
         if self.metric is not None:
             changes["metric"] = self.metric
@@ -74,137 +112,164 @@ class PoseView:
     predicted: Signature
     score: float | None  # match value against the measured signature, if any
     seconds: float  # server-side time of the model calls
+    metric: str = "wls"
 
 
 @dataclass(frozen=True)
 class CaptureView:
-    """A located capture."""
+    """A located capture.
+
+    ``scores``: the match value (:meth:`Locator.score`) of the estimate and of
+    each alternative, in that order (empty without an estimate).
+    """
 
     seq: int
-    result: Any  # workbench.match.LocateResult
+    result: LocateResult
     truth_m: np.ndarray | None
     error_m: float | None
     n_samples: int
     t0_s: float
     seconds: float
+    scores: tuple[float, ...] = ()
 
 
-def metric_choices(options: Any) -> tuple[str, ...]:
+def metric_choices(options: LocateOptions) -> tuple[str, ...]:
     """The metrics the locator knows (``workbench.match.METRICS``), the current one first."""
-    current = str(getattr(options, "metric", ""))
-    try:
-        from .. import match
+    return tuple(dict.fromkeys([str(options.metric), *METRICS]))
 
-        names = [str(k) for k in getattr(match, "METRICS", {})]
-    except ImportError:
-        names = []
-    if not names:  # a Literal-typed field names them too
-        try:
-            hint = typing.get_type_hints(type(options)).get("metric")
-            names = [a for a in typing.get_args(hint) if isinstance(a, str)]
-        except Exception:
-            names = []
-    return tuple(dict.fromkeys([current, *names]))
+
+@dataclass(frozen=True)
+class _Model:
+    """One consistent set of model objects (swapped whole when the settings change)."""
+
+    scene: Scene
+    chain: Chain
+    ray_model: RayModel
+    locator: Locator
+    options: LocateOptions
 
 
 class Session:
-    """Scene + locator + ray model; every method is called under the viewer's lock."""
+    """Scene + locator + ray model.
 
-    def __init__(self, scene: Scene, *, options: Any | None = None,
+    The viewer calls :meth:`pose` from its fast worker and :meth:`locate` /
+    :meth:`apply` from its slow one, concurrently: each call works on one
+    snapshot of the model (:class:`_Model`, replaced whole by :meth:`apply`),
+    and the measured signature and result are replaced together under a lock.
+    """
+
+    def __init__(self, scene: Scene, *, options: LocateOptions | None = None,
                  max_distance_m: float = 15.0) -> None:
         self.base_scene = scene
         self.max_distance_m = float(max_distance_m)
-        self.locator: Any | None = None
-        self.locator_error: str | None = None
-        self._options = options
-        self.settings = ModelSettings.of(scene, options)
-        self.measured: Signature | None = None
-        self.measured_result: Any | None = None  # the last LocateResult
+        base = options if options is not None else LocateOptions()
+        self.settings = ModelSettings.of(scene, base)
+        self._lock = threading.Lock()
+        self._measured: tuple[Signature | None, LocateResult | None] = (None, None)
         self.last_capture: tuple[CaptureFrame, AnnotationFrame | None] | None = None
-        self._build(scene)
+        self._model = self._build(scene, base)
 
     # ------------------------------------------------------------------ model
 
-    def _build(self, scene: Scene) -> None:
-        self.scene = scene
-        self.chain = build_chain(scene)
-        self.ray_model = RayModel.build(scene, max_distance=self.max_distance_m)
-        try:
-            from ..match import LocateOptions, Locator
-        except ImportError as exc:
-            self.locator = None
-            self.locator_error = f"the locator (workbench.match) is not available: {exc}"
-            return
-        opts = self._options if self._options is not None else LocateOptions()
-        if self.settings.metric is None:
-            self.settings = ModelSettings.of(scene, opts)
-        self._options = self.settings.options(opts)
-        self.locator = Locator(scene, options=self._options)
-        self.locator_error = None
+    def _build(self, scene: Scene, base: LocateOptions) -> _Model:
+        opts = self.settings.options(base)
+        return _Model(scene=scene, chain=build_chain(scene),
+                      ray_model=RayModel.build(scene, max_distance=self.max_distance_m),
+                      locator=Locator(scene, options=opts), options=opts)
 
     @property
-    def options(self) -> Any | None:
-        return self._options
+    def scene(self) -> Scene:
+        return self._model.scene
+
+    @property
+    def chain(self) -> Chain:
+        return self._model.chain
+
+    @property
+    def ray_model(self) -> RayModel:
+        return self._model.ray_model
+
+    @property
+    def locator(self) -> Locator:
+        return self._model.locator
+
+    @property
+    def options(self) -> LocateOptions:
+        return self._model.options
+
+    @property
+    def measured(self) -> Signature | None:
+        """The last located capture's signature."""
+        return self._measured[0]
+
+    @property
+    def measured_result(self) -> LocateResult | None:
+        """The last LocateResult."""
+        return self._measured[1]
 
     def apply(self, settings: ModelSettings) -> None:
         """New air / Gammas / locator options: rebuild the scene, locator and ray model."""
+        model = self._build(settings.scene(self.base_scene), self._model.options)
         self.settings = settings
-        self._build(settings.scene(self.base_scene))
+        self._model = model
 
     # ------------------------------------------------------------------ poses
 
     def pose(self, position_m: ArrayLike, axis: ArrayLike) -> PoseView:
         """Arrivals, predicted signature and match value of one receiver pose."""
         t = time.perf_counter()
+        model = self._model
         x = np.asarray(position_m, dtype=float).reshape(3)
         v = np.asarray(axis, dtype=float).reshape(3)
         v = v / np.linalg.norm(v)
-        arr = arrivals(self.scene, x, receiver_axis=v, model=self.ray_model)
+        arr = arrivals(model.scene, x, receiver_axis=v, model=model.ray_model)
         n, t0 = self.capture_geometry()
-        if self.locator is not None:
-            pred = self.locator.predict(x, receiver_axis=v, n_samples=n, t0_s=t0)
-        else:
-            pred = expected_signature(self.scene, x, chain=self.chain, n_samples=n, t0_s=t0,
-                                      receiver_axis=v, model=self.ray_model)
+        pred = model.locator.predict(x, receiver_axis=v, n_samples=n, t0_s=t0)
         score = None
-        res = self.measured_result
-        if self.locator is not None and res is not None and getattr(res, "context", 1) is not None:
-            score = float(self.locator.score(res, x, receiver_axis=v))
+        res = self._measured[1]
+        if res is not None and res.context is not None:
+            score = float(model.locator.score(res, x, receiver_axis=v))
         return PoseView(position_m=x, axis=v, arrivals=arr, predicted=pred, score=score,
-                        seconds=time.perf_counter() - t)
+                        seconds=time.perf_counter() - t,
+                        metric=res.metric if res is not None else model.options.metric)
 
     def capture_geometry(self) -> tuple[int, float]:
         """(n_samples, t0_s) of the last capture, or the default ones."""
-        if self.last_capture is None:
+        last = self.last_capture
+        if last is None:
             return DEFAULT_N_SAMPLES, 0.0
-        frame = self.last_capture[0]
+        frame = last[0]
         return int(frame.samples.shape[-1]), frame.t0_ns * 1e-9
 
     # ------------------------------------------------------------------ captures
 
     def locate(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> CaptureView:
-        """Run the locator on a capture (raises if there is no locator)."""
-        if self.locator is None:
-            raise RuntimeError(self.locator_error or "no locator")
-        self.last_capture = (frame, annotation)
+        """Run the locator on a capture."""
+        model = self._model
         t = time.perf_counter()
         t0 = frame.t0_ns * 1e-9
-        res = self.locator.locate(np.asarray(frame.samples), t0_s=t0,
-                                  sample_rate_hz=frame.sample_rate_hz, adc_bits=frame.adc_bits)
-        self.measured = getattr(res, "signature", None)
-        self.measured_result = res
+        res = model.locator.locate(np.asarray(frame.samples), t0_s=t0,
+                                   sample_rate_hz=frame.sample_rate_hz, adc_bits=frame.adc_bits)
+        with self._lock:
+            self.last_capture = (frame, annotation)
+            self._measured = (res.signature, res)
         truth = None
         if annotation is not None and "truth_m" in annotation.data:
             truth = np.asarray(annotation.data["truth_m"], dtype=float).reshape(3)
         err = None
-        if truth is not None and getattr(res, "position_m", None) is not None:
+        if truth is not None and res.position_m is not None:
             err = float(np.linalg.norm(np.asarray(res.position_m) - truth))
+        scores: tuple[float, ...] = ()
+        if res.position_m is not None and res.context is not None:
+            scores = tuple(float(model.locator.score(res, p))
+                           for p in [res.position_m, *res.alternatives_m])
         return CaptureView(seq=frame.seq, result=res, truth_m=truth, error_m=err,
                            n_samples=int(frame.samples.shape[-1]), t0_s=t0,
-                           seconds=time.perf_counter() - t)
+                           seconds=time.perf_counter() - t, scores=scores)
 
     def relocate(self) -> CaptureView | None:
         """Locate the last capture again (after a model change)."""
-        if self.last_capture is None or self.locator is None:
+        last = self.last_capture
+        if last is None:
             return None
-        return self.locate(*self.last_capture)
+        return self.locate(*last)

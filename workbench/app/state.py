@@ -27,6 +27,10 @@ __all__ = [
     "unit_icosphere",
     "paint_sphere",
     "mesh_glb",
+    "glb_json",
+    "srgb_to_linear",
+    "SCALES",
+    "scale_values",
     "heatmap_grid",
     "heatmap_image",
     "legend_image",
@@ -216,7 +220,18 @@ def paint_sphere(vertices: ArrayLike, center: ArrayLike, candidates: ArrayLike,
 
 def mesh_glb(vertices: ArrayLike, faces: ArrayLike, colors: ArrayLike, *,
              double_sided: bool = True) -> bytes:
-    """A binary glTF of a mesh with per-vertex colours (V, 3) uint8, for a GLB handle."""
+    """A binary glTF of a mesh with per-vertex colours (V, 3) uint8 sRGB, for a GLB handle.
+
+    Each triangle is written once; ``double_sided`` is the material's flag (seen
+    from inside and out) - never a second, reversed copy of every triangle, which
+    z-fights with the first. The material is unlit (``KHR_materials_unlit``; for
+    viewers without it: not metallic, fully rough), so a vertex shows the colour
+    it was given from every angle, whatever the lights. glTF vertex colours are
+    linear: the sRGB colours are converted, and the renderer converts back.
+    """
+    import json
+    import struct
+
     import trimesh
 
     v = np.asarray(vertices, dtype=float).reshape(-1, 3)
@@ -224,13 +239,82 @@ def mesh_glb(vertices: ArrayLike, faces: ArrayLike, colors: ArrayLike, *,
     rgb = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
     if rgb.shape[0] != v.shape[0]:
         raise ParameterError(f"{v.shape[0]} vertices but {rgb.shape[0]} colours")
-    rgba = np.concatenate([rgb, np.full((rgb.shape[0], 1), 255, np.uint8)], axis=1)
-    if double_sided:  # seen from inside and out: each triangle twice, both windings
-        f = np.concatenate([f, f[:, ::-1]])
+    lin = srgb_to_linear(rgb)
+    rgba = np.concatenate([np.rint(lin * 255.0).astype(np.uint8),
+                           np.full((rgb.shape[0], 1), 255, np.uint8)], axis=1)
     mesh = trimesh.Trimesh(vertices=v, faces=f, vertex_colors=rgba, process=False)
     with io.BytesIO() as buf:
         mesh.export(buf, file_type="glb")
-        return buf.getvalue()
+        glb = buf.getvalue()
+    # patch the JSON chunk: one unlit, matte material on every primitive
+    (n_json,) = struct.unpack_from("<I", glb, 12)
+    doc = json.loads(glb[20:20 + n_json])
+    doc["materials"] = [{
+        "name": "unlit",
+        "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+                                 "metallicFactor": 0.0, "roughnessFactor": 1.0},
+        "doubleSided": bool(double_sided),
+        "extensions": {"KHR_materials_unlit": {}}}]
+    doc["extensionsUsed"] = sorted({*doc.get("extensionsUsed", []), "KHR_materials_unlit"})
+    for m in doc.get("meshes", []):
+        for prim in m.get("primitives", []):
+            prim["material"] = 0
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * (-len(js) % 4)
+    rest = glb[20 + n_json:]
+    out = (struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(js) + len(rest))
+           + struct.pack("<I4s", len(js), b"JSON") + js + rest)
+    return out
+
+
+def glb_json(data: bytes) -> dict:
+    """The JSON chunk of a binary glTF (tests and checks)."""
+    import json
+    import struct
+
+    if data[:4] != b"glTF":
+        raise ParameterError("not a binary glTF")
+    (n_json,) = struct.unpack_from("<I", data, 12)
+    return dict(json.loads(data[20:20 + n_json]))
+
+
+def srgb_to_linear(rgb: ArrayLike) -> np.ndarray:
+    """sRGB colours (..., 3) uint8 as linear values in [0, 1] (the sRGB transfer function)."""
+    c = np.asarray(rgb, dtype=float) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+#: the colour scales of the match map and the sphere
+SCALES = ("rank", "relative")
+
+
+def scale_values(match: ArrayLike, scale: str) -> tuple[np.ndarray, float, float, str]:
+    """Match values (N,) on a colour scale: (values, vmin, vmax, legend text).
+
+    ``"rank"``: each candidate's rank among the finite ones as a fraction,
+    0 (worst) to 1 (best): every mode, however far below the peak, gets its own
+    colours. ``"relative"``: the match value minus the best one (0 at the
+    peak; for the WLS metric -delta(chi^2)/K, a relative log-likelihood per
+    sample), from its 5th percentile up, so the peak's neighbourhood is not all
+    there is. NaN stays NaN (grey).
+    """
+    m = np.asarray(match, dtype=float).reshape(-1)
+    finite = np.isfinite(m)
+    out = np.full(m.shape, np.nan)
+    if not finite.any():
+        return out, 0.0, 1.0, "no match values"
+    if scale == "rank":
+        r = np.empty(int(finite.sum()))
+        r[np.argsort(m[finite], kind="stable")] = np.arange(r.size)
+        out[finite] = r / max(r.size - 1, 1)
+        return out, 0.0, 1.0, "rank of the match value: worst (left) to best (right)"
+    if scale == "relative":
+        out[finite] = m[finite] - m[finite].max()
+        lo = float(np.percentile(out[finite], 5.0))
+        lo = lo if lo < 0 else -1.0
+        return (out, lo, 0.0, f"match value minus the best: {lo:.3g} (left) to 0 (right, "
+                "the best)")
+    raise ParameterError(f"unknown colour scale {scale!r} (choose from {', '.join(SCALES)})")
 
 
 def heatmap_grid(theta: ArrayLike, phi: ArrayLike, match: ArrayLike, *,

@@ -1,9 +1,19 @@
 """The browser viewer: viser handles over a :class:`~.session.Session`.
 
-Every callback only posts a job to a :class:`~.worker.LatestWins` runner (so
-drags coalesce and the server's event loop never blocks); the jobs call the
-session (the model) and the pure functions of :mod:`.state`, and assign the
-results to viser handles. Errors of a job are shown in the GUI.
+Every callback only posts a job to one of two :class:`~.worker.LatestWins`
+runners, so drags coalesce and the server's event loop never blocks:
+
+* the *fast* runner does what a hand on the mouse waits for: the receiver's
+  pose (arrivals, predicted signature, match value, paths), picks, the
+  emulator's controls, the source statistics;
+* the *slow* runner locates captures, rebuilds the model and draws the match
+  map and the figures.
+
+A drag therefore gets its prediction while a capture is being located. With no
+browser connected nothing is located or painted (captures of a live source
+are dropped and counted, a replay waits), and a replay without ``loop`` stops
+at its end. An error of a job is shown in the GUI under the job's key, and
+cleared when a job of that key next succeeds.
 """
 
 from __future__ import annotations
@@ -13,65 +23,96 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import viser
-import viser.uplot
 
 from ..capture import AnnotationFrame, CaptureFrame, CaptureSource
+from ..match import LocateOptions
+from ..physics.images import reflection_paths
 from ..scene import Scene
-from . import state
-from .panels import Panels
+from . import figures, state
+from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .worker import LatestWins
 
-__all__ = ["Viewer", "SourceKind"]
+__all__ = ["Viewer", "SourceKind", "GIZMO_SCALE_PX"]
 
 SourceKind = Literal["emulator", "serial", "replay", "none"]
 
 #: capture period of the device (10 Hz); a replay at speed 1 is paced at it
 DEVICE_PERIOD_S = 0.1
 
+#: length of the gizmos' arrows on screen, px (the same at any zoom)
+GIZMO_SCALE_PX = 150.0
+
+#: keys of the jobs that run on the slow runner
+_SLOW = ("capture", "model", "repaint", "export")
+
+_RECEIVER_RGB = (30, 110, 230)
+_DEVICE_RGB = (200, 30, 30)
+_ESTIMATE_RGB = (20, 200, 60)
+_ALT_RGB = (255, 140, 0)
+_TRUTH_RGB = (220, 0, 200)
+_MAX_ALT_LABELS = 6
+
 
 class Viewer:
     """The viewer of one scene and one capture source.
 
     ``start()`` binds the server (``host``/``port``; ``port=0`` picks a free
-    one), draws the scene and starts reading the source; ``stop()`` undoes it.
-    Attributes named ``h_*`` are the viser handles (tests read them).
+    one, a busy port is an ``OSError``), draws the scene and starts reading the
+    source; ``stop()`` undoes it. Attributes named ``h_*`` are the viser
+    handles (tests read them). ``rotatable_receiver`` adds rotation rings to
+    the receiver's gizmo (translation only by default). ``require_client``:
+    locate and paint only while a browser is connected. Figures go to
+    ``export_dir``.
     """
 
     def __init__(self, scene: Scene, *, source: CaptureSource | None = None,
                  source_kind: SourceKind = "none", host: str = "127.0.0.1", port: int = 8080,
                  receiver_m: tuple[float, float, float] | None = None,
-                 options: Any | None = None, verbose: bool = False) -> None:
+                 options: LocateOptions | None = None, verbose: bool = False,
+                 rotatable_receiver: bool = False, require_client: bool = True,
+                 export_dir: str | Path | None = None) -> None:
         self.scene = scene
         self.source = source
         self.source_kind: SourceKind = source_kind if source is not None else "none"
         self.host = host
         self.port = port
         self.verbose = verbose
-        size = np.asarray(scene.room.size_m)
+        self.rotatable_receiver = rotatable_receiver
+        self.require_client = require_client
+        self.export_dir = Path(export_dir) if export_dir is not None else Path.cwd() / "figures"
+        self.room_size = np.asarray(scene.room.size_m, dtype=float)
         rx = np.asarray(receiver_m if receiver_m is not None else (2.6, 1.7, 1.27), float)
-        self.receiver_m = state.clamp_to_room(rx, size, margin=0.05)
+        self.receiver_m = state.clamp_to_room(rx, self.room_size, margin=0.05)
+        self.device_m = self.receiver_m.copy()
         self.rest_axis = np.asarray(scene.receiver_axis, dtype=float)
         self._options = options
         self.session: Session | None = None
         self.server: viser.ViserServer | None = None
-        self.worker: LatestWins | None = None
+        self.worker: LatestWins | None = None  # fast: poses, picks, source controls
+        self.slow: LatestWins | None = None  # captures, model, match map, figures
         self.panels: Panels | None = None
         self.last_pose: PoseView | None = None
         self.last_capture: CaptureView | None = None
         self.pose_updates = 0
         self.captures_shown = 0
         self.captures_skipped = 0
+        self.captures_without_client = 0
+        self.exported: list[Path] = []
         self.errors: list[str] = []
         self.sphere_mesh: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)),
                                                           np.zeros((0, 3), np.int64))
         self.sphere_values: np.ndarray | None = None
+        self.sphere_glb = b""
         self._unit_sphere: tuple[np.ndarray, np.ndarray] | None = None
         self.sphere_radius = 0.0
+        self._clients: set[int] = set()
+        self._client_event = threading.Event()
         self._stop = threading.Event()
         self._reader: threading.Thread | None = None
         self._replay_paused = False
@@ -87,18 +128,35 @@ class Viewer:
         host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
         return f"http://{host}:{port}"
 
+    @property
+    def clients(self) -> int:
+        """Browsers connected now."""
+        return len(self._clients)
+
     def start(self) -> Viewer:
         if self.server is not None:
             return self
         self.session = Session(self.scene, options=self._options)
-        self.worker = LatestWins(on_error=self._show_error)
+        self.worker = LatestWins(on_error=self._job_failed, on_success=self._job_done,
+                                 name="workbench-view-fast")
+        self.slow = LatestWins(on_error=self._job_failed, on_success=self._job_done,
+                               name="workbench-view-slow")
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=self.verbose)
+        if self.port and self.server.get_port() != self.port:  # viser moved to another port
+            bound = self.server.get_port()
+            self.server.stop()
+            self.server = None
+            self.worker.stop()
+            self.slow.stop()
+            raise OSError(f"port {self.port} is in use (the next free one was {bound})")
+        self.server.on_client_connect(self._client_connected)
+        self.server.on_client_disconnect(self._client_disconnected)
         self._build_scene()
-        self.panels = Panels(self)
-        self.submit("pose", self._update_pose)
+        emu_t = self.scene.air.temperature_c
+        self.panels = Panels(self.server, self.session, self, source_kind=self.source_kind,
+                             emulator_temperature_c=emu_t)
+        self.request_pose()
         self.submit("sphere", self._predicted_sphere)
-        if self.session.locator_error:
-            self._show_error("locator", RuntimeError(self.session.locator_error))
         if self.source is not None:
             self.source.start()
             self._reader = threading.Thread(target=self._read_source, daemon=True,
@@ -109,12 +167,14 @@ class Viewer:
     def stop(self) -> None:
         self._stop.set()
         self._wake.set()
+        self._client_event.set()
         if self.source is not None:
             self.source.stop()
         if self._reader is not None:
             self._reader.join(5.0)
-        if self.worker is not None:
-            self.worker.stop()
+        for w in (self.worker, self.slow):
+            if w is not None:
+                w.stop()
         if self.server is not None:
             self.server.stop()
             self.server = None
@@ -125,20 +185,49 @@ class Viewer:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    def _client_connected(self, client: viser.ClientHandle) -> None:
+        self._clients.add(client.client_id)
+        self._client_event.set()
+
+    def _client_disconnected(self, client: viser.ClientHandle) -> None:
+        self._clients.discard(client.client_id)
+        if not self._clients:
+            self._client_event.clear()
+
     def submit(self, key: str, job: Callable[[], None]) -> None:
-        if self.worker is not None:
-            self.worker.submit(key, job)
+        """Post a job: the keys of :data:`_SLOW` to the slow runner, others to the fast one."""
+        w = self.slow if key in _SLOW else self.worker
+        if w is not None:
+            w.submit(key, job)
 
     def wait_idle(self, timeout: float | None = 10.0) -> bool:
-        """Wait until every posted job ran (tests and benchmarks)."""
-        return self.worker is not None and self.worker.wait_idle(timeout)
+        """Wait until every posted job ran on both runners (tests and benchmarks)."""
+        end = time.monotonic() + (timeout if timeout is not None else 1e9)
+        if self.worker is None or self.slow is None:
+            return False
+        for _ in range(3):  # a slow job posts a fast one, and the other way round
+            for w in (self.slow, self.worker):
+                if not w.wait_idle(max(0.0, end - time.monotonic())):
+                    return False
+        return True
 
-    def _show_error(self, key: str, exc: BaseException) -> None:
-        text = f"{key}: {type(exc).__name__}: {exc}"
-        self.errors.append(text)
-        print(f"workbench view: {text}", file=sys.stderr)
+    # ------------------------------------------------------------------ errors (Controls)
+
+    def report(self, key: str, error: str | None) -> None:
+        """Show (or clear, with None) an error under ``key`` in the banner and on stderr."""
+        if error is not None:
+            text = f"{key}: {error}"
+            self.errors.append(text)
+            print(f"workbench view: {text}", file=sys.stderr)
         if self.panels is not None:
-            self.panels.show_error(text)
+            self.panels.set_error(key, error)
+
+    def _job_failed(self, key: str, exc: BaseException) -> None:
+        self.report(key, f"{type(exc).__name__}: {exc}")
+
+    def _job_done(self, key: str) -> None:
+        if self.panels is not None and key in self.panels.errors():
+            self.panels.set_error(key, None)
 
     # ------------------------------------------------------------------ scene
 
@@ -146,7 +235,7 @@ class Viewer:
         assert self.server is not None and self.session is not None
         sc = self.server.scene
         s = self.scene
-        size = np.asarray(s.room.size_m)
+        size = self.room_size
         sc.set_up_direction("+z")
         sc.configure_environment_map(None)
         sc.configure_default_lights(True, cast_shadow=False)
@@ -160,21 +249,42 @@ class Viewer:
                                           side="double", cast_shadow=False,
                                           receive_shadow=False)
         self.h_axes = sc.add_frame("/axes", axes_length=0.5, axes_radius=0.012)
+        # the room's size at the ends of the three edges from the origin (corners: away
+        # from where a receiver usually is)
+        self.h_labels = {
+            "x": sc.add_label("/labels/x", f"x = {size[0]:.2f} m", position=(size[0], 0, 0),
+                              anchor="top-left"),
+            "y": sc.add_label("/labels/y", f"y = {size[1]:.2f} m", position=(0, size[1], 0),
+                              anchor="bottom-left"),
+            "z": sc.add_label("/labels/z", f"z = {size[2]:.2f} m", position=(0, 0, size[2]),
+                              anchor="bottom-right"),
+            "origin": sc.add_label("/labels/origin", "(0, 0, 0)", position=(0, 0, 0),
+                                   anchor="top-right"),
+        }
         base = np.asarray(s.base_position_m)
-        self.h_base = sc.add_box("/base/body", color=(40, 40, 40), dimensions=(0.08,) * 3,
+        self.h_base = sc.add_box("/base/body", color=(90, 90, 90), dimensions=(0.14,) * 3,
                                  position=tuple(base), cast_shadow=False,
                                  receive_shadow=False)
+        self.h_labels["base"] = sc.add_label("/base/label", "base station",
+                                             position=tuple(base + [0, 0, 0.1]),
+                                             anchor="bottom-center")
         tip = base + 0.5 * np.asarray(s.base_axis)
         self.h_base_axis = sc.add_line_segments("/base/axis", np.stack([[base, tip]]),
                                                 (20, 20, 20), thickness=0.015)
         self.h_receiver = sc.add_transform_controls(
-            "/receiver", scale=0.45, position=tuple(self.receiver_m), depth_test=False)
-        self.h_receiver_body = sc.add_icosphere("/receiver/body", radius=0.04,
-                                                color=(30, 110, 230), cast_shadow=False,
-                                                receive_shadow=False)
+            "/receiver", scale=GIZMO_SCALE_PX, fixed=True, line_width=5.0, position=tuple(self.receiver_m),
+            disable_rotations=not self.rotatable_receiver, depth_test=False)
+        self.h_receiver_body = sc.add_icosphere("/rx/body", radius=0.05, color=_RECEIVER_RGB,
+                                                position=tuple(self.receiver_m),
+                                                cast_shadow=False, receive_shadow=False)
         self.h_receiver_axis = sc.add_line_segments(
-            "/receiver/axis", np.stack([[np.zeros(3), 0.3 * self.rest_axis]]), (30, 110, 230),
+            "/rx/body/axis", np.stack([[np.zeros(3), 0.3 * self.rest_axis]]), _RECEIVER_RGB,
             thickness=0.015)
+        # labels are HTML over the canvas and catch the mouse: none where a gizmo's
+        # arrows (+x, +y, +z) are
+        self.h_labels["receiver"] = sc.add_label("/rx/body/label", "receiver",
+                                                 position=(-0.08, -0.08, -0.08),
+                                                 anchor="top-right")
         self.h_images: list[viser.PointCloudHandle] = [
             sc.add_point_cloud(f"/images/class{k}", np.zeros((1, 3)), (0, 0, 0),
                                point_size=0.04 + 0.04 * k, point_shape="circle",
@@ -182,52 +292,124 @@ class Viewer:
             for k in range(4)]
         self.h_paths = sc.add_line_segments("/paths", np.zeros((1, 2, 3)), (0, 0, 0),
                                             thickness=0.008)
-        self.h_sphere = sc.add_glb("/los/sphere", b"", cast_shadow=False,
-                                   receive_shadow=False, visible=False)
-        self.h_estimate = sc.add_icosphere("/estimate", radius=0.05, color=(20, 200, 60),
+        # never an empty GLB: the browser's loader fails on one, and the canvas goes
+        self.h_sphere = sc.add_glb("/los/sphere", self._sphere_glb(self._predicted_radius()),
+                                   cast_shadow=False, receive_shadow=False, visible=False)
+        self.h_estimate = sc.add_icosphere("/estimate", radius=0.05, color=_ESTIMATE_RGB,
                                            visible=False, cast_shadow=False)
-        self.h_alternatives = sc.add_point_cloud("/alternatives", np.zeros((1, 3)),
-                                                 (255, 140, 0), point_size=0.09,
-                                                 point_shape="diamond", visible=False)
-        self.h_truth = sc.add_icosphere("/truth", radius=0.04, color=(220, 0, 200),
+        self.h_alternatives = sc.add_point_cloud("/alternatives", np.zeros((1, 3)), _ALT_RGB,
+                                                 point_size=0.09, point_shape="diamond",
+                                                 visible=False)
+        self.h_truth = sc.add_icosphere("/truth", radius=0.04, color=_TRUTH_RGB,
                                         visible=False, cast_shadow=False)
         self.h_error = sc.add_line_segments("/truth/error", np.zeros((1, 2, 3)),
-                                            (220, 0, 200), thickness=0.01, visible=False)
+                                            _TRUTH_RGB, thickness=0.01, visible=False)
+        self.h_mode_labels = {
+            "estimate": sc.add_label("/modes/estimate", "estimate", visible=False,
+                                     anchor="bottom-left"),
+            "truth": sc.add_label("/modes/truth", "truth", visible=False, anchor="top-left"),
+            **{f"alt{i}": sc.add_label(f"/modes/alt{i}", f"{i}", visible=False,
+                                       anchor="bottom-left")
+               for i in range(1, _MAX_ALT_LABELS + 1)}}
+        # the colour legend of the sphere: a bar above the room's x = Lx top edge, along
+        # y, facing +x (the default camera's side), low values at small y (on the left)
+        legend_w = min(2.5, 0.6 * float(size[1]))
+        lx, ly, lz = float(size[0]), 0.5 * legend_w + 0.1, float(size[2]) + 0.35
+        self.h_legend = sc.add_image(
+            "/legend/bar", state.legend_image(width=256, height=16), legend_w, 0.15,
+            format="png", cast_shadow=False, receive_shadow=False,
+            wxyz=(0.5, 0.5, 0.5, 0.5), position=(lx, ly, lz), visible=False)
+        self.h_legend_labels = {
+            "title": sc.add_label("/legend/title", "LoS sphere colour", visible=False,
+                                  position=(lx, ly, lz + 0.1), anchor="bottom-center"),
+            "low": sc.add_label("/legend/low", "", visible=False,
+                                position=(lx, ly - 0.5 * legend_w, lz - 0.1),
+                                anchor="top-left"),
+            "high": sc.add_label("/legend/high", "", visible=False,
+                                 position=(lx, ly + 0.5 * legend_w, lz - 0.1),
+                                 anchor="top-right")}
         self.h_receiver.on_update(self._on_receiver_drag)
         self.h_sphere.on_click(self._on_sphere_click)
         self.h_device: viser.TransformControlsHandle | None = None
+        self.h_device_body: viser.BoxHandle | None = None
         if self.source_kind == "emulator":
             self.h_device = sc.add_transform_controls(
-                "/emulator/device", scale=0.3, position=tuple(self.receiver_m),
-                disable_rotations=True, depth_test=False)
-            sc.add_box("/emulator/device/body", color=(200, 30, 30), dimensions=(0.05,) * 3,
-                       cast_shadow=False, receive_shadow=False)
+                "/emulator/device", scale=GIZMO_SCALE_PX, fixed=True, line_width=5.0,
+                position=tuple(self.device_m), disable_rotations=True, depth_test=False,
+                visible=False)
+            self.h_device_body = sc.add_box("/emulator/body", color=_DEVICE_RGB,
+                                            dimensions=(0.12,) * 3, opacity=0.45,
+                                            position=tuple(self.device_m), cast_shadow=False,
+                                            receive_shadow=False)
+            self.h_labels["device"] = sc.add_label("/emulator/body/label", "emulated device",
+                                                   position=(-0.08, -0.08, -0.08),
+                                                   anchor="bottom-right")
             self.h_device.on_update(self._on_device_drag)
 
     # ------------------------------------------------------------------ callbacks
 
     def _on_receiver_drag(self, event: viser.TransformControlsEvent) -> None:
-        self.submit("pose", self._update_pose)
+        p = np.asarray(self.h_receiver.position, float)
+        c = state.clamp_to_room(p, self.room_size)
+        if not np.allclose(p, c, atol=1e-9):  # out of the room: the gizmo snaps back
+            self.h_receiver.position = tuple(c)
+        self._move_receiver(c)
         if event.phase == "end" and self.last_capture is None:
             self.submit("sphere", self._predicted_sphere)
 
+    def _move_receiver(self, p: np.ndarray) -> None:
+        self.receiver_m = p
+        self.h_receiver_body.position = tuple(p)
+        if self.rotatable_receiver:
+            self.h_receiver_body.wxyz = self.h_receiver.wxyz
+        self.request_pose()
+
     def _on_device_drag(self, event: viser.TransformControlsEvent) -> None:
-        handle = self.h_device
-        if handle is None or not hasattr(self.source, "set_receiver"):
+        handle, source = self.h_device, self.source
+        if handle is None or source is None or not hasattr(source, "set_receiver"):
             return
-        pos = state.clamp_to_room(handle.position, self.scene.room.size_m)
-        self.submit("device", lambda: self.source.set_receiver(pos))  # type: ignore[union-attr]
+        p = np.asarray(handle.position, float)
+        c = state.clamp_to_room(p, self.room_size)
+        if not np.allclose(p, c, atol=1e-9):
+            handle.position = tuple(c)
+        self.device_m = c
+        if self.h_device_body is not None:
+            self.h_device_body.position = tuple(c)
+        self.submit("device", lambda: source.set_receiver(c))
 
     def _on_sphere_click(self, event: viser.SceneNodePointerEvent[Any]) -> None:
         self.submit("pick", lambda: self._pick(event.ray_origin, event.ray_direction))
 
     def set_receiver(self, position_m: Any, axis: Any | None = None) -> None:
         """Move the receiver gizmo, then update as a drag does (same job, same coalescing)."""
-        p = state.clamp_to_room(position_m, self.scene.room.size_m)
+        p = state.clamp_to_room(position_m, self.room_size)
         self.h_receiver.position = tuple(p)
         if axis is not None:
             self.h_receiver.wxyz = tuple(state.quat_from_vectors(self.rest_axis, axis))
-        self.submit("pose", self._update_pose)
+            self.h_receiver_body.wxyz = self.h_receiver.wxyz
+        self._move_receiver(p)
+
+    def set_device_mode(self, on: bool) -> None:
+        """Controls: the gizmo moves the emulated device (on) or the receiver (off)."""
+        if self.h_device is None:
+            return
+        if on:
+            self.h_device.position = tuple(self.device_m)
+        self.h_device.visible = on
+        self.h_receiver.visible = not on
+
+    def set_source(self, **changes: float) -> None:
+        """Controls: the emulator's SNR (``snr_db``) or air (``temperature_c``)."""
+        src = self.source
+
+        def job() -> None:
+            if "snr_db" in changes:
+                src.set_snr(changes["snr_db"])  # type: ignore[union-attr]
+            if "temperature_c" in changes:
+                src.set_air(temperature_c=changes["temperature_c"])  # type: ignore[union-attr]
+
+        if src is not None and hasattr(src, "set_air"):
+            self.submit("source", job)
 
     def _pick(self, origin: Any, direction: Any) -> None:
         cap = self.last_capture
@@ -235,22 +417,40 @@ class Viewer:
         if radius <= 0:
             return
         p = state.pick_on_sphere(origin, direction, self.scene.base_position_m, radius,
-                                 self.scene.room.size_m)
+                                 self.room_size)
         if p is None:
             return
-        cands = getattr(cap.result, "candidates_m", None) if cap is not None else None
-        if cands is not None and len(cands):
-            p = np.asarray(cands)[state.nearest_index(p, cands)]
+        if cap is not None and len(cap.result.candidates_m):
+            cands = np.asarray(cap.result.candidates_m)
+            p = cands[state.nearest_index(p, cands)]
         self.set_receiver(p)
 
-    # ------------------------------------------------------------------ jobs (worker thread)
+    def request_pose(self) -> None:
+        self.submit("pose", self._update_pose)
+
+    def request_model(self) -> None:
+        self.submit("model", self.apply_model)
+
+    def request_repaint(self) -> None:
+        self.submit("repaint", self._repaint)
+
+    def request_export(self, client: viser.ClientHandle | None) -> None:
+        def job() -> None:
+            self.export_figures(client)
+
+        self.submit("export", job)
+
+    # ------------------------------------------------------------------ fast jobs
 
     def receiver_axis(self) -> np.ndarray:
+        if not self.rotatable_receiver:
+            return self.rest_axis / np.linalg.norm(self.rest_axis)
         return state.quat_rotate(self.h_receiver.wxyz, self.rest_axis)
 
     def _update_pose(self) -> None:
         assert self.session is not None and self.server is not None
-        pv = self.session.pose(np.asarray(self.h_receiver.position), self.receiver_axis())
+        session = self.session
+        pv = session.pose(self.receiver_m, self.receiver_axis())
         self.last_pose = pv
         panels = self.panels
         arr = pv.arrivals
@@ -261,14 +461,17 @@ class Viewer:
         cls = state.size_classes(arr.amplitude)
         colors = state.order_colors(arr.order)
         top = state.strongest(arr.amplitude, mask, n_paths)
-        from ..physics.images import reflection_paths
-
-        lines = reflection_paths(self.scene.base_position_m, self.scene.room.size_m,
+        lines = reflection_paths(self.scene.base_position_m, self.room_size,
                                  arr.image_m[top], pv.position_m)
         seg, seg_col = state.path_segments(lines, colors[top])
+        meas = session.measured
+        measured = None
+        if meas is not None:
+            measured = (meas.distance_m, np.asarray(meas.values, float).reshape(-1))
         with self.server.atomic():
             for k, h in enumerate(self.h_images):
-                sel = mask & (cls == k)
+                # order 0 is the base station itself: its box stands there
+                sel = mask & (cls == k) & (arr.order > 0)
                 if sel.any():
                     h.points = arr.image_m[sel].astype(np.float32)
                     h.colors = colors[sel]
@@ -278,81 +481,98 @@ class Viewer:
             self.h_paths.points = seg
             self.h_paths.colors = seg_col
             if panels is not None:
-                panels.show_pose(pv, mask)
+                panels.show_pose(pv, mask, measured)
         self.pose_updates += 1
+
+    def _predicted_radius(self) -> float:
+        base = np.asarray(self.scene.base_position_m)
+        return float(np.linalg.norm(self.receiver_m - base))
+
+    def _sphere_glb(self, radius: float) -> bytes:
+        """The uncoloured sphere of ``radius`` (or a tiny one when none is in the room)."""
+        if self._unit_sphere is None:
+            self._unit_sphere = state.unit_icosphere(5)
+        v, f = state.los_sphere(self.scene.base_position_m, radius, self.room_size,
+                                unit=self._unit_sphere)
+        if len(f) == 0:
+            v, f = state.unit_icosphere(0)
+            v = 1e-3 * v + np.asarray(self.scene.base_position_m)
+        return state.mesh_glb(v, f, np.full(v.shape, 200, np.uint8))
 
     def _predicted_sphere(self) -> None:
         """Before any capture: the sphere through the receiver, uncoloured."""
         if self.last_capture is not None:
             return
-        base = np.asarray(self.scene.base_position_m)
-        r = float(np.linalg.norm(np.asarray(self.h_receiver.position) - base))
-        self._paint_sphere(r)
+        self._paint_sphere(self._predicted_radius())
 
     def _paint_sphere(self, radius: float, cand: np.ndarray | None = None,
-                      match: np.ndarray | None = None, vmin: float | None = None,
-                      vmax: float | None = None, step_rad: float = 0.017) -> None:
-        """The LoS sphere of ``radius``, painted with the candidates' match values if given."""
+                      values: np.ndarray | None = None, vmin: float = 0.0, vmax: float = 1.0,
+                      step_rad: float = 0.017) -> None:
+        """The LoS sphere of ``radius``, painted with the candidates' scaled values if given."""
         if self._unit_sphere is None:
             self._unit_sphere = state.unit_icosphere(5)
-        v, f = state.los_sphere(self.scene.base_position_m, radius, self.scene.room.size_m,
+        v, f = state.los_sphere(self.scene.base_position_m, radius, self.room_size,
                                 unit=self._unit_sphere)
-        values = None
-        if cand is not None and match is not None and cand.size:
-            values = state.paint_sphere(v, self.scene.base_position_m, cand, match,
-                                        max_angle_rad=3.0 * step_rad)
+        painted = None
+        if cand is not None and values is not None and cand.size:
+            painted = state.paint_sphere(v, self.scene.base_position_m, cand, values,
+                                         max_angle_rad=3.0 * step_rad)
         self.sphere_mesh = (v, f)
-        self.sphere_values = values
+        self.sphere_values = painted
         self.sphere_radius = radius
         if len(f) == 0:
             self.h_sphere.visible = False
             return
         colors = (np.broadcast_to(np.array([200, 200, 210], np.uint8), v.shape)
-                  if values is None else state.colormap(values, vmin=vmin, vmax=vmax))
-        self.h_sphere.glb_data = state.mesh_glb(v, f, colors)
+                  if painted is None else state.colormap(painted, vmin=vmin, vmax=vmax))
+        self.sphere_glb = state.mesh_glb(v, f, colors)
+        self.h_sphere.glb_data = self.sphere_glb
         self.h_sphere.visible = True
 
+    # ------------------------------------------------------------------ slow jobs
+
     def on_capture(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> None:
-        """Locate a capture and show it (a worker job)."""
+        """Locate a capture and show it (a slow job)."""
         assert self.session is not None
-        if self.session.locator is None:  # already shown once as an error
-            if self.panels is not None:
-                self.panels.g_status.content = (f"**capture {frame.seq}: not located** "
-                                                f"({self.session.locator_error})")
-            return
         cv = self.session.locate(frame, annotation)
         self._show_capture(cv)
-        self._update_pose()
+        self.request_pose()
 
-    def _show_capture(self, cv: CaptureView) -> None:
-        assert self.server is not None
+    def _repaint(self) -> None:
+        if self.last_capture is not None:
+            self._show_capture(self.last_capture, count=False)
+
+    def _show_capture(self, cv: CaptureView, *, count: bool = True) -> None:
+        if self.server is None or self.session is None:  # stopped meanwhile
+            return
         res = cv.result
         self.last_capture = cv
-        cand = np.asarray(getattr(res, "candidates_m", np.zeros((0, 3))), float).reshape(-1, 3)
-        match = np.asarray(getattr(res, "match", np.zeros(0)), float).reshape(-1)
-        d_los = getattr(res, "d_los_m", None)
-        finite = match[np.isfinite(match)]
-        vmin = float(finite.min()) if finite.size else None
-        vmax = float(finite.max()) if finite.size else None
+        cand = np.asarray(res.candidates_m, float).reshape(-1, 3)
+        scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
+        step = float(self.session.options.grid_step_rad or 0.017)
+        base = np.asarray(self.scene.base_position_m, float)
+        image, values, vmin, vmax, legend, _ = match_map_image(cv, scale=scale, step_rad=step,
+                                                               center=base)
+        d_los = res.d_los_m
+        pos = res.position_m
         with self.server.atomic():
             if d_los is not None and math.isfinite(d_los) and d_los > 0:
-                opts = self.session.options if self.session is not None else None
-                step = float(getattr(opts, "grid_step_rad", 0.017) or 0.017)
-                self._paint_sphere(float(d_los), cand, match, vmin, vmax, step)
+                self._paint_sphere(float(d_los), cand, values, vmin, vmax, step)
+                self._show_legend(scale, vmin, vmax)
             else:
                 self.h_sphere.visible = False
-            pos = getattr(res, "position_m", None)
             if pos is not None:
                 self.h_estimate.position = tuple(np.asarray(pos, float))
                 self.h_estimate.visible = True
             else:
                 self.h_estimate.visible = False
-            alts = [np.asarray(a, float) for a in getattr(res, "alternatives_m", []) or []]
+            alts = [np.asarray(a, float) for a in res.alternatives_m]
             if alts:
-                self.h_alternatives.points = np.stack(alts).astype(np.float16)
+                self.h_alternatives.points = np.stack(alts).astype(np.float32)
                 self.h_alternatives.visible = True
             else:
                 self.h_alternatives.visible = False
+            self._label_modes(cv)
             if cv.truth_m is not None:
                 self.h_truth.position = tuple(cv.truth_m)
                 self.h_truth.visible = True
@@ -363,18 +583,95 @@ class Viewer:
                 self.h_truth.visible = False
                 self.h_error.visible = False
             if self.panels is not None:
-                self.panels.show_capture(cv, cand, match, vmin, vmax)
-        self.captures_shown += 1
+                self.panels.show_capture(cv, image, legend)
+        if count:
+            self.captures_shown += 1
+
+    def _show_legend(self, scale: str, vmin: float, vmax: float) -> None:
+        lab = self.h_legend_labels
+        if scale == "rank":
+            lab["low"].text, lab["high"].text = "worst", "best"
+            lab["title"].text = "LoS sphere: rank of the match value"
+        else:
+            lab["low"].text, lab["high"].text = f"{vmin:.3g}", f"{vmax:.3g} (best)"
+            lab["title"].text = "LoS sphere: match value minus the best"
+        self.h_legend.visible = True
+        for h in lab.values():
+            h.visible = True
+
+    def _label_modes(self, cv: CaptureView) -> None:
+        res = cv.result
+        labels = self.h_mode_labels
+        for h in labels.values():
+            h.visible = False
+        lift = np.array([0.0, 0.0, 0.06])
+        if res.position_m is not None:
+            labels["estimate"].position = tuple(np.asarray(res.position_m, float) + lift)
+            labels["estimate"].visible = True
+        for i, a in enumerate(res.alternatives_m[:_MAX_ALT_LABELS], start=1):
+            h = labels[f"alt{i}"]
+            text = f"alternative {i}"
+            if len(cv.scores) > i:
+                text += f" ({cv.scores[i] - cv.scores[0]:+.2f})"
+            h.text = text
+            h.position = tuple(np.asarray(a, float) + lift)
+            h.visible = True
+        if cv.truth_m is not None:
+            labels["truth"].position = tuple(np.asarray(cv.truth_m, float) - lift)
+            labels["truth"].visible = True
 
     def apply_model(self) -> None:
         """The model panel changed: rebuild the model, re-run the match and the prediction."""
         assert self.session is not None and self.panels is not None
         self.session.apply(self.panels.model_settings())
+        self.panels.show_model_status()
+        self.request_pose()
         cv = self.session.relocate()
         if cv is not None:
             self._show_capture(cv)
-        self._update_pose()
-        self.panels.show_model_status()
+            self.request_pose()
+
+    def export_figures(self, client: viser.ClientHandle | None = None) -> list[Path]:
+        """Write the signature and the match map as PNGs to ``export_dir`` (and offer them
+        to ``client`` as downloads). Returns the files written."""
+        assert self.session is not None
+        self.export_dir.mkdir(parents=True, exist_ok=True)
+        out: dict[str, bytes] = {}
+        cv, pv = self.last_capture, self.last_pose
+        tag = f"capture{cv.seq}" if cv is not None else "model"
+        if pv is not None:
+            meas = self.session.measured
+            x = pv.predicted.distance_m
+            y_meas = (np.interp(x, meas.distance_m, np.asarray(meas.values, float).reshape(-1))
+                      if meas is not None else None)
+            title = (f"receiver at ({', '.join(f'{v:.2f}' for v in pv.position_m)}) m"
+                     + (f", match value {pv.score:.3f}" if pv.score is not None else ""))
+            out[f"signature-{tag}.png"] = figures.to_png(
+                figures.signature_figure(x, pv.predicted.values, y_meas, title=title))
+        if cv is not None and cv.result.theta.size:
+            scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
+            res = cv.result
+            values, vmin, vmax, legend = state.scale_values(res.match, scale)
+            _, _, _, _, _, marks = match_map_image(
+                cv, scale=scale, step_rad=float(self.session.options.grid_step_rad or 0.017),
+                center=np.asarray(self.scene.base_position_m, float))
+            fig = figures.match_map_figure(
+                res.theta, res.phi, values, vmin=vmin, vmax=vmax, scale_label=legend,
+                marks=marks, step_rad=float(self.session.options.grid_step_rad or 0.017),
+                size_px=(800, 660), dpi=150)
+            out[f"match-map-{tag}.png"] = figures.to_png(fig)
+        paths = []
+        for name, data in out.items():
+            p = self.export_dir / name
+            p.write_bytes(data)
+            paths.append(p)
+            if client is not None:
+                client.send_file_download(name, data)
+        self.exported.extend(paths)
+        if self.panels is not None:
+            self.panels.show_export("wrote " + ", ".join(str(p) for p in paths) if paths
+                                    else "nothing to export yet")
+        return paths
 
     # ------------------------------------------------------------------ source thread
 
@@ -391,34 +688,43 @@ class Viewer:
             self.source.seek(seek)  # type: ignore[union-attr]
         self._wake.set()
 
+    def _wanted(self) -> bool:
+        return not self.require_client or bool(self._clients)
+
     def _read_source(self) -> None:
         src = self.source
         assert src is not None
         notes: dict[int, AnnotationFrame] = {}
         last_stats = 0.0
+        replay = self.source_kind == "replay"
         while not self._stop.is_set():
-            if self.source_kind == "replay" and self._replay_paused and not self._replay_steps:
-                self._wake.wait(0.2)
+            if replay and (not self._wanted()
+                           or (self._replay_paused and not self._replay_steps)):
+                # a replay waits: for a browser, or for play / step
+                self._wake.wait(0.5)
                 self._wake.clear()
-                self._post_stats()
                 continue
-            frame = src.get(timeout=0.2)
+            frame = src.get(timeout=0.25)
             now = time.monotonic()
-            if now - last_stats > 0.5:
+            if now - last_stats > 0.5 and self._wanted():
                 last_stats = now
                 self._post_stats()
             if frame is None:
-                if self.source_kind == "replay" and src.state.value == "closed":
-                    self._stop.wait(0.2)
+                if src.state.value == "closed":  # the end of a replay (or a closed port)
+                    self._post_stats()
+                    self._stop.wait(0.5)
                 continue
             if isinstance(frame, AnnotationFrame):
                 notes = {frame.seq: frame}
                 continue
             ann = notes.pop(frame.seq, None)
-            if self.worker is not None and "capture" in self.worker.pending_keys():
+            if not self._wanted():  # nobody looks: drop it, count it
+                self.captures_without_client += 1
+                continue
+            if self.slow is not None and "capture" in self.slow.pending_keys():
                 self.captures_skipped += 1
             self.submit("capture", _bind(self.on_capture, frame, ann))
-            if self.source_kind == "replay":
+            if replay:
                 if self._replay_steps:
                     self._replay_steps -= 1
                 self._wake.clear()
@@ -428,9 +734,10 @@ class Viewer:
         panels, source = self.panels, self.source
         if panels is not None and source is not None:
             stats = source.stats
+            skipped, without = self.captures_skipped, self.captures_without_client
 
             def show() -> None:
-                panels.show_stats(stats)
+                panels.show_stats(stats, skipped, without)
 
             self.submit("stats", show)
 

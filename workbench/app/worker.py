@@ -7,7 +7,8 @@ same key is replaced, so a burst of drag events costs one update, the newest.
 One thread runs the jobs, in the order their keys were first posted, each under
 the runner's lock: model state changes are serialised and the server's event
 loop is never blocked. An exception in a job goes to ``on_error`` (the viewer
-shows it in the GUI) and does not stop the runner.
+shows it in the GUI) and does not stop the runner; a job that succeeds calls
+``on_success`` with its key (the viewer clears that key's error).
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ class LatestWins:
     """Run posted jobs on one thread; a newer job replaces a pending one of the same key."""
 
     def __init__(self, *, on_error: Callable[[str, BaseException], None] | None = None,
+                 on_success: Callable[[str], None] | None = None,
                  name: str = "workbench-view-worker") -> None:
         self._on_error = on_error
+        self._on_success = on_success
         self._cond = threading.Condition()
         self._pending: dict[str, Callable[[], None]] = {}  # insertion-ordered
         self._busy = False
@@ -77,6 +80,8 @@ class LatestWins:
             try:
                 with self.lock:
                     job()
+                if self._on_success is not None:
+                    self._on_success(key)
             except Exception as exc:  # shown in the GUI, never kills the runner
                 if self._on_error is not None:
                     try:

@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import socket
 import sys
 import threading
-import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import WorkbenchError
 from ._common import UsageError, add_scene_argument, receiver_pose, scene_from
 
+if TYPE_CHECKING:  # the viewer (viser, matplotlib) is imported when `view` runs
+    from ..app.viewer import Viewer
+
 
 class ViewError(WorkbenchError):
-    """The viewer cannot start (missing source module, port in use, ...)."""
+    """The viewer cannot start (port in use, a recording without captures, ...)."""
 
 
 def register(subparsers: Any) -> None:
@@ -38,13 +41,46 @@ def register(subparsers: Any) -> None:
     p.add_argument("--host", default=None,
                    help="address to bind (default 127.0.0.1; anything else is reachable "
                         "from the network)")
-    p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    p.add_argument("--port", type=int, default=8080,
+                   help="port (default 8080; a port in use is an error)")
+    p.add_argument("--loop", action="store_true",
+                   help="with --replay: start the recording again at its end (default: stop)")
+    p.add_argument("--export-dir", metavar="DIR", default="figures",
+                   help="folder the GUI's 'export figures' button writes PNGs to "
+                        "(default ./figures)")
     p.set_defaults(func=run)
 
 
-def build_viewer(args: argparse.Namespace) -> Any:
+def _check_recording(path: str) -> None:
+    """Refuse a recording that holds no decodable capture (one line, with the decoder's counts)."""
+    from ..capture import CaptureFrame, read_usig
+
+    frames, st = read_usig(path)
+    if not any(isinstance(f, CaptureFrame) for f in frames):
+        raise ViewError(f"{path} holds no capture: {st.bytes_total} bytes, {st.frames} frames "
+                        f"decoded, {st.crc_errors} CRC errors, {st.framing_errors} framing "
+                        f"errors, {st.truncated_frames} truncated")
+
+
+def _check_port(host: str, port: int) -> None:
+    """Fail at once when the port is taken (viser would silently move to the next one)."""
+    if port == 0:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise ViewError(f"cannot start the viewer on {host}:{port}: the port is in use "
+                            f"({exc.strerror or exc}); choose another with --port") from None
+
+
+def build_viewer(args: argparse.Namespace) -> Viewer:
     """The :class:`~workbench.app.viewer.Viewer` the arguments ask for (not started)."""
     from ..app.viewer import SourceKind, Viewer
+    from ..capture import CaptureSource, ReplaySource, SerialSource
+    from ..device.emulator import EmulatorSource
 
     scene = scene_from(args)
     rx_arg = args.rx if args.rx is not None else (2.6, 1.7, 1.27)
@@ -57,40 +93,31 @@ def build_viewer(args: argparse.Namespace) -> Any:
     if args.host is not None:
         host = args.host
         if host not in ("127.0.0.1", "localhost", "::1"):
-            warnings.warn(f"binding to {host}: the viewer is reachable from the network",
-                          stacklevel=2)
             print(f"workbench view: warning: binding to {host}; the viewer is reachable "
                   "from the network", file=sys.stderr)
     kind: SourceKind
-    source: Any
+    source: CaptureSource
     if args.replay:
-        from ..capture import ReplaySource
-
-        source, kind = ReplaySource(args.replay, rate_hz=None, loop=True), "replay"
+        _check_recording(args.replay)
+        source, kind = ReplaySource(args.replay, rate_hz=None, loop=args.loop), "replay"
     elif args.serial:
-        from ..capture import SerialSource
-
         source, kind = SerialSource(args.serial, baudrate=args.baud), "serial"
     else:
-        try:
-            from ..device.emulator import EmulatorSource
-        except ImportError as exc:
-            raise ViewError(f"the built-in emulator is not available ({exc}); use --replay "
-                            "FILE.usig or --serial PORT") from None
         source = EmulatorSource(scene, receiver_m=tuple(rx))
         kind = "emulator"
     return Viewer(scene, source=source, source_kind=kind, host=host, port=args.port,
-                  receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])))
+                  receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])),
+                  export_dir=args.export_dir)
 
 
 def run(args: argparse.Namespace) -> int:
     viewer = build_viewer(args)
+    _check_port(viewer.host, viewer.port)
     try:
         viewer.start()
     except OSError as exc:
         viewer.stop()
-        raise ViewError(f"cannot start the viewer on {args.host or '127.0.0.1'}:"
-                        f"{args.port}: {exc}") from None
+        raise ViewError(f"cannot start the viewer on {viewer.host}:{args.port}: {exc}") from None
     print(f"workbench view: {viewer.scene.name} ({viewer.source_kind}) at {viewer.url}"
           "  (Ctrl-C stops)", flush=True)
     stop = threading.Event()
