@@ -72,7 +72,8 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
     assert cli_main(["simulate", "dijk2003-office", "--rx", *map(str, RX), "--frames", "3",
                      "--seed", "1", "-o", str(rec)]) == 0
     v = Viewer(load_scene("dijk2003-office"), source=ReplaySource(rec, rate_hz=None),
-               source_kind="replay", port=free_port(), receiver_m=RX)
+               source_kind="replay", port=free_port(), receiver_m=RX,
+               export_dir=tmp_path_factory.mktemp("figures"))
     v.replay_control(paused=True)
     v.start()
     try:
@@ -236,3 +237,138 @@ def test_viewer_in_chromium(browser: Browser, viewer: Viewer, tmp_path: Path) ->
     else:  # regression (issue 14 item 14): the test run rewrote the tracked file
         now = SCREENSHOT.read_bytes() if SCREENSHOT.exists() else b""
         assert hashlib.sha256(now).digest() == hashlib.sha256(shipped).digest()
+
+
+def set_camera(viewer: Viewer, position: Any, look_at: Any) -> Any:
+    assert viewer.server is not None
+    client = list(viewer.server.get_clients().values())[0]
+    client.camera.position = tuple(np.asarray(position, float))
+    client.camera.look_at = tuple(np.asarray(look_at, float))
+    assert wait_for(lambda: np.allclose(client.camera.position, position, atol=1e-3), 20)
+    time.sleep(1.5)  # rendered
+    return client.camera
+
+
+def legend_palette(page: Page, viewer: Viewer, cam: Any, n: int = 64) -> np.ndarray:
+    """(n, 3) the colours of the 3D colour legend as rendered, low to high."""
+    img = canvas_pixels(page).astype(int)
+    h, w = img.shape[:2]
+    c = viewer.legend_center
+    half = 0.5 * viewer.legend_width_m * 0.94
+    ends = project(cam, np.stack([c - [0, half, 0], c + [0, half, 0]]), w, h)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    pts = np.rint(ends[0] + t * (ends[1] - ends[0])).astype(int)
+    return img[pts[:, 1], pts[:, 0]]
+
+
+def sphere_pixels(page: Page, viewer: Viewer, cam: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The front-most sphere vertices on screen: (pixel colours (M, 3), their values (M,))."""
+    img = canvas_pixels(page).astype(int)
+    v, _ = viewer.sphere_mesh
+    values = viewer.sphere_values
+    assert values is not None
+    h, w = img.shape[:2]
+    px = project(cam, v, w, h)
+    r = _quat_matrix(np.asarray(cam.wxyz, float))
+    depth = ((v - np.asarray(cam.position, float)) @ r)[:, 2]
+    ok = (depth > 0.05) & (px[:, 0] >= 2) & (px[:, 0] < w - 2) & (px[:, 1] >= 2) & \
+        (px[:, 1] < h - 2)
+    cell = 20
+    best: dict[tuple[int, int], int] = {}
+    for i in np.flatnonzero(ok):  # the front-most vertex of each 20 px cell
+        key = (int(px[i, 0]) // cell, int(px[i, 1]) // cell)
+        if key not in best or depth[i] < depth[best[key]]:
+            best[key] = i
+    idx = np.array(sorted(best.values()))
+    # not at the outline, where a pixel blends with the background behind the sphere
+    fg = img.sum(axis=2) < 720
+    inner = fg.copy()
+    for dy in (-3, 0, 3):
+        for dx in (-3, 0, 3):
+            inner &= np.roll(np.roll(fg, dy, axis=0), dx, axis=1)
+    idx = idx[np.isfinite(values[idx]) & inner[px[idx, 1].astype(int), px[idx, 0].astype(int)]]
+    assert idx.size > 50, "the sphere is not on screen"
+    return img[px[idx, 1].astype(int), px[idx, 0].astype(int)], values[idx]
+
+
+def test_sphere_colours_labels_match_map_and_export(browser: Browser, viewer: Viewer) -> None:
+    """Issue 14 items 5, 9, 10 and 16 in the browser: the LoS sphere shows the colours
+    of its legend from every angle (it rendered as yellow and black blotches: doubled
+    reversed triangles z-fought and the default material was fully metallic); the 3D
+    view has labels; the match map fits the panel; the figures can be exported."""
+    page = browser.new_page(viewport={"width": 1400, "height": 850})
+    page.goto(viewer.url)
+    page.wait_for_selector(CANVAS, timeout=60_000)
+    assert wait_for(lambda: viewer.clients > 0)
+    if viewer.captures_shown == 0:
+        viewer.replay_control(step=True)
+    assert wait_for(lambda: viewer.captures_shown >= 1, 90)
+    assert viewer.wait_idle(60)
+    assert viewer.sphere_values is not None and np.isfinite(viewer.sphere_values).mean() > 0.5
+    # labels of the room, the base station and the modes (drawn in WebGL, not in the DOM:
+    # checked on their handles; the screenshot shows them)
+    size = viewer.room_size
+    texts = {k: h.text for k, h in {**viewer.h_labels, **viewer.h_mode_labels}.items()
+             if h.visible}
+    assert texts["x"] == f"x = {size[0]:.2f} m" and texts["y"] == f"y = {size[1]:.2f} m"
+    assert texts["z"] == f"z = {size[2]:.2f} m" and texts["base"] == "base station"
+    assert texts["estimate"] == "estimate" and texts["truth"] == "truth"
+    assert viewer.h_legend.visible and viewer.h_legend_labels["high"].text == "best"
+
+    # the sphere alone (labels are drawn over everything), from three angles: every pixel
+    # of it has a colour of the 3D legend as the same renderer draws it; at the default
+    # camera also the legend's colour for the vertex's value. (From the cameras set from
+    # the server, the projection here does not line up with the render closely enough
+    # to name each pixel's vertex: there only "a legend colour, never black" is checked.)
+    others = [*viewer.h_images, viewer.h_paths, viewer.h_receiver, viewer.h_receiver_body,
+              viewer.h_room, viewer.h_axes, viewer.h_base, viewer.h_base_axis,
+              viewer.h_estimate, viewer.h_truth, viewer.h_error, viewer.h_alternatives,
+              *viewer.h_labels.values(), *viewer.h_mode_labels.values(),
+              *viewer.h_legend_labels.values()]
+    shown = [h.visible for h in others]
+    for h in others:
+        h.visible = False
+    try:
+        base = np.asarray(viewer.scene.base_position_m)
+        rx = np.asarray(viewer.last_capture.result.position_m)  # type: ignore[union-attr]
+        default = (size * [2.2, -0.6, 2.0], size * 0.5)
+        palette = legend_palette(page, viewer, set_camera(viewer, *default))
+        assert np.ptp(palette.sum(axis=1)) > 200  # the bar runs dark to bright
+        lo, hi = viewer.sphere_range
+        views = [default,
+                 (rx + [1.2, -1.0, 0.6], rx),  # zoomed in, outside the sphere
+                 (base + [0.4, 0.8, -0.9], rx)]  # inside the sphere: its back faces
+        for position, look in views:
+            got, values = sphere_pixels(page, viewer, set_camera(viewer, position, look))
+            d = np.abs(got[:, None, :] - palette[None, :, :]).max(axis=2)  # (M, 64)
+            nearest = d.min(axis=1)
+            place = d.argmin(axis=1) / (len(palette) - 1)
+            t = np.clip((values - lo) / (hi - lo), 0, 1)
+            off_palette = float(np.mean(nearest > 30))
+            assert off_palette < 0.1, (position, off_palette)  # no black, no blotches
+            if position is default[0]:  # (see below)
+                assert np.median(np.abs(place - t)) < 0.1, (position, np.abs(place - t))
+    finally:
+        for h, vis in zip(others, shown, strict=True):
+            h.visible = vis
+
+    # the match map fits the panel
+    assert viewer.panels is not None
+    page.get_by_role("tab", name="Match map").click()
+    img = viewer.panels.g_heatmap.image
+    assert img is not None and img.shape[0] <= 400 and img.shape[1] <= 420
+    panel = page.get_by_role("tab", name="Match map").bounding_box()
+    assert panel is not None
+    shown_img = page.locator("img:visible").first
+    box = shown_img.bounding_box()
+    assert box is not None and box["height"] < 0.6 * 850 and box["width"] < 450
+
+    # export: the button writes both PNGs to the export folder
+    before = len(viewer.exported)
+    page.get_by_role("button", name="export figures (PNG)").click()
+    assert wait_for(lambda: len(viewer.exported) >= before + 2, 60)
+    for p in viewer.exported[before:]:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    names = sorted(p.name for p in viewer.exported[before:])
+    assert names[0].startswith("match-map-capture") and names[1].startswith("signature-capture")
+    page.close()

@@ -34,6 +34,7 @@ __all__ = [
     "heatmap_grid",
     "heatmap_image",
     "legend_image",
+    "legend_strip",
     "select_arrivals",
     "strongest",
     "path_segments",
@@ -362,6 +363,23 @@ def heatmap_image(grid: ArrayLike, *, width: int = 360,
             img[max(row - 2, 0): row + 3, col] = rgb
     k = max(1, int(width) // g.shape[1])
     return np.repeat(np.repeat(img, k, axis=0), k, axis=1)
+
+
+def legend_strip(start: ArrayLike, end: ArrayLike, up: ArrayLike, *, n: int = 64
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The colour bar as a mesh: low at ``start``, high at ``end``, ``up`` its height (m).
+
+    Returns vertices (2n, 3), faces (2(n - 1), 3) and vertex colours (2n, 3) uint8, for
+    :func:`mesh_glb`: drawn by the same pipeline as the sphere's vertex colours.
+    """
+    a, b, u = _vec3("start", start), _vec3("end", end), _vec3("up", up)
+    t = np.linspace(0.0, 1.0, n)
+    line = a + t[:, None] * (b - a)
+    v = np.concatenate([line - 0.5 * u, line + 0.5 * u])
+    i = np.arange(n - 1)
+    f = np.concatenate([np.stack([i, i + 1, i + n], 1), np.stack([i + 1, i + n + 1, i + n], 1)])
+    rgb = colormap(np.concatenate([t, t]), vmin=0.0, vmax=1.0)
+    return v, f.astype(np.int64), rgb
 
 
 def legend_image(*, width: int = 256, height: int = 16) -> np.ndarray:

@@ -109,6 +109,8 @@ class Viewer:
                                                           np.zeros((0, 3), np.int64))
         self.sphere_values: np.ndarray | None = None
         self.sphere_glb = b""
+        self.sphere_colors: np.ndarray | None = None  # (V, 3) uint8 sRGB of the vertices
+        self.sphere_range = (0.0, 1.0)  # the values at the legend's two ends
         self._unit_sphere: tuple[np.ndarray, np.ndarray] | None = None
         self.sphere_radius = 0.0
         self._clients: set[int] = set()
@@ -280,8 +282,7 @@ class Viewer:
         self.h_receiver_axis = sc.add_line_segments(
             "/rx/body/axis", np.stack([[np.zeros(3), 0.3 * self.rest_axis]]), _RECEIVER_RGB,
             thickness=0.015)
-        # labels are HTML over the canvas and catch the mouse: none where a gizmo's
-        # arrows (+x, +y, +z) are
+        # labels are drawn over everything: none where a gizmo's arrows (+x, +y, +z) are
         self.h_labels["receiver"] = sc.add_label("/rx/body/label", "receiver",
                                                  position=(-0.08, -0.08, -0.08),
                                                  anchor="top-right")
@@ -313,12 +314,13 @@ class Viewer:
                for i in range(1, _MAX_ALT_LABELS + 1)}}
         # the colour legend of the sphere: a bar above the room's x = Lx top edge, along
         # y, facing +x (the default camera's side), low values at small y (on the left)
-        legend_w = min(2.5, 0.6 * float(size[1]))
+        legend_w = self.legend_width_m = min(2.5, 0.6 * float(size[1]))
         lx, ly, lz = float(size[0]), 0.5 * legend_w + 0.1, float(size[2]) + 0.35
-        self.h_legend = sc.add_image(
-            "/legend/bar", state.legend_image(width=256, height=16), legend_w, 0.15,
-            format="png", cast_shadow=False, receive_shadow=False,
-            wxyz=(0.5, 0.5, 0.5, 0.5), position=(lx, ly, lz), visible=False)
+        strip = state.legend_strip((lx, ly - 0.5 * legend_w, lz), (lx, ly + 0.5 * legend_w, lz),
+                                   (0.0, 0.0, 0.15))
+        self.h_legend = sc.add_glb("/legend/bar", state.mesh_glb(*strip), cast_shadow=False,
+                                   receive_shadow=False, visible=False)
+        self.legend_center = np.array([lx, ly, lz])
         self.h_legend_labels = {
             "title": sc.add_label("/legend/title", "LoS sphere colour", visible=False,
                                   position=(lx, ly, lz + 0.1), anchor="bottom-center"),
@@ -525,6 +527,8 @@ class Viewer:
             return
         colors = (np.broadcast_to(np.array([200, 200, 210], np.uint8), v.shape)
                   if painted is None else state.colormap(painted, vmin=vmin, vmax=vmax))
+        self.sphere_colors = np.asarray(colors)
+        self.sphere_range = (vmin, vmax)
         self.sphere_glb = state.mesh_glb(v, f, colors)
         self.h_sphere.glb_data = self.sphere_glb
         self.h_sphere.visible = True
