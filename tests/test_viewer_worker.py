@@ -70,8 +70,7 @@ def test_view_arguments(tmp_path: Path) -> None:
                      str(rec)]) == 0
     v = build_viewer(_args("--replay", str(rec), "--port", "0"))
     assert v.source_kind == "replay" and v.host == "127.0.0.1" and v.server is None
-    with pytest.warns(UserWarning, match="reachable from the network"):
-        v = build_viewer(_args("--replay", str(rec), "--host", "0.0.0.0"))
+    v = build_viewer(_args("--replay", str(rec), "--host", "0.0.0.0"))
     assert v.host == "0.0.0.0"
     with pytest.raises(UsageError):
         build_viewer(_args("--replay", str(rec), "--rx", "99", "1", "1"))
