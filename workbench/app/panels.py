@@ -364,10 +364,13 @@ class Panels:
             + (f"  \nlast error: {st.last_error}" if st.last_error else ""))
 
 
-def match_map_image(cv: CaptureView, *, scale: str, step_rad: float,
-                    center: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, float, float, str,
-                                                 list[figures.Mark]]:
-    """The match map of a capture: (image or None, sphere values, vmin, vmax, legend, marks)."""
+def match_map_image(cv: CaptureView, *, scale: str, step_rad: float, center: np.ndarray,
+                    draw: bool = True) -> tuple[np.ndarray | None, np.ndarray, float, float,
+                                                str, list[figures.Mark]]:
+    """The match map of a capture: (image or None, sphere values, vmin, vmax, legend, marks).
+
+    ``draw=False`` skips the figure (None): a live source redraws it at most once a second.
+    """
     res = cv.result
     values, vmin, vmax, legend = state.scale_values(res.match, scale)
     theta = np.asarray(res.theta, float).reshape(-1)
@@ -388,10 +391,10 @@ def match_map_image(cv: CaptureView, *, scale: str, step_rad: float,
         marks.append(figures.Mark(*angles(a), lab, "alternative"))
     if cv.truth_m is not None:
         marks.append(figures.Mark(*angles(cv.truth_m), "truth", "truth"))
-    if theta.size == 0 or theta.size != values.size:
+    if not draw or theta.size == 0 or theta.size != values.size:
         return None, values, vmin, vmax, legend, marks
     fig = figures.match_map_figure(theta, phi, values, step_rad=step_rad, vmin=vmin, vmax=vmax,
-                                   scale_label=legend, marks=marks)
+                                   scale_label=f"capture {cv.seq}: {legend}", marks=marks)
     return figures.to_rgb(fig), values, vmin, vmax, legend, marks
 
 

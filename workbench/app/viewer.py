@@ -48,6 +48,9 @@ DEVICE_PERIOD_S = 0.1
 #: length of the gizmos' arrows on screen, px (the same at any zoom)
 GIZMO_SCALE_PX = 150.0
 
+#: a live source's match map (a matplotlib figure, ~0.1 s) is redrawn at most this often
+MAP_INTERVAL_S = 1.0
+
 #: keys of the jobs that run on the slow runner
 _SLOW = ("capture", "model", "repaint", "export")
 
@@ -113,6 +116,7 @@ class Viewer:
         self.sphere_range = (0.0, 1.0)  # the values at the legend's two ends
         self._unit_sphere: tuple[np.ndarray, np.ndarray] | None = None
         self.sphere_radius = 0.0
+        self._map_drawn_at = -math.inf
         self._clients: set[int] = set()
         self._client_event = threading.Event()
         self._stop = threading.Event()
@@ -555,8 +559,12 @@ class Viewer:
         scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
         step = float(self.session.options.grid_step_rad or 0.017)
         base = np.asarray(self.scene.base_position_m, float)
+        live = count and self.source_kind in ("emulator", "serial")
+        draw = not live or time.monotonic() - self._map_drawn_at >= MAP_INTERVAL_S
         image, values, vmin, vmax, legend, _ = match_map_image(cv, scale=scale, step_rad=step,
-                                                               center=base)
+                                                               center=base, draw=draw)
+        if image is not None:
+            self._map_drawn_at = time.monotonic()
         d_los = res.d_los_m
         pos = res.position_m
         with self.server.atomic():
