@@ -232,3 +232,8 @@ def test_clamp_and_arrival_table() -> None:
                              [[0] * 6, [0, 0, 0, 0, 2, 0]], limit=1)
     assert "direct" in md and "1 more" in md
     assert "z0x2" in state.arrival_table([2.0], [0.1], [2], [[0, 0, 0, 0, 2, 0]])
+
+
+def test_arrival_table_names_the_amplitude_unit() -> None:
+    """Issue 14 item 10: the amplitude column had no unit."""
+    assert "amplitude (re 1 m on axis)" in state.arrival_table([1.0], [0.5], [0], [[0] * 6])

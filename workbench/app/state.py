@@ -508,7 +508,10 @@ def arrival_table(distance_m: ArrayLike, amplitude: ArrayLike, order: ArrayLike,
     a = np.asarray(amplitude, dtype=float)
     o = np.asarray(order, dtype=int)
     w = np.asarray(wall_counts, dtype=int).reshape(-1, len(surfaces))
-    lines = ["| # | d (m) | amplitude | order | walls |", "|---|---|---|---|---|"]
+    # a_i of the ray model (paper eqs. 1-3): pressure relative to the direct path's at
+    # 1 m on both axes
+    lines = ["| # | d (m) | amplitude (re 1 m on axis) | order | walls |",
+             "|---|---|---|---|---|"]
     for i in range(min(limit, d.size)):
         walls = " ".join(f"{s}x{n}" if n > 1 else s
                          for s, n in zip(surfaces, w[i], strict=True) if n) or "direct"
