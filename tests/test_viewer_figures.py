@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.app import figures, state
+from workbench.app import figures
 from workbench.app.panels import match_map_image
 from workbench.app.session import MATCH_VALUE_HELP, CaptureView
 from workbench.match import LocateResult
