@@ -77,7 +77,9 @@ def match_map_figure(theta: ArrayLike, phi: ArrayLike, values: ArrayLike, *, ste
         style = _STYLE.get(m.kind, _STYLE["alternative"])
         x, y = np.degrees(m.theta), np.degrees(m.phi)
         ax.plot([x], [y], linestyle="none", **style)  # type: ignore[arg-type]
-        ax.annotate(m.label, (x, y), xytext=(6, 5), textcoords="offset points", fontsize=8,
+        below = m.kind == "truth"  # the truth is often next to the estimate
+        ax.annotate(m.label, (x, y), xytext=(6, -13 if below else 5), textcoords="offset points",
+                    fontsize=8,
                     color=style["color"], fontweight="bold",
                     bbox=dict(boxstyle="round,pad=0.1", fc=(0, 0, 0, 0.45), ec="none"))
     cax = fig.add_axes((0.85, 0.27, 0.03, 0.63))

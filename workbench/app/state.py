@@ -308,13 +308,13 @@ def scale_values(match: ArrayLike, scale: str) -> tuple[np.ndarray, float, float
         r = np.empty(int(finite.sum()))
         r[np.argsort(m[finite], kind="stable")] = np.arange(r.size)
         out[finite] = r / max(r.size - 1, 1)
-        return out, 0.0, 1.0, "rank of the match value: worst (left) to best (right)"
+        return out, 0.0, 1.0, "colour: rank of the match value, 0 the worst to 1 the best"
     if scale == "relative":
         out[finite] = m[finite] - m[finite].max()
         lo = float(np.percentile(out[finite], 5.0))
         lo = lo if lo < 0 else -1.0
-        return (out, lo, 0.0, f"match value minus the best: {lo:.3g} (left) to 0 (right, "
-                "the best)")
+        return (out, lo, 0.0, f"colour: match value minus the best, {lo:.3g} (5th percentile) "
+                "to 0 (the best)")
     raise ParameterError(f"unknown colour scale {scale!r} (choose from {', '.join(SCALES)})")
 
 
