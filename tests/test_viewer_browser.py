@@ -255,7 +255,8 @@ def legend_palette(page: Page, viewer: Viewer, cam: Any, n: int = 64) -> np.ndar
     h, w = img.shape[:2]
     c = viewer.legend_center
     half = 0.5 * viewer.legend_width_m * 0.94
-    ends = project(cam, np.stack([c - [0, half, 0], c + [0, half, 0]]), w, h)
+    ax = viewer.legend_axis
+    ends = project(cam, np.stack([c - half * ax, c + half * ax]), w, h)
     t = np.linspace(0.0, 1.0, n)[:, None]
     pts = np.rint(ends[0] + t * (ends[1] - ends[0])).astype(int)
     return img[pts[:, 1], pts[:, 0]]

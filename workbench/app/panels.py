@@ -284,8 +284,9 @@ class Panels:
             f"c = {s.chain.speed_m_s:.2f} m/s, alpha = {s.chain.alpha_db_per_m:.2f} dB/m, "
             f"{len(s.ray_model.images)} images  \nlocator: {s.options}")
 
-    def show_pose(self, pv: PoseView, mask: np.ndarray, measured: tuple[Any, Any] | None
-                  ) -> None:
+    def show_pose(self, pv: PoseView, mask: np.ndarray,
+                  measured: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """The pose's texts and plot; ``measured``: (distance m, values) of the last capture."""
         pred = pv.predicted
         opts = self.session.options
         lo, hi = opts.window_m or (0.0, opts.max_window_m)

@@ -28,6 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 import viser
+from numpy.typing import ArrayLike
 
 from ..capture import AnnotationFrame, CaptureFrame, CaptureSource
 from ..match import LocateOptions
@@ -316,23 +317,29 @@ class Viewer:
             **{f"alt{i}": sc.add_label(f"/modes/alt{i}", f"{i}", visible=False,
                                        anchor="bottom-left")
                for i in range(1, _MAX_ALT_LABELS + 1)}}
-        # the colour legend of the sphere: a bar above the room's x = Lx top edge, along
-        # y, facing +x (the default camera's side), low values at small y (on the left)
-        legend_w = self.legend_width_m = min(2.5, 0.6 * float(size[1]))
-        lx, ly, lz = float(size[0]), 0.5 * legend_w + 0.1, float(size[2]) + 0.35
-        strip = state.legend_strip((lx, ly - 0.5 * legend_w, lz), (lx, ly + 0.5 * legend_w, lz),
-                                   (0.0, 0.0, 0.15))
+        # the colour legend of the sphere: a bar above the room facing the default
+        # camera, low values on the left (a mesh drawn like the sphere: same colours)
+        eye, look = np.asarray(cam.position, float), size * 0.5
+        view = (look - eye) / np.linalg.norm(look - eye)
+        right = np.cross(view, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, view)
+        legend_w = self.legend_width_m = min(2.0, 0.5 * float(size[1]))
+        c = np.array([0.5 * size[0], 0.5 * size[1], size[2] + 0.45])
+        self.legend_center = c
+        self.legend_axis = right
+        strip = state.legend_strip(c - 0.5 * legend_w * right, c + 0.5 * legend_w * right,
+                                   0.15 * up)
         self.h_legend = sc.add_glb("/legend/bar", state.mesh_glb(*strip), cast_shadow=False,
                                    receive_shadow=False, visible=False)
-        self.legend_center = np.array([lx, ly, lz])
         self.h_legend_labels = {
             "title": sc.add_label("/legend/title", "LoS sphere colour", visible=False,
-                                  position=(lx, ly, lz + 0.1), anchor="bottom-center"),
+                                  position=tuple(c + 0.12 * up), anchor="bottom-center"),
             "low": sc.add_label("/legend/low", "", visible=False,
-                                position=(lx, ly - 0.5 * legend_w, lz - 0.1),
+                                position=tuple(c - 0.5 * legend_w * right - 0.12 * up),
                                 anchor="top-left"),
             "high": sc.add_label("/legend/high", "", visible=False,
-                                 position=(lx, ly + 0.5 * legend_w, lz - 0.1),
+                                 position=tuple(c + 0.5 * legend_w * right - 0.12 * up),
                                  anchor="top-right")}
         self.h_receiver.on_update(self._on_receiver_drag)
         self.h_sphere.on_click(self._on_sphere_click)
@@ -386,7 +393,7 @@ class Viewer:
     def _on_sphere_click(self, event: viser.SceneNodePointerEvent[Any]) -> None:
         self.submit("pick", lambda: self._pick(event.ray_origin, event.ray_direction))
 
-    def set_receiver(self, position_m: Any, axis: Any | None = None) -> None:
+    def set_receiver(self, position_m: ArrayLike, axis: ArrayLike | None = None) -> None:
         """Move the receiver gizmo, then update as a drag does (same job, same coalescing)."""
         p = state.clamp_to_room(position_m, self.room_size)
         self.h_receiver.position = tuple(p)
@@ -417,7 +424,7 @@ class Viewer:
         if src is not None and hasattr(src, "set_air"):
             self.submit("source", job)
 
-    def _pick(self, origin: Any, direction: Any) -> None:
+    def _pick(self, origin: ArrayLike, direction: ArrayLike) -> None:
         cap = self.last_capture
         radius = self.sphere_radius
         if radius <= 0:
