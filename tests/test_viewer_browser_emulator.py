@@ -155,8 +155,10 @@ def test_the_device_gizmo_moves_the_device_when_asked(page: Page, viewer: Viewer
     assert not viewer.h_receiver.visible
     rx = np.asarray(viewer.h_receiver.position, float).copy()
     dev = device_position(viewer)
-    mouse_drag(page, viewer, dev, np.array([0.0, 1.0, 0.0]), 0.4)
-    assert wait_for(lambda: device_position(viewer)[1] > dev[1] + 0.1, 5.0)
+    for k in (0, 1):  # along x, then along y
+        dev = device_position(viewer)
+        mouse_drag(page, viewer, dev, np.eye(3)[k], 0.4)
+        assert wait_for(lambda k=k, d=dev: device_position(viewer)[k] > d[k] + 0.1, 5.0), k
     np.testing.assert_allclose(viewer.h_receiver.position, rx)
     page.get_by_label("drag the emulated device").uncheck()
     assert wait_for(lambda: viewer.h_receiver.visible, 10)

@@ -287,7 +287,8 @@ class Viewer:
         self.h_receiver_axis = sc.add_line_segments(
             "/rx/body/axis", np.stack([[np.zeros(3), 0.3 * self.rest_axis]]), _RECEIVER_RGB,
             thickness=0.015)
-        # labels are drawn over everything: none where a gizmo's arrows (+x, +y, +z) are
+        # labels are drawn over everything and picked like objects: none where a gizmo's
+        # arrows (+x, +y, +z) are
         self.h_labels["receiver"] = sc.add_label("/rx/body/label", "receiver",
                                                  position=(-0.08, -0.08, -0.08),
                                                  anchor="top-right")
@@ -310,12 +311,14 @@ class Viewer:
                                         visible=False, cast_shadow=False)
         self.h_error = sc.add_line_segments("/truth/error", np.zeros((1, 2, 3)),
                                             _TRUTH_RGB, thickness=0.01, visible=False)
+        # mode labels sit left of their points on screen (anchored right), off the
+        # gizmo's arrows: a label is picked like any object and would take the drag
         self.h_mode_labels = {
             "estimate": sc.add_label("/modes/estimate", "estimate", visible=False,
-                                     anchor="bottom-left"),
-            "truth": sc.add_label("/modes/truth", "truth", visible=False, anchor="top-left"),
+                                     anchor="bottom-right"),
+            "truth": sc.add_label("/modes/truth", "truth", visible=False, anchor="top-right"),
             **{f"alt{i}": sc.add_label(f"/modes/alt{i}", f"{i}", visible=False,
-                                       anchor="bottom-left")
+                                       anchor="bottom-right")
                for i in range(1, _MAX_ALT_LABELS + 1)}}
         # the colour legend of the sphere: a bar above the room facing the default
         # camera, low values on the left (a mesh drawn like the sphere: same colours)
@@ -623,7 +626,7 @@ class Viewer:
         labels = self.h_mode_labels
         for h in labels.values():
             h.visible = False
-        lift = np.array([0.0, 0.0, 0.06])
+        lift = np.array([-0.06, -0.06, 0.06])
         if res.position_m is not None:
             labels["estimate"].position = tuple(np.asarray(res.position_m, float) + lift)
             labels["estimate"].visible = True
@@ -636,7 +639,7 @@ class Viewer:
             h.position = tuple(np.asarray(a, float) + lift)
             h.visible = True
         if cv.truth_m is not None:
-            labels["truth"].position = tuple(np.asarray(cv.truth_m, float) - lift)
+            labels["truth"].position = tuple(np.asarray(cv.truth_m, float) - [0.06, 0.06, 0.06])
             labels["truth"].visible = True
 
     def apply_model(self) -> None:
