@@ -181,9 +181,9 @@ def test_bad_model_values_are_refused_with_the_scene_message_and_the_banner_clea
     err = viewer.panels.errors
 
     def typed(field: Any, text: str) -> None:
-        field.click()
-        field.press("Control+a")
-        field.press_sequentially(text, delay=40)
+        # one input event with the whole text (typing key by key applies "-10" on the way
+        # to "-100" whenever the machine is slow enough that the keys come 0.6 s apart)
+        field.fill(text)
         field.press("Enter")
 
     for bad, words in (("-100", "must be in [-50.0, 60.0]"), ("1e9", "must be in"),
