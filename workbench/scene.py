@@ -17,6 +17,8 @@ public contract::
     axis = [0.0, 0.8, -0.6]            # normalised on load
     [receiver]
     axis = [0.0, -1.0, 0.0]
+    axis_spread_deg = 0.0              # optional: 0 = axis known; 30 = within 30 deg
+                                       # of axis; 180 = unknown (the locator fits it)
     [transducers.transmitter]          # and [transducers.receiver]
     kind = "resonator"                 # or "file" (path, sample_rate_hz)
     center_hz = 40000.0
@@ -143,6 +145,11 @@ class Scene:
     receiver: Transducer
     signal: Signal
     source: str = "<memory>"
+    #: How far the receiver's true axis may be from ``receiver_axis``, degrees
+    #: (``[receiver] axis_spread_deg``): 0 = known (fixed by design, paper
+    #: section 4.4, first option); up to 180 = unknown. Above 0 the locator
+    #: fits the axis with the position under a prior over this cone.
+    receiver_axis_spread_deg: float = 0.0
 
     def replace(self, **changes: Any) -> Scene:
         """A copy with some fields changed (``dataclasses.replace``)."""
@@ -307,8 +314,9 @@ def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
     base_axis = bs_r.vector("axis", nonzero=True)
 
     rx_r = top.sub("receiver")
-    rx_r.unknown_keys({"axis"})
+    rx_r.unknown_keys({"axis", "axis_spread_deg"})
     rx_axis = rx_r.vector("axis", nonzero=True)
+    rx_spread = rx_r.number("axis_spread_deg", 0.0, lo=0.0, hi=180.0)
 
     tr_r = top.sub("transducers", required=False)
     tr_r.unknown_keys({"transmitter", "receiver"})
@@ -331,7 +339,7 @@ def parse_scene(data: dict[str, Any], *, source: str = "<memory>",
 
     return Scene(name=name, room=room, air=air, base_position_m=pos, base_axis=base_axis,
                  receiver_axis=rx_axis, transmitter=tx, receiver=rx, signal=signal,
-                 source=source)
+                 source=source, receiver_axis_spread_deg=rx_spread)
 
 
 def shipped_scene_dir() -> Path:

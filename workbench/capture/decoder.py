@@ -19,12 +19,14 @@ Recovery rules:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Final
 
 from cobs import cobs
 
 from ..errors import ParameterError
+from .errors import RecordingError
 from .frame import (
     CRC_SIZE,
     HEADER_SIZE,
@@ -35,10 +37,12 @@ from .frame import (
     parse_frame,
 )
 
-__all__ = ["DEFAULT_MAX_FRAME_BYTES", "DecodeStats", "StreamDecoder"]
+__all__ = ["DEFAULT_MAX_FRAME_BYTES", "DecodeStats", "StreamDecoder", "decode_bytes",
+           "read_usig"]
 
 #: Encoded size of a capture of 1 s at 250 kHz (250,000 int16 samples), the
-#: default cap: 500,036 decoded bytes, 502,005 with worst-case COBS overhead.
+#: default cap: 500,036 decoded bytes, 502,005 with worst-case COBS overhead
+#: (a version-2 frame's 20 header bytes more fit within the COBS allowance).
 DEFAULT_MAX_FRAME_BYTES: Final = max_encoded_size(HEADER_SIZE + 2 * 250_000 + CRC_SIZE)
 
 _SEQ_MOD: Final = 2**32
@@ -225,3 +229,34 @@ class StreamDecoder:
             self._n["seq_gaps"] += step - 1
         else:
             self._n["seq_resets"] += 1
+
+
+# --------------------------------------------------------------------------- whole buffers
+
+
+def decode_bytes(
+    data: bytes | bytearray | memoryview, *, max_frame_bytes: int | None = None
+) -> tuple[list[Frame], DecodeStats]:
+    """Decode a whole buffer (e.g. a recording) into frames and statistics.
+
+    Exactly :class:`StreamDecoder` fed once and finished: damaged frames are
+    skipped and counted, a partial frame at the end counts as truncated. Never
+    raises on the content of ``data``.
+    """
+    dec = StreamDecoder(max_frame_bytes=max_frame_bytes)
+    frames = dec.feed(data)
+    dec.finish()
+    return frames, dec.stats
+
+
+def read_usig(
+    path: str | os.PathLike[str], *, max_frame_bytes: int | None = None
+) -> tuple[list[Frame], DecodeStats]:
+    """Decode a ``.usig`` recording. Raises :class:`RecordingError` if unreadable."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        reason = exc.strerror or exc
+        raise RecordingError(f"cannot read recording {os.fspath(path)!r}: {reason}") from None
+    return decode_bytes(data, max_frame_bytes=max_frame_bytes)

@@ -1,39 +1,46 @@
-"""The capture wire format, version 1: frames, their encoders and their parser.
+"""The capture wire format, versions 1 and 2: frames, their encoders and their parser.
 
 A byte stream is a sequence of frames, each COBS-encoded and followed by one
-``0x00`` byte. A decoded frame is a 32-byte little-endian header, a payload and
-a CRC-32 (``zlib.crc32`` of header + payload, u32 LE). See
-``docs/capture-format.md`` for the table; :data:`HEADER` is the same layout as
-a :mod:`struct` format.
+``0x00`` byte. A decoded frame is a little-endian header (32 bytes in version
+1; version 2 appends a 20-byte extension with the device's IMU orientation), a
+payload and a CRC-32 (``zlib.crc32`` of header + payload, u32 LE). See
+``docs/capture-format.md`` for the tables; :data:`HEADER` and :data:`EXTENSION`
+are the same layouts as :mod:`struct` formats.
 
-This module knows bytes and frames, nothing of physics. Decoding a stream
-(delimiters, resynchronisation, statistics) is :class:`~.decoder.StreamDecoder`;
-:func:`decode_bytes` and :func:`read_usig` are the whole-buffer shortcuts.
+A capture without an orientation is written as version 1, byte for byte as
+before, so old readers keep reading it; one with an orientation is written as
+version 2. The parser reads both.
+
+This module knows bytes and frames, nothing of physics (the quaternion is
+carried, not interpreted). Decoding a stream (delimiters, resynchronisation,
+statistics) is :class:`~.decoder.StreamDecoder`, which builds on this module;
+:func:`~.decoder.decode_bytes` and :func:`~.decoder.read_usig` are its
+whole-buffer shortcuts.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import struct
 import zlib
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import TYPE_CHECKING, Any, Final, TypeAlias
+from typing import Any, Final, TypeAlias
 
 import numpy as np
 from cobs import cobs
 
-from .errors import FrameError, RecordingError
-
-if TYPE_CHECKING:
-    from .decoder import DecodeStats
+from .errors import FrameError
 
 __all__ = [
     "MAGIC",
     "VERSION",
+    "VERSIONS",
     "HEADER_SIZE",
+    "HEADER_SIZE_V2",
+    "EXTENSION",
+    "EXT_ORIENTATION",
     "CRC_SIZE",
     "KIND_CAPTURE",
     "KIND_ANNOTATION",
@@ -41,6 +48,7 @@ __all__ = [
     "TEMPERATURE_NOT_MEASURED",
     "HUMIDITY_NOT_MEASURED",
     "HEADER",
+    "ImuOrientation",
     "CaptureFrame",
     "AnnotationFrame",
     "Frame",
@@ -50,13 +58,20 @@ __all__ = [
     "encode_frame",
     "parse_frame",
     "max_encoded_size",
-    "decode_bytes",
-    "read_usig",
 ]
 
 MAGIC: Final = b"USIG"
+#: The version of a frame without extension fields (what a v1 reader reads).
 VERSION: Final = 1
+#: The versions the parser reads: 1, and 2 (the IMU orientation extension).
+VERSIONS: Final = (1, 2)
 HEADER_SIZE: Final = 32
+#: Smallest header of a version-2 frame: the v1 header plus :data:`EXTENSION`.
+HEADER_SIZE_V2: Final = 52
+#: Bit 0 of the extension's flags: the orientation fields are valid.
+EXT_ORIENTATION: Final = 1
+#: Largest orientation accuracy, centi-degrees (180 deg: nothing known).
+ACCURACY_MAX_CENTIDEG: Final = 18000
 CRC_SIZE: Final = 4
 KIND_CAPTURE: Final = 1
 KIND_ANNOTATION: Final = 2
@@ -67,6 +82,11 @@ HUMIDITY_NOT_MEASURED: Final = 65535
 #: magic, version, kind, header_size, seq, sample_rate_hz, t0_ns, n, adc_bits,
 #: sample_format, temperature (centi-degC), humidity (centi-percent), reserved.
 HEADER: Final = struct.Struct("<4sBBHIIiIBBhHH")
+#: Version-2 extension at offset 32: flags (u16), accuracy (u16, centi-degrees),
+#: quaternion w, x, y, z (4 x f32) rotating device coordinates into room
+#: coordinates.
+EXTENSION: Final = struct.Struct("<HH4f")
+_F32_MAX: Final = float(np.finfo(np.float32).max)
 
 _U32_MAX: Final = 2**32 - 1
 _I32_MIN: Final = -(2**31)
@@ -83,13 +103,32 @@ def max_encoded_size(decoded_size: int) -> int:
     return decoded_size + decoded_size // 254 + 1
 
 
+@dataclass(frozen=True)
+class ImuOrientation:
+    """The device's orientation from its inertial/gravity sensors (paper section 4.4, option 3).
+
+    ``quaternion`` is ``(w, x, y, z)``, the rotation from the device's own
+    coordinates into the room's; the receiving transducer points along the
+    device's +z axis, so the receiver axis is the quaternion applied to
+    ``(0, 0, 1)``. It need not be exactly unit length (readers normalise; the
+    format stores it as four f32). ``accuracy_deg`` is the device's 1-sigma
+    statement of how far that axis may be off, in degrees (0 to 180, stored in
+    hundredths). The capture layer carries these numbers and checks their
+    ranges; it does not interpret them.
+    """
+
+    quaternion: tuple[float, float, float, float]
+    accuracy_deg: float
+
+
 @dataclass(frozen=True, eq=False)
 class CaptureFrame:
     """One capture: ``n`` ADC samples starting ``t0_ns`` after the emission.
 
     ``samples`` is ``np.ndarray [shape=(n,), dtype=int16]``; frames returned by
     the decoder hold a read-only view of the received bytes. ``temperature_c``
-    (degC) and ``humidity_pct`` (percent) are ``None`` when not measured.
+    (degC) and ``humidity_pct`` (percent) are ``None`` when not measured;
+    ``orientation`` is ``None`` unless the device sent one (a version-2 frame).
     Equality compares every field, the samples element-wise.
     """
 
@@ -100,6 +139,7 @@ class CaptureFrame:
     adc_bits: int = 12
     temperature_c: float | None = None
     humidity_pct: float | None = None
+    orientation: ImuOrientation | None = None
 
     @property
     def n(self) -> int:
@@ -121,6 +161,7 @@ class CaptureFrame:
             and self.adc_bits == other.adc_bits
             and self.temperature_c == other.temperature_c
             and self.humidity_pct == other.humidity_pct
+            and self.orientation == other.orientation
             and np.array_equal(self.samples, other.samples)
         )
 
@@ -151,7 +192,8 @@ class FrameFault(Enum):
     MAGIC = "magic"
     CRC = "crc"
     VERSION = "version"
-    HEADER_SIZE = "header_size"  # header_size < 32
+    HEADER_SIZE = "header_size"  # header_size < 32 (< 52 in version 2)
+    ORIENTATION = "orientation"  # v2 orientation not finite, zero, or accuracy > 180 deg
     KIND = "kind"
     SAMPLE_FORMAT = "sample_format"
     PAYLOAD = "payload"  # annotation is not UTF-8 JSON of an object
@@ -220,11 +262,44 @@ def encode_capture(frame: CaptureFrame) -> bytes:
     temp = _centi("temperature_c", frame.temperature_c, -32767, 32767, TEMPERATURE_NOT_MEASURED)
     hum = _centi("humidity_pct", frame.humidity_pct, 0, 65534, HUMIDITY_NOT_MEASURED)
     samples = _check_samples(frame.samples)
+    ext = b"" if frame.orientation is None else _pack_orientation(frame.orientation)
+    version, size = (VERSION, HEADER_SIZE) if not ext else (2, HEADER_SIZE_V2)
     header = HEADER.pack(
-        MAGIC, VERSION, KIND_CAPTURE, HEADER_SIZE, seq, rate, t0, samples.size,
+        MAGIC, version, KIND_CAPTURE, size, seq, rate, t0, samples.size,
         bits, SAMPLE_FORMAT_INT16, temp, hum, 0,
     )  # fmt: skip
-    return _finish(header, samples.tobytes())
+    return _finish(header + ext, samples.tobytes())
+
+
+def _pack_orientation(o: object) -> bytes:
+    """The version-2 extension of an :class:`ImuOrientation` (validated)."""
+    if not isinstance(o, ImuOrientation):
+        raise FrameError(f"orientation must be an ImuOrientation or None, got {type(o).__name__}")
+    q = o.quaternion
+    if (not isinstance(q, tuple | list) or len(q) != 4
+            or any(isinstance(c, bool) or not isinstance(c, int | float | np.number) for c in q)):
+        raise FrameError(f"orientation quaternion must be 4 numbers (w, x, y, z), got {q!r}")
+    qf = [float(c) for c in q]
+    if not all(math.isfinite(c) and abs(c) <= _F32_MAX for c in qf):
+        raise FrameError(f"orientation quaternion must be finite f32 numbers, got {qf}")
+    norm = math.sqrt(sum(c * c for c in qf))
+    if not 0.5 <= norm <= 2.0:
+        raise FrameError(f"orientation quaternion must be near unit length (0.5 ... 2), "
+                         f"got norm {norm:.6g}")
+    acc = _centi("orientation accuracy_deg", o.accuracy_deg, 0, ACCURACY_MAX_CENTIDEG, -1)
+    return EXTENSION.pack(EXT_ORIENTATION, acc, *qf)
+
+
+def _unpack_orientation(raw: bytes) -> ImuOrientation | None | FrameFault:
+    """The orientation of a version-2 header, None if its flag is clear, or the fault."""
+    flags, acc, w, x, y, z = EXTENSION.unpack_from(raw, HEADER_SIZE)
+    if not flags & EXT_ORIENTATION:
+        return None
+    q = (w, x, y, z)
+    norm = math.sqrt(sum(c * c for c in q)) if all(math.isfinite(c) for c in q) else math.nan
+    if not 0.5 <= norm <= 2.0 or acc > ACCURACY_MAX_CENTIDEG:
+        return FrameFault.ORIENTATION
+    return ImuOrientation(quaternion=q, accuracy_deg=acc / 100)
 
 
 def encode_annotation(frame: AnnotationFrame) -> bytes:
@@ -271,9 +346,10 @@ def parse_frame(raw: bytes) -> Frame | FrameFault:
     """Parse one COBS-*decoded* frame (header + payload + CRC).
 
     Returns the frame, or the :class:`FrameFault` that rejects it. Checks, in
-    this order: length >= 36, magic, CRC, version, header_size >= 32, kind,
-    total length against ``n``, sample format, annotation JSON. Never raises.
-    A ``header_size`` above 32 is accepted: the payload starts at that offset.
+    this order: length >= 36, magic, CRC, version (1 or 2), header_size >= 32
+    (>= 52 in version 2), kind, total length against ``n``, sample format,
+    the version-2 orientation, annotation JSON. Never raises. A larger
+    ``header_size`` is accepted: the payload starts at that offset.
     """
     if len(raw) < _MIN_FRAME:
         return FrameFault.LENGTH
@@ -285,15 +361,20 @@ def parse_frame(raw: bytes) -> Frame | FrameFault:
     (_, version, kind, header_size, seq, rate, t0, n, bits, fmt, temp, hum, _) = HEADER.unpack_from(
         raw
     )
-    if version != VERSION:
+    if version not in VERSIONS:
         return FrameFault.VERSION
-    if header_size < HEADER_SIZE:
+    if header_size < (HEADER_SIZE if version == 1 else HEADER_SIZE_V2):
         return FrameFault.HEADER_SIZE
+    if header_size > body_end:
+        return FrameFault.LENGTH
     if kind == KIND_CAPTURE:
         if body_end - header_size != 2 * n:
             return FrameFault.LENGTH
         if fmt != SAMPLE_FORMAT_INT16:
             return FrameFault.SAMPLE_FORMAT
+        orientation = None if version == 1 else _unpack_orientation(raw)
+        if isinstance(orientation, FrameFault):
+            return orientation
         samples = np.frombuffer(raw, dtype="<i2", count=n, offset=header_size)
         if samples.dtype != np.dtype(np.int16):  # big-endian host: make it native
             samples = samples.astype(np.int16)
@@ -306,6 +387,7 @@ def parse_frame(raw: bytes) -> Frame | FrameFault:
             adc_bits=bits,
             temperature_c=None if temp == TEMPERATURE_NOT_MEASURED else temp / 100,
             humidity_pct=None if hum == HUMIDITY_NOT_MEASURED else hum / 100,
+            orientation=orientation,
         )
     if kind == KIND_ANNOTATION:
         if body_end - header_size != n:
@@ -318,36 +400,3 @@ def parse_frame(raw: bytes) -> Frame | FrameFault:
             return FrameFault.PAYLOAD
         return AnnotationFrame(seq=seq, data=data)
     return FrameFault.KIND
-
-
-# --------------------------------------------------------------------------- whole buffers
-
-
-def decode_bytes(
-    data: bytes | bytearray | memoryview, *, max_frame_bytes: int | None = None
-) -> tuple[list[Frame], DecodeStats]:
-    """Decode a whole buffer (e.g. a recording) into frames and statistics.
-
-    Exactly :class:`~.decoder.StreamDecoder` fed once and finished: damaged
-    frames are skipped and counted, a partial frame at the end counts as
-    truncated. Never raises on the content of ``data``.
-    """
-    from .decoder import StreamDecoder  # the decoder builds on this module
-
-    dec = StreamDecoder(max_frame_bytes=max_frame_bytes)
-    frames = dec.feed(data)
-    dec.finish()
-    return frames, dec.stats
-
-
-def read_usig(
-    path: str | os.PathLike[str], *, max_frame_bytes: int | None = None
-) -> tuple[list[Frame], DecodeStats]:
-    """Decode a ``.usig`` recording. Raises :class:`RecordingError` if unreadable."""
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        reason = exc.strerror or exc
-        raise RecordingError(f"cannot read recording {os.fspath(path)!r}: {reason}") from None
-    return decode_bytes(data, max_frame_bytes=max_frame_bytes)

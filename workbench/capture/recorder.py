@@ -21,9 +21,9 @@ from types import TracebackType
 from typing import Self
 
 from ..errors import ParameterError
-from .decoder import DecodeStats, StreamDecoder
+from .decoder import DecodeStats, StreamDecoder, decode_bytes
 from .errors import RecordingError, RecordingExistsError
-from .frame import AnnotationFrame, CaptureFrame, Frame, decode_bytes, encode_frame
+from .frame import AnnotationFrame, CaptureFrame, Frame, encode_frame
 
 __all__ = ["Recorder"]
 

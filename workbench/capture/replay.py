@@ -18,9 +18,9 @@ import time
 from collections.abc import Container, Sequence
 
 from ..errors import ParameterError
-from .decoder import DecodeStats
+from .decoder import DecodeStats, read_usig
 from .errors import CaptureError
-from .frame import AnnotationFrame, CaptureFrame, Frame, read_usig
+from .frame import AnnotationFrame, CaptureFrame, Frame
 from .source import SourceBase, SourceState, SourceStats
 
 __all__ = ["ReplaySource"]

@@ -27,6 +27,7 @@ from ..device.port import DevicePort, PtyPort, SerialPort
 from ..device.stream import StreamStats, stream
 from ..errors import WorkbenchError
 from ._common import UsageError, add_receiver_arguments, add_scene_argument, receiver_pose, scene_from
+from ._orientation import add_axis_spread_argument, add_imu_arguments, axis_spread, imu_model
 
 #: Baud rate of ``--port`` when ``--baud`` is not given.
 DEFAULT_PORT_BAUD = 921_600
@@ -64,6 +65,8 @@ def register(subparsers: Any) -> None:
                    help="captures that may wait for a slow reader before the oldest is dropped")
     p.add_argument("--no-wait", action="store_true",
                    help="start streaming at once, not when a reader opens the pty")
+    add_axis_spread_argument(p)
+    add_imu_arguments(p)
     f = p.add_argument_group("fault injection (seeded by --seed)")
     f.add_argument("--drop-bytes", type=float, default=0.0, metavar="P",
                    help="probability per frame of losing one random byte")
@@ -133,13 +136,15 @@ def run(args: argparse.Namespace) -> int:
     _validate(args)
     scene = scene_from(args)
     snr = None if args.snr_db == float("inf") else float(args.snr_db)
+    spread, imu = axis_spread(args), imu_model(args)
     if args.path_file is not None:
         emulator = Emulator(scene, path=load_path(args.path_file, at_end=args.at_end),
-                            receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed)
+                            receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed,
+                            axis_spread_deg=spread, imu=imu)
     else:
         x, v = receiver_pose(scene, args.rx, args.axis)
         emulator = Emulator(scene, receiver_m=x, receiver_axis=v, rate_hz=args.rate_hz,
-                            snr_db=snr, seed=args.seed)
+                            snr_db=snr, seed=args.seed, axis_spread_deg=spread, imu=imu)
     faults = _faults(args)
 
     open_port: Callable[[], DevicePort]

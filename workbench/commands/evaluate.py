@@ -11,6 +11,7 @@ from typing import Any
 from ..match import METRICS, LocateOptions
 from ..match.evaluate import PERTURBATIONS, evaluate, make_set, summary, write_figures
 from ._common import UsageError, add_scene_argument, scene_from
+from ._orientation import add_axis_spread_argument, axis_spread
 
 
 def register(subparsers: Any) -> None:
@@ -32,6 +33,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--figures", default="evaluate", metavar="STEM",
                    help="PNG file stem (default ./evaluate-topview.png, ./evaluate-errors.png)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_axis_spread_argument(p)
     p.set_defaults(func=run)
 
 
@@ -60,12 +62,16 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < lo <= hi < scene.room.size_m[2]:
         raise UsageError(f"--heights must lie inside the room, got {lo} {hi}")
     perturb = parse_perturb(args.perturb)
+    spread = axis_spread(args)
+    if spread > scene.receiver_axis_spread_deg:
+        # the locator is told what the captures are made with, unless the scene says more
+        scene = scene.replace(receiver_axis_spread_deg=spread)
 
     def progress(i: int, n: int) -> None:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     caps = make_set(scene, args.positions, seed=args.seed, snr_db=snr, heights_m=(lo, hi),
-                    perturb=perturb)
+                    perturb=perturb, axis_spread_deg=spread)
     ev = evaluate(scene, caps, options=LocateOptions(metric=args.metric), progress=progress)
     s = summary(ev)
     figs = write_figures(scene, ev, Path(args.figures))

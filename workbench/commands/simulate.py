@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
+from ..physics.orientation import random_axis_in_cone
 from ..physics.rays import arrivals
 from ..physics.synth import add_noise_and_quantise, clean_capture
 from ..physics.transducer import ray_waveform
@@ -21,6 +22,7 @@ from ._common import (
     receiver_pose,
     scene_from,
 )
+from ._orientation import add_axis_spread_argument, add_imu_arguments, axis_spread, imu_model
 
 
 def register(subparsers: Any) -> None:
@@ -43,6 +45,8 @@ def register(subparsers: Any) -> None:
                    help="longest ray path in metres (default 15)")
     p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    add_axis_spread_argument(p)
+    add_imu_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -58,32 +62,47 @@ def run(args: argparse.Namespace) -> int:
     snr = None if args.snr_db == float("inf") else args.snr_db
     if snr is not None and not np.isfinite(snr):
         raise UsageError(f"--snr-db must be a number or inf, got {args.snr_db}")
+    spread = axis_spread(args)
+    imu = imu_model(args)
     out = Path(args.output)
     if out.exists() and not args.overwrite:
         raise UsageError(f"{out} exists (use --overwrite to replace it)")
 
     fs = scene.signal.adc_rate_hz
     t0_ns = int(round(args.t0_us * 1e3))
-    arr = arrivals(scene, x, receiver_axis=v,
-                   max_distance=positive("--max-distance", args.max_distance))
-    clean = clean_capture(arr.delay_s, arr.amplitude, template=ray_waveform(scene),
-                          adc_rate_hz=fs, n_samples=args.samples, t0_s=t0_ns * 1e-9)
+    max_distance = positive("--max-distance", args.max_distance)
+    template = ray_waveform(scene)
+
+    def capture_at(axis: np.ndarray) -> tuple[np.ndarray, int]:
+        a = arrivals(scene, x, receiver_axis=axis, max_distance=max_distance)
+        return clean_capture(a.delay_s, a.amplitude, template=template, adc_rate_hz=fs,
+                             n_samples=args.samples, t0_s=t0_ns * 1e-9), len(a)
+
+    clean, n_rays = capture_at(v)
     rng = np.random.default_rng(args.seed)
+    # the axes' own generator, so that the noise of a seed does not depend on the spread
+    axis_rng = np.random.default_rng(None if args.seed is None else [abs(args.seed), 0xA815])
     truth = {"truth_m": [float(c) for c in x], "axis": [float(c) for c in v],
              "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
     tmp = out.with_name(out.name + ".part")
     try:
         with open(tmp, "wb") as f:
             for seq in range(args.frames):
+                axis = v
+                if spread:
+                    axis = random_axis_in_cone(v, spread, axis_rng)
+                    clean, n_rays = capture_at(axis)
                 samples = add_noise_and_quantise(clean, snr_db=snr, rng=rng)
-                f.write(encode_annotation(AnnotationFrame(seq=seq, data={"seq": seq, **truth})))
+                data = {"seq": seq, **truth, "axis": [float(c) for c in axis]}
+                f.write(encode_annotation(AnnotationFrame(seq=seq, data=data)))
                 f.write(encode_capture(CaptureFrame(
                     seq=seq, sample_rate_hz=fs, t0_ns=t0_ns, samples=samples, adc_bits=12,
-                    temperature_c=scene.air.temperature_c, humidity_pct=scene.air.humidity_pct)))
+                    temperature_c=scene.air.temperature_c, humidity_pct=scene.air.humidity_pct,
+                    orientation=None if imu is None else imu.reading(axis))))
         tmp.replace(out)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise UsageError(f"cannot write {out}: {exc.strerror or exc}") from None
     print(f"wrote {args.frames} capture(s) of {args.samples} samples to {out} "
-          f"({out.stat().st_size} bytes, {len(arr)} rays)", file=sys.stderr)
+          f"({out.stat().st_size} bytes, {n_rays} rays)", file=sys.stderr)
     return 0

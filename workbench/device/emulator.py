@@ -37,16 +37,19 @@ from ..capture import (
 )
 from ..capture.errors import CaptureError
 from ..capture.source import QueuedSource
+from ..physics.orientation import random_axis_in_cone
 from ..physics.rays import RayModel
 from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from ..physics.transducer import ray_waveform
 from ..scene import Scene
 from .errors import EmulatorError
+from .imu import ImuModel
 from .path import AtEnd, ReceiverPath, load_path
 
 __all__ = ["Emulator", "EmulatorSource"]
 
 _SEQ_MOD = 2**32
+_AXIS_STREAM = 0xA815  # the cone draws' own generator: the noise stays the same
 #: Air ranges accepted by :meth:`Emulator.set_air` (those of the scene files).
 TEMPERATURE_RANGE_C = (-50.0, 60.0)
 HUMIDITY_RANGE_PCT = (0.0, 100.0)
@@ -106,6 +109,11 @@ class Emulator:
     n_samples : samples per capture; 50 ms of the ADC rate by default.
     t0_s : time of sample 0 after the emission.
     gain : ADC counts per model unit; None puts each capture's peak at 70 %.
+    axis_spread_deg : each capture's axis is drawn uniformly over the cone of
+        this half-angle about the receiver axis (a hand-held device), from a
+        generator of its own seeded by ``seed``; 0 (default) keeps the axis.
+    imu : an :class:`~.imu.ImuModel`: each capture carries the orientation it
+        reports for the capture's true axis (a version-2 frame); None: none.
     """
 
     def __init__(
@@ -122,6 +130,8 @@ class Emulator:
         n_samples: int | None = None,
         t0_s: float = 0.0,
         gain: float | None = None,
+        axis_spread_deg: float = 0.0,
+        imu: ImuModel | None = None,
     ) -> None:
         if not isinstance(scene, Scene):
             raise EmulatorError(f"scene must be a Scene, got {type(scene).__name__}")
@@ -142,6 +152,14 @@ class Emulator:
             raise EmulatorError(f"gain must be positive, got {gain}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise EmulatorError(f"seed must be a non-negative int or None, got {seed!r}")
+        spread = _real("axis_spread_deg", axis_spread_deg)
+        if not 0.0 <= spread <= 180.0:
+            raise EmulatorError(f"axis_spread_deg must be in [0, 180], got {spread}")
+        if imu is not None and not isinstance(imu, ImuModel):
+            raise EmulatorError(f"imu must be an ImuModel or None, got {type(imu).__name__}")
+        self._spread = spread
+        self._imu = imu
+        self._axis_rng = np.random.default_rng(None if seed is None else [seed, _AXIS_STREAM])
         self._rate = rate
         self._n = n_samples
         self._t0_s = t0
@@ -298,15 +316,18 @@ class Emulator:
             seq = self._seq
             x = self._position(st, seq)
             air = st.scene.air
+            axis = (st.axis if not self._spread
+                    else random_axis_in_cone(st.axis, self._spread, self._axis_rng))
+            imu = None if self._imu is None else self._imu.reading(axis)
             samples = synthesise_capture(
-                st.scene, x, n_samples=self._n, t0_s=self._t0_s, receiver_axis=st.axis,
+                st.scene, x, n_samples=self._n, t0_s=self._t0_s, receiver_axis=axis,
                 snr_db=st.snr_db, gain=self._gain, rng=self._rng, model=st.model,
                 table=self._table)
             self._seq = (seq + 1) % _SEQ_MOD
         data: dict[str, Any] = {
             "seq": seq,
             "truth_m": [float(c) for c in x],
-            "axis": [float(c) for c in st.axis],
+            "axis": [float(c) for c in axis],
             "snr_db": st.snr_db,
             "temperature_c": float(air.temperature_c),
             "humidity_pct": float(air.humidity_pct),
@@ -317,7 +338,8 @@ class Emulator:
         capture = CaptureFrame(
             seq=seq, sample_rate_hz=int(st.scene.signal.adc_rate_hz),
             t0_ns=int(round(self._t0_s * 1e9)), samples=samples, adc_bits=12,
-            temperature_c=float(air.temperature_c), humidity_pct=float(air.humidity_pct))
+            temperature_c=float(air.temperature_c), humidity_pct=float(air.humidity_pct),
+            orientation=imu)
         return AnnotationFrame(seq=seq, data=data), capture
 
     def __repr__(self) -> str:

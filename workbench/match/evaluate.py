@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
+from ..physics.orientation import random_axis_in_cone
 from ..physics.rays import RayModel
 from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from ..physics.transducer import ray_waveform
@@ -91,11 +92,15 @@ def _tilted(axis: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarra
 
 def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (24.0, 30.0),
              heights_m: tuple[float, float] = (1.0, 1.6), perturb: Mapping[str, float] | None = None,
-             margin_m: float = 0.2, n_samples: int = 12500) -> list[SyntheticCapture]:
+             margin_m: float = 0.2, n_samples: int = 12500,
+             axis_spread_deg: float = 0.0) -> list[SyntheticCapture]:
     """n captures at uniform random positions (heights in ``heights_m``), unknown gain.
 
     The random draws do not depend on the perturbation: one seed gives the same
-    positions, SNRs, gains and noise with and without it.
+    positions, SNRs, gains and noise with and without it. ``axis_spread_deg``
+    draws each receiver axis uniformly over the cone of that half-angle about
+    the scene's (then tilted by ``tilt_deg``, if perturbed), from a generator of
+    its own, so the other draws do not depend on it either.
     """
     perturb = dict(perturb or {})
     world = perturbed_scene(scene, perturb)
@@ -103,11 +108,15 @@ def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (
     model = RayModel.build(world)
     table = oversampled_template(ray_waveform(world), factor=OVERSAMPLE)
     size = np.asarray(scene.room.size_m)
+    axis_rng = np.random.default_rng([seed, 0xA815])
     out = []
     for _ in range(n):
         x = np.array([rng.uniform(margin_m, size[0] - margin_m),
                       rng.uniform(margin_m, size[1] - margin_m), rng.uniform(*heights_m)])
-        axis = _tilted(np.asarray(scene.receiver_axis), perturb.get("tilt_deg", 0.0), rng)
+        axis = np.asarray(scene.receiver_axis)
+        if axis_spread_deg:
+            axis = random_axis_in_cone(axis, axis_spread_deg, axis_rng)
+        axis = _tilted(axis, perturb.get("tilt_deg", 0.0), rng)
         snr = float(rng.uniform(*snr_db))
         # the gain is unknown to the locator: the clean peak lands anywhere in 20-90 % of full scale
         headroom = float(rng.uniform(0.2, 0.9))
