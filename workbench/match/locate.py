@@ -86,9 +86,11 @@ from numpy.typing import ArrayLike
 
 from ..dsp.chain import Signature
 from ..errors import ParameterError
+from ..physics.orientation import angle_deg, axis_from_quaternion
 from ..physics.rays import RayModel
 from ..scene import Scene
 from . import _kernels as K
+from .axis_refine import AxisSchedule, axis_score, grid_with_axes, refine_modes_axis
 from .candidates import SphereGrid, sphere_grid
 from .decide import Status, decide
 from .grid import grid_match, region_model
@@ -105,6 +107,7 @@ from .measure import (
     measure,
 )
 from .modes import Mirror, mirror_images, mirror_planes, pick_modes
+from .orientation import AxisPrior, ImuLike, axis_uncertainty
 from .polish import model_error_scales, polish
 from .pulse import build_pulse_tables
 from .refine import ModeFit, Problem, fine_scans, first_scan, with_chi2
@@ -134,6 +137,11 @@ class LocateOptions:
         the stated model uncertainty it needs, and refine the estimate again
         with those weights (:func:`workbench.match.polish.model_error_scales`).
     schedule : the refinement's constants (:class:`RefineSchedule`).
+    axis_spread_deg : how far the receiver axis may be from ``receiver_axis``
+        (the scene's by default), degrees; None: the scene's
+        ``[receiver] axis_spread_deg``. Above 0 the axis is fitted with the
+        position (:mod:`workbench.match.axis_refine`).
+    axis_schedule : the constants of that fit (:class:`AxisSchedule`).
     """
 
     metric: str = "wls"
@@ -159,6 +167,8 @@ class LocateOptions:
     coarse_factor: int = 4
     max_distance_m: float = 15.0
     schedule: RefineSchedule = RefineSchedule()
+    axis_spread_deg: float | None = None
+    axis_schedule: AxisSchedule = AxisSchedule()
 
     def validated(self) -> LocateOptions:
         """Raise :class:`ParameterError` for options that make no sense."""
@@ -185,6 +195,9 @@ class LocateOptions:
             raise ParameterError("ambiguity_evidence must be >= 1")
         if self.n_modes < 1 or self.coarse_factor < 1 or self.xspec_lag < 0:
             raise ParameterError("n_modes and coarse_factor must be >= 1, xspec_lag >= 0")
+        if self.axis_spread_deg is not None and not (
+                np.isfinite(self.axis_spread_deg) and 0.0 <= self.axis_spread_deg <= 180.0):
+            raise ParameterError(f"axis_spread_deg must be in [0, 180], got {self.axis_spread_deg}")
         return self
 
 
@@ -202,7 +215,12 @@ class LocateResult:
     finally fitted with, as estimated from the capture's residuals (stage 6),
     or the stated ``(amplitude_uncertainty, 1.0)`` where that stage did not
     lower them; None for other metrics. timings_s:
-    seconds per stage and "total".
+    seconds per stage and "total". axis: the receiver axis (3,) of the estimate:
+    the known axis, or the fitted one; axis_error_deg its 1-sigma uncertainty
+    (0 for a known axis); axis_prior: "fixed", "scene" (the scene's cone) or
+    "imu" (the capture's IMU orientation); imu_disagrees: with an IMU
+    orientation, whether the signature contradicts it (the estimate then comes
+    from the scene's prior, and the message says so), else None.
     """
 
     status: Status
@@ -228,6 +246,10 @@ class LocateResult:
     noise_std: float | None = None
     metric: str = "wls"
     timings_s: dict[str, float] = field(default_factory=dict)
+    axis: np.ndarray | None = None
+    axis_error_deg: float | None = None
+    axis_prior: str = "fixed"
+    imu_disagrees: bool | None = None
 
     @property
     def n_candidates(self) -> int:
@@ -255,6 +277,10 @@ class Locator:
         if not np.linalg.norm(v) > 0:
             raise ParameterError("receiver_axis must not be the zero vector")
         self.receiver_axis = v / np.linalg.norm(v)
+        spread = (scene.receiver_axis_spread_deg if opt.axis_spread_deg is None
+                  else opt.axis_spread_deg)
+        #: Where the receiver axis may be (:mod:`workbench.match.orientation`).
+        self.axis_prior = AxisPrior.cone(self.receiver_axis, spread)
         t = scene.air.temperature_c + 273.15
         self.uncertainty = Uncertainty(  # dc/c = dT / 2T
             amplitude=opt.amplitude_uncertainty,
@@ -284,13 +310,20 @@ class Locator:
                             METRICS[result.metric], axis=axis)[0])
 
     def locate(self, samples: ArrayLike | CaptureLike, *, t0_s: float | None = None,
-               sample_rate_hz: float | None = None, adc_bits: int = 12) -> LocateResult:
+               sample_rate_hz: float | None = None, adc_bits: int = 12,
+               orientation: ImuLike | None = None) -> LocateResult:
         """Locate one raw capture (see the module docstring for the steps).
 
         samples : the raw ADC samples, or a capture object (anything with
-            ``.samples`` and, optionally, ``.sample_rate_hz`` and ``.t0_s``, such
-            as ``wb.Capture``); explicit ``t0_s`` / ``sample_rate_hz`` win over
-            the capture's. t0_s : time of sample 0 after emission (default 0).
+            ``.samples`` and, optionally, ``.sample_rate_hz``, ``.t0_s`` and
+            ``.orientation``, such as ``wb.Capture``); explicit ``t0_s`` /
+            ``sample_rate_hz`` / ``orientation`` win over the capture's. t0_s :
+            time of sample 0 after emission (default 0). orientation : the
+            device's IMU orientation (``.quaternion`` (w, x, y, z) and
+            ``.accuracy_deg``, e.g. a :class:`~workbench.capture.ImuOrientation`):
+            the axis is then fitted under a prior about the IMU's axis with its
+            accuracy as the spread, and checked against the scene's prior
+            (:meth:`_check_imu`).
         """
         if hasattr(samples, "samples"):
             cap = samples
@@ -298,6 +331,8 @@ class Locator:
             t0_s = getattr(cap, "t0_s", None) if t0_s is None else t0_s
             if sample_rate_hz is None:
                 sample_rate_hz = getattr(cap, "sample_rate_hz", None)
+            if orientation is None:
+                orientation = getattr(cap, "orientation", None)
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
         opt = self.options
@@ -315,17 +350,57 @@ class Locator:
                                     "threshold: no credible line of sight", signature=meas.sig,
                                     noise_std=meas.sigma_raw, metric=opt.metric,
                                     timings_s=_total(timings, t_start))
-            # every LoS hypothesis is searched; the best fit wins (no fit: last resort)
-            results = [self._search(meas, hyp, hyps, timings) for hyp in hyps]
-            best = min(results, key=lambda r: np.inf if r.chi2 is None else r.chi2)
+            if orientation is None:
+                best = self._hypotheses(meas, hyps, timings, self.axis_prior)
+            else:
+                imu = AxisPrior.imu(axis_from_quaternion(orientation.quaternion),
+                                    float(orientation.accuracy_deg))
+                wide = (self.axis_prior if not self.axis_prior.fixed
+                        else AxisPrior.cone(self.receiver_axis, 180.0))
+                best = self._check_imu(self._hypotheses(meas, hyps, timings, imu),
+                                       self._hypotheses(meas, hyps, timings, wide))
             return dataclasses.replace(best, timings_s=_total(timings, t_start))
         except BadCapture as exc:
             return LocateResult(status="bad_capture", message=str(exc), metric=opt.metric,
                                 timings_s=_total(timings, t_start))
 
+    def _hypotheses(self, meas: Measurement, hyps: list[LosHypothesis],
+                    timings: dict[str, float], prior: AxisPrior) -> LocateResult:
+        """Every LoS hypothesis searched under the axis prior; the best fit wins (no fit:
+        last resort)."""
+        results = [self._search(meas, hyp, hyps, timings, prior) for hyp in hyps]
+        return min(results, key=lambda r: np.inf if r.chi2 is None else r.chi2)
+
+    def _check_imu(self, with_imu: LocateResult, wide: LocateResult) -> LocateResult:
+        """The IMU's answer, unless the signature contradicts the IMU.
+
+        ``with_imu`` was fitted under the IMU's prior, ``wide`` under the
+        scene's (or, for a scene with a known axis, an unknown axis). If the fit
+        with the IMU's axis is worse than the wide one by more than the
+        ambiguity test's likelihood ratio (chi^2 of the fits alone, over the
+        independent samples, scaled by the dispersion where the model is off),
+        the IMU disagrees: the wide answer is returned, flagged and said so,
+        rather than a confident position built on a wrong axis.
+        """
+        if with_imu.position_m is None or wide.position_m is None or with_imu.context is None:
+            return dataclasses.replace(with_imu, imu_disagrees=None)
+        k_eff = with_imu.context.s.size / self.pulses.pulse_width
+        chi_i, chi_w = float(with_imu.chi2 or 0.0), float(wide.chi2 or 0.0)
+        delta = (chi_i - chi_w) * k_eff / max(1.0, min(chi_i, chi_w))
+        if delta <= 2.0 * np.log(self.options.ambiguity_evidence):
+            return dataclasses.replace(with_imu, imu_disagrees=False)
+        off = (float(angle_deg(wide.axis, with_imu.axis))
+               if wide.axis is not None and with_imu.axis is not None else float("nan"))
+        note = (f"the IMU orientation disagrees with the signature (the fit with it is worse "
+                f"by a likelihood ratio of e^{delta / 2:.0f}; the fitted axis is {off:.0f} deg "
+                "from it): located without it")
+        msg = f"{note}; {wide.message}" if wide.message else note
+        return dataclasses.replace(wide, imu_disagrees=True, message=msg)
+
     def _search(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
-                timings: dict[str, float]) -> LocateResult:
+                timings: dict[str, float], prior: AxisPrior | None = None) -> LocateResult:
         """One LoS hypothesis: window, candidates, grid match, modes, refinement, decision."""
+        prior = self.axis_prior if prior is None else prior
         opt, scene = self.options, self.scene
         t = time.perf_counter()
         window = matching_window(meas.sig, meas.sigma_z, hyp.distance_m,
@@ -347,6 +422,8 @@ class Locator:
                                 los=hyps, metric=opt.metric)
         problem = self.problem(grid, hyp.distance_m, window)
         timings["setup"] = timings.get("setup", 0.0) + time.perf_counter() - t
+        if not prior.fixed:  # the axis is fitted too: the same stages, five parameters
+            return self._search_axis(meas, hyp, hyps, timings, prior, problem, grid, ctx_c, ctx)
         t = time.perf_counter()
         match = grid_match(problem, ctx_c, grid)
         timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
@@ -373,7 +450,53 @@ class Locator:
             speed_m_s=dec.best.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
             phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
             signature=meas.sig, context=ctx, los=hyps, noise_std=meas.sigma_raw,
-            metric=opt.metric)
+            metric=opt.metric, axis=problem.axis.copy(), axis_error_deg=0.0)
+
+    def _search_axis(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
+                     timings: dict[str, float], prior: AxisPrior, problem: Problem,
+                     grid: SphereGrid, ctx_c: MatchContext, ctx: MatchContext) -> LocateResult:
+        """Stages 4-7 with the receiver axis fitted (:mod:`workbench.match.axis_refine`)."""
+        opt, asch = self.options, self.options.axis_schedule
+        k_eff = ctx.s.size / self.pulses.pulse_width
+        t = time.perf_counter()
+        match, grid_axes = grid_with_axes(problem, ctx_c, grid, prior, k_eff, asch)
+        timings["grid"] = timings.get("grid", 0.0) + time.perf_counter() - t
+        t = time.perf_counter()
+        mirrors = mirror_planes(problem.base_m, problem.room_m, near_m=problem.near_m)
+        modes = pick_modes(grid, match, n=opt.n_modes + asch.extra_modes,
+                           separation_m=opt.separation_m, pool=opt.schedule.mode_pool)
+        if mirrors:
+            modes = pick_modes(grid, match, n=opt.n_near_modes, separation_m=problem.near_m,
+                               picked=modes, pool=opt.schedule.mode_pool)
+        starts = [(grid.positions[i], grid_axes[i]) for i in modes]
+        afits, model_error = refine_modes_axis(
+            problem, ctx_c, ctx, starts, mirrors=mirrors, prior=prior, k_eff=k_eff,
+            schedule=asch, refine=opt.refine, estimate_model_error=opt.estimate_model_error,
+            amplitude_uncertainty=opt.amplitude_uncertainty, wls=problem.metric == K.WLS)
+        # every mode is judged by its fit and its axis's prior: a posterior
+        judged = [dataclasses.replace(a.fit, chi2=a.posterior) for a in afits]
+        dec = decide(judged, k_eff=k_eff, ambiguity_evidence=opt.ambiguity_evidence,
+                     near_m=problem.near_m)
+        b = next(i for i, f in enumerate(judged) if f is dec.best)
+        best = afits[b]
+        weights = ctx_c if model_error is None else ctx_c.reweighted(
+            model_error[0] ** 2, model_error[1] ** 2)
+        score = axis_score(problem, weights, best.fit.position_m, best.fit.speed_m_s,
+                           interp=True)
+        axis_err = axis_uncertainty(score, prior, best.axis, k_eff,
+                                    dispersion=max(1.0, best.fit.chi2))
+        timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
+        return LocateResult(
+            status=dec.status, message=dec.message, position_m=best.fit.position_m,
+            grid_position_m=grid.positions[modes[0]],
+            alternatives_m=[a.position_m for a in dec.alternatives],
+            alternatives_chi2=[a.chi2 for a in dec.alternatives], d_los_m=hyp.distance_m,
+            match_value=best.fit.value, chi2=best.fit.chi2, model_error=model_error,
+            speed_m_s=best.fit.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
+            phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
+            signature=meas.sig, context=ctx, los=hyps, noise_std=meas.sigma_raw,
+            metric=opt.metric, axis=best.axis.copy(), axis_error_deg=axis_err,
+            axis_prior=prior.source)
 
     def problem(self, grid: SphereGrid, r_los: float, window: tuple[float, float]) -> Problem:
         """The refinement problem of one LoS hypothesis: the ray model of the region of

@@ -37,16 +37,28 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ParameterError
-from ..physics.orientation import angle_deg, tangent_basis, tilt, unit
+from ..physics.orientation import tangent_basis, tilt, unit
 
-__all__ = ["AxisPrior", "axis_hypotheses", "best_axis", "refine_axis", "axis_uncertainty",
+__all__ = ["ImuLike", "AxisPrior", "axis_hypotheses", "best_axis", "refine_axis", "axis_uncertainty",
            "AxisScore"]
+
+class ImuLike(Protocol):
+    """A device's orientation as the capture layer carries it
+    (:class:`~workbench.capture.ImuOrientation`): the rotation from device to
+    room coordinates, with the transducer along the device's +z axis."""
+
+    @property
+    def quaternion(self) -> tuple[float, float, float, float]: ...
+
+    @property
+    def accuracy_deg(self) -> float: ...
+
 
 #: Maps axes (A, 3) to match values (A,) at one position (higher is better).
 AxisScore = Callable[[np.ndarray], np.ndarray]
@@ -107,8 +119,11 @@ class AxisPrior:
         return min(180.0, 3.0 * self.sigma_deg)
 
     def penalty(self, axes: ArrayLike) -> np.ndarray:
-        """-2 log prior density (chi^2 units, 0 at the most likely axes) of ``axes (..., 3)``."""
-        ang = np.asarray(angle_deg(axes, self.axis), dtype=float)
+        """-2 log prior density (chi^2 units, 0 at the most likely axes) of ``axes (..., 3)``
+        (unit vectors)."""
+        # hot path: the searches call this for every step (angle_deg validates, this not)
+        c = np.asarray(axes, dtype=float) @ np.asarray(self.centre)
+        ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
         if self.kind == "cone":
             return (np.maximum(ang - self.spread_deg, 0.0) / CONE_WALL_DEG) ** 2
         return (ang / self.sigma_deg) ** 2
@@ -168,8 +183,11 @@ def refine_axis(score: AxisScore, prior: AxisPrior, axis: ArrayLike, k_eff: floa
     best = float(score(v[None, :])[0] - prior.penalty(v) / k_eff)
     h = h_deg
     ang = 2 * np.pi * np.arange(8) / 8
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (8, 2) in the tangent plane
     for _ in range(max_iter):
-        cand = tilt(v, np.full(8, h), ang)
+        e1, e2 = tangent_basis(v)
+        t = math.radians(h)
+        cand = math.cos(t) * v + math.sin(t) * (dirs[:, :1] * e1 + dirs[:, 1:] * e2)
         vals = score(cand) - prior.penalty(cand) / k_eff
         j = int(np.argmax(vals))
         if vals[j] > best:

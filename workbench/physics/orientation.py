@@ -91,9 +91,14 @@ def quaternion_from_axis(v: ArrayLike) -> tuple[float, float, float, float]:
 
 def tangent_basis(axis: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors ``(e1, e2)`` that complete ``axis [shape=(3,)]`` to a right-handed basis."""
-    a = unit(axis)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = unit(np.cross(a, helper))
+    a = np.asarray(axis, dtype=float)
+    a = a / math.sqrt(float(a @ a))
+    # e1 = a x helper, normalised, written out (a hot path of the axis searches)
+    if abs(a[0]) < 0.9:  # helper (1, 0, 0)
+        e1 = np.array([0.0, a[2], -a[1]])
+    else:  # helper (0, 1, 0)
+        e1 = np.array([-a[2], 0.0, a[0]])
+    e1 /= math.sqrt(float(e1 @ e1))
     e2 = np.cross(a, e1)
     return e1, e2
 
