@@ -80,6 +80,17 @@ def _row(cap: CaptureFrame, res: LocateResult, truth: list[float] | None, elapse
             "elapsed_ms": round(elapsed * 1e3, 1), "message": res.message}
 
 
+def _axis_fields(res: LocateResult) -> dict[str, Any]:
+    """The receiver axis of a row with a position (issue 11): the known or fitted axis,
+    its 1-sigma error, where its prior came from, and whether an IMU disagreed."""
+    if res.position_m is None or res.axis is None:
+        return {}
+    err = res.axis_error_deg
+    return {"axis": [round(float(v), 5) for v in res.axis],
+            "axis_error_deg": None if err is None else round(float(err), 3),
+            "axis_prior": res.axis_prior, "imu_disagrees": res.imu_disagrees}
+
+
 def run(args: argparse.Namespace) -> int:
     scene = scene_from(args)
     if (args.capture is None) == (args.serial is None):
@@ -111,8 +122,9 @@ def run(args: argparse.Namespace) -> int:
                 continue
             t_start = time.perf_counter()
             res = locator.locate(fr.samples, t0_s=fr.t0_ns * 1e-9, sample_rate_hz=fr.sample_rate_hz,
-                                 adc_bits=fr.adc_bits)
+                                 adc_bits=fr.adc_bits, orientation=fr.orientation)
             row = _row(fr, res, truths.pop(fr.seq, None), time.perf_counter() - t_start)
+            row.update(_axis_fields(res))
             rows.append(row)
             if args.json:
                 out.write(json.dumps(row) + "\n")
