@@ -29,17 +29,31 @@ and first run for the committed output.
 
 from __future__ import annotations
 
+import os
+
+# The development machine is shared by many processes on 2 cores: with numba's
+# thread pool the many small calls of the refinement wait for descheduled
+# threads (measured: 10x slower, and not in proportion across stages). One
+# thread per process makes the side-by-side ratio a ratio of work. Override
+# with NUMBA_NUM_THREADS in the environment.
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
 import argparse
-import math
-import sys
-import time
-from dataclasses import dataclass
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 
-import numpy as np
+import numpy as np  # noqa: E402
 
-from workbench.match import LocateOptions, Locator
-from workbench.physics.orientation import angle_deg, quaternion_from_axis, random_axis_in_cone, tilt
-from workbench.scene import Scene, load_scene
+from workbench.match import Locator  # noqa: E402
+from workbench.physics.orientation import (  # noqa: E402
+    angle_deg,
+    quaternion_from_axis,
+    random_axis_in_cone,
+    tilt,
+)
+from workbench.scene import Scene, load_scene  # noqa: E402
 
 
 @dataclass
@@ -96,7 +110,8 @@ def report(name: str, caps: list[Cap], res: list, times: np.ndarray) -> dict[str
     amb = sum(r.status == "ambiguous" for r in res)
     ax_err = np.array([angle_deg(r.axis, c.axis) if getattr(r, "axis", None) is not None
                        else np.nan for r, c in zip(res, caps, strict=True)])
-    stated = np.array([getattr(r, "axis_error_deg", None) or np.nan for r in res])
+    stated = np.array([np.nan if getattr(r, "axis_error_deg", None) is None else r.axis_error_deg
+                       for r in res])
     located = ~np.isnan(err)
     med = float(np.median(err[located])) if located.any() else math.nan
     p90 = float(np.percentile(err[located], 90)) if located.any() else math.nan
@@ -128,7 +143,8 @@ def main() -> None:
     source = ("workbench.testing.foreign (not the project's model)" if foreign else
               "the project's own synthesiser (workbench.testing.foreign is not installed)")
     print(f"captures from: {source}")
-    print(f"the paper's office, SNR 30 dB, {args.n} random positions per set, heights 1.0-1.6 m")
+    print(f"the paper's office, SNR 30 dB, {args.n} random positions per set, heights 1.0-1.6 m; "
+          f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS')}")
     known = Locator(scene)
     spread30 = Locator(scene.replace(receiver_axis_spread_deg=30.0))
     wide = Locator(scene.replace(receiver_axis_spread_deg=180.0))
@@ -168,7 +184,6 @@ def main() -> None:
                 flagged = sum(bool(getattr(r, "imu_disagrees", False)) for r in res)
                 print(f"    imu_disagrees flagged on {flagged}/{len(res)}")
         sys.stdout.flush()
-    _ = LocateOptions
 
 
 if __name__ == "__main__":
