@@ -209,3 +209,43 @@ def test_bad_axis_spread_is_one_line(cmd, tmp_path):
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode != 0
     assert "--axis-spread" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux ptys")
+def test_emulate_on_a_pty_sends_imu_and_spread():
+    """``workbench emulate --axis-spread 30 --imu`` on a real pty, read by SerialSource."""
+    import re
+    import time
+
+    from workbench.capture import SerialSource
+
+    cmd = [sys.executable, "-m", "workbench", "emulate", "dijk2003-office", "--pty", "--rx", *map(
+        str, RX), "--frames", "3", "--rate-hz", "20", "--seed", "2", "--axis-spread", "30",
+        "--imu", "--imu-noise-deg", "0", "--imu-bias-deg", "40", "--imu-accuracy-deg", "3"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        m = re.fullmatch(r"device: (\S+)\n", first)
+        assert m is not None, first
+        got = []
+        with SerialSource(m.group(1)) as src:
+            end = time.monotonic() + 60.0  # a hang guard, not a timing assertion
+            while time.monotonic() < end and sum(isinstance(f, CaptureFrame) for f in got) < 3:
+                f = src.get(timeout=0.2)
+                if f is not None:
+                    got.append(f)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+    anns = {f.seq: f for f in got if isinstance(f, AnnotationFrame)}
+    caps = [f for f in got if isinstance(f, CaptureFrame)]
+    assert len(caps) == 3
+    for c in caps:
+        assert c.orientation is not None and c.orientation.accuracy_deg == 3.0
+        true_axis = anns[c.seq].data["axis"]
+        assert angle_deg(true_axis, [0.0, -1.0, 0.0]) <= 30.0 + 1e-9
+        off = angle_deg(axis_from_quaternion(c.orientation.quaternion), true_axis)
+        assert off == pytest.approx(40.0, abs=1e-3)
