@@ -120,3 +120,16 @@ def test_locate_json_rows_carry_the_axis(tmp_path, office: Scene):
     assert row["status"] == "ok" and row["axis"] == [0.0, -1.0, 0.0]
     assert row["axis_error_deg"] == 0.0 and row["axis_prior"] == "fixed"
     assert row["imu_disagrees"] is None
+
+
+def test_evaluate_with_axis_spread_fits_the_axis(tmp_path):
+    """``evaluate --axis-spread 30``: tilted captures, the locator told the spread."""
+    r = subprocess.run([sys.executable, "-m", "workbench", "evaluate", "dijk2003-office",
+                        "--positions", "2", "--seed", "2024", "--snr-db", "30", "--axis-spread",
+                        "30", "--json", "--figures", str(tmp_path / "ev")],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout.splitlines()[-1])["summary"]
+    assert s["captures"] == 2 and s["ok"] == 2
+    assert s["max_error_ok_m"] < 0.05
+    assert s["median_axis_error_deg"] < 5.0

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
-from ..physics.orientation import random_axis_in_cone
+from ..physics.orientation import angle_deg, random_axis_in_cone
 from ..physics.rays import RayModel
 from ..physics.synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from ..physics.transducer import ray_waveform
@@ -132,6 +132,7 @@ class Evaluation:
     results: list[LocateResult]
     errors_m: np.ndarray  # (N,) nan where no position
     elapsed_s: np.ndarray  # (N,)
+    axes: np.ndarray | None = None  # (N, 3) true receiver axes
 
     @property
     def statuses(self) -> list[str]:
@@ -154,7 +155,8 @@ def evaluate(scene: Scene, captures: list[SyntheticCapture], *,
         if progress:
             progress(i + 1, len(captures))
     return Evaluation(truth_m=np.array([c.truth_m for c in captures]), results=results,
-                      errors_m=np.array(errs), elapsed_s=np.array(times))
+                      errors_m=np.array(errs), elapsed_s=np.array(times),
+                      axes=np.array([c.axis for c in captures]))
 
 
 def summary(ev: Evaluation) -> dict[str, float | int]:
@@ -174,7 +176,17 @@ def summary(ev: Evaluation) -> dict[str, float | int]:
             "max_error_m": float(np.max(e[located])) if located.any() else float("nan"),
             "max_error_ok_m": float(np.max(e[ok])) if ok.any() else float("nan"),
             "over_30cm_ok": int(np.sum(e[ok] > 0.30)),
+            "median_axis_error_deg": _median_axis_error(ev),
             "median_elapsed_ms": float(np.median(ev.elapsed_s) * 1e3)}
+
+
+def _median_axis_error(ev: Evaluation) -> float:
+    """Median angle between the located captures' axes and the true ones, degrees."""
+    if ev.axes is None:
+        return float("nan")
+    errs = [float(angle_deg(r.axis, a)) for r, a in zip(ev.results, ev.axes, strict=True)
+            if r.position_m is not None and r.axis is not None]
+    return float(np.median(errs)) if errs else float("nan")
 
 
 def write_figures(scene: Scene, ev: Evaluation, stem: str | Path) -> list[Path]:
