@@ -7,7 +7,7 @@ the answer:
 
 * **Grid** (:func:`grid_with_axes`): the candidates are matched at a few axes
   of the prior's cone (:data:`AxisSchedule.grid_step_deg` apart, so one for a
-  cone of 30 degrees and 13 for the whole sphere), each value less the prior's
+  cone of 30 degrees and 22 for the whole sphere), each value less the prior's
   penalty; a candidate keeps its best axis. For a narrow cone the single grid
   axis is the cone's centre: the grid only ranks candidates, and the modes
   (two more than with a known axis) are then refined with their own axes.
@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -151,12 +152,11 @@ def _cover_step(prior: AxisPrior, schedule: AxisSchedule) -> float:
 
 def first_stage(problem: Problem, ctx_coarse: MatchContext, x0: np.ndarray, axis0: np.ndarray,
                 prior: AxisPrior, k_eff: float, schedule: AxisSchedule, *,
-                start: str = "narrow") -> AxisFit:
+                start: Literal["narrow", "wide"] = "narrow") -> AxisFit:
     """A mode's first scans, alternating with the best axis at the scan's point."""
     c0 = problem.model.speed_m_s
     v = np.asarray(axis0, dtype=float)
-    f = first_scan(dataclasses.replace(problem, axis=v), ctx_coarse, x0, c0,
-                   start=start)  # type: ignore[arg-type]
+    f = first_scan(dataclasses.replace(problem, axis=v), ctx_coarse, x0, c0, start=start)
     for r in range(schedule.rounds):
         score = axis_score(problem, ctx_coarse, f.position_m, c0, interp=False)
         if r == 0:
