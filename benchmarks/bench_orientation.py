@@ -23,8 +23,13 @@ Per capture, in the same run and on the same samples:
 right (1 degree of noise, stated accuracy 2 degrees) and wrong (40 degrees
 off, stating 2 degrees).
 
-Seeds: 1101 was used while developing the axis search; 1102-1104 were held out
-and first run for the committed output.
+Seeds: 1101 was used while developing the axis search. 1102-1104 were first
+run with the previous version (a grid at the cone's centre only and two extra
+modes): their summaries were seen (p90 7.3 and 19.4 cm on 1102 and 1104, two ok
+answers 19-24 cm off), and two captures of 1104 were investigated (the truth
+fitted better than the estimate: the grid had missed the true region), which
+led to the ring of axes on the grid's best candidates and to dropping the two
+extra modes (time). 1105-1107 were never run before the committed output.
 """
 
 from __future__ import annotations
@@ -128,7 +133,8 @@ def report(name: str, caps: list[Cap], res: list, times: np.ndarray) -> dict[str
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=20)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1101])
+    ap.add_argument("--seeds", type=int, nargs="+",
+                    default=[1101, 1102, 1103, 1104, 1105, 1106, 1107])
     ap.add_argument("--stretch", action="store_true")
     ap.add_argument("--imu", action="store_true")
     ap.add_argument("--own", action="store_true", help="use the project's own synthesiser")

@@ -5,12 +5,12 @@ the scene's ``axis_spread_deg``, or an IMU orientation), every pose has two
 more parameters, the axis angles. They go into the search where they change
 the answer:
 
-* **Grid** (:func:`grid_with_axes`): the candidates are matched at a few axes
-  of the prior's cone (:data:`AxisSchedule.grid_step_deg` apart, so one for a
-  cone of 30 degrees and 22 for the whole sphere), each value less the prior's
-  penalty; a candidate keeps its best axis. For a narrow cone the single grid
-  axis is the cone's centre: the grid only ranks candidates, and the modes
-  (two more than with a known axis) are then refined with their own axes.
+* **Grid** (:func:`grid_with_axes`): for a cone wider than
+  :data:`AxisSchedule.grid_step_deg`, the candidates are matched at the cone's
+  axes that far apart (22 for the whole sphere), each value less the prior's
+  penalty; for a narrower cone, at its centre, and the best of them again on
+  a ring of axes inside the cone. A candidate keeps its best axis; the grid
+  only ranks, and the modes are then refined with their own axes.
 * **First scans** (:func:`first_stage`): at each mode, the scan on the LoS
   sphere with the mode's axis, then the best axis at the scan's point over a
   cover of the cone a few degrees apart (:func:`~.orientation.best_axis`) and
@@ -37,7 +37,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..physics.orientation import angle_deg
+from ..physics.orientation import angle_deg, tilt
 from .candidates import SphereGrid
 from .grid import grid_match
 from .measure import MatchContext
@@ -59,13 +59,29 @@ class AxisSchedule:
     #: Spacing of the grid's axis hypotheses, degrees: a cone narrower than this
     #: is matched at its centre only (the grid ranks, the refinement fits).
     grid_step_deg: float = 45.0
+    #: A cone narrower than ``grid_step_deg``: its grid's best candidates at the
+    #: centre (this fraction of them, at least ``rescore_min``) are matched again
+    #: at ``ring_axes`` axes tilted by ``ring_fraction`` of the spread, and keep
+    #: their best value. (With the centre only, the true region of a receiver
+    #: tilted 27 degrees was not among the modes.)
+    rescore_fraction: float = 0.12
+    #: ... at least this many candidates ...
+    rescore_min: int = 300
+    #: ... at this many axes of a ring ...
+    ring_axes: int = 6
+    #: ... tilted by this fraction of the cone's half-angle.
+    ring_fraction: float = 0.67
     #: Modes refined beyond those of a known axis (the grid ranks less well with
     #: a wrong axis).
-    extra_modes: int = 2
+    extra_modes: int = 0
     #: Spacing of the cover searched at each mode's first-scan point, degrees.
     cover_step_deg: float = 6.0
     #: ... for the whole sphere (an unknown axis), degrees.
     cover_step_wide_deg: float = 10.0
+    #: The first scan repeated with a mode's new axis covers +- this many grid
+    #: steps about the first one's point (the first covers the schedule's
+    #: ``narrow_span_steps``, 0.75).
+    rescan_span_steps: float = 0.4
     #: Alternations of axis search and first scan per mode (then the axis's local
     #: search once more at the last scan's point).
     rounds: int = 1
@@ -132,9 +148,8 @@ def grid_with_axes(problem: Problem, ctx_coarse: MatchContext, grid: SphereGrid,
     """(N,) grid match values, each the best over the grid's axis hypotheses less the
     prior's penalty, and (N, 3) the axis each candidate took."""
     if prior.reach_deg < schedule.grid_step_deg:
-        axes = prior.axis[None, :]
-    else:
-        axes = axis_hypotheses(prior, schedule.grid_step_deg)
+        return _grid_narrow(problem, ctx_coarse, grid, prior, k_eff, schedule)
+    axes = axis_hypotheses(prior, schedule.grid_step_deg)
     best = np.full(len(grid), -np.inf)
     which = np.zeros(len(grid), dtype=int)
     for h, v in enumerate(axes):
@@ -144,6 +159,31 @@ def grid_with_axes(problem: Problem, ctx_coarse: MatchContext, grid: SphereGrid,
         best[better] = m[better]
         which[better] = h
     return best, axes[which]
+
+
+def _grid_narrow(problem: Problem, ctx_coarse: MatchContext, grid: SphereGrid,
+                 prior: AxisPrior, k_eff: float, schedule: AxisSchedule
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A narrow cone's grid: every candidate at the centre, the best again on a ring."""
+    centre = prior.axis
+    match = grid_match(dataclasses.replace(problem, axis=centre), ctx_coarse, grid)
+    axes = np.broadcast_to(centre, (len(grid), 3)).copy()
+    n_top = min(len(grid), max(schedule.rescore_min, int(schedule.rescore_fraction * len(grid))))
+    if prior.reach_deg <= 0 or schedule.ring_axes < 1 or n_top == 0:
+        return match, axes
+    top = np.argsort(-match)[:n_top]
+    ring = tilt(centre, np.full(schedule.ring_axes, schedule.ring_fraction * prior.reach_deg),
+                2 * np.pi * np.arange(schedule.ring_axes) / schedule.ring_axes)
+    c0 = problem.model.speed_m_s
+    pts = grid.positions[top]
+    for v in ring:
+        m = scores(problem.model, pts, np.full(len(pts), c0), ctx_coarse,
+                   problem.pulses.coarse_table, problem.metric, axis=v, interp=False)
+        m = m - float(prior.penalty(v)) / k_eff
+        better = m > match[top]
+        match[top[better]] = m[better]
+        axes[top[better]] = v
+    return match, axes
 
 
 def _cover_step(prior: AxisPrior, schedule: AxisSchedule) -> float:
@@ -163,8 +203,9 @@ def first_stage(problem: Problem, ctx_coarse: MatchContext, x0: np.ndarray, axis
             v, _ = best_axis(score, prior, k_eff, step_deg=_cover_step(prior, schedule), start=v)
         v, _ = refine_axis(score, prior, v, k_eff, h_deg=schedule.local_step_deg,
                            h_min_deg=schedule.local_min_step_deg)
-        f = first_scan(dataclasses.replace(problem, axis=v), ctx_coarse, f.position_m, c0,
-                       start="narrow")
+        rescan = dataclasses.replace(problem, axis=v, schedule=dataclasses.replace(
+            problem.schedule, narrow_span_steps=schedule.rescan_span_steps))
+        f = first_scan(rescan, ctx_coarse, f.position_m, c0, start="narrow")
     score = axis_score(problem, ctx_coarse, f.position_m, c0, interp=False)
     v, _ = refine_axis(score, prior, v, k_eff, h_deg=schedule.local_step_deg,
                        h_min_deg=schedule.local_min_step_deg)
