@@ -9,7 +9,7 @@ output). The paper's office, the model otherwise exact, SNR 30 dB, receivers
 at random positions (heights 1.0-1.6 m) with axes uniform over the cone of
 30 degrees about the scene's axis (0, -1, 0), as a hand holds a device.
 
-Per capture, in the same run and on the same samples:
+Per capture, in the same run, interleaved capture by capture:
 
 * ``known-axis locator`` (the scene's ``axis_spread_deg = 0``, as on main):
   what the issue measured;
@@ -160,15 +160,22 @@ def main() -> None:
     for seed in args.seeds:
         print(f"\nset seed {seed}: axes uniform within 30 deg of {list(scene.receiver_axis)}")
         tilted_caps, nominal_caps = make_captures(scene, args.n, seed, 30.0, foreign=foreign)
-        r_base, t_base = run(known, nominal_caps)
-        r_known, t_known = run(known, tilted_caps)
-        r_fit, t_fit = run(spread30, tilted_caps)
+        # interleaved per capture, so that the shared machine's load changes alike
+        # for the three (the ratio is taken capture by capture)
+        r_base, r_known, r_fit = [], [], []
+        t_base, t_known, t_fit = (np.zeros(len(tilted_caps)) for _ in range(3))
+        for i, (tc, nc) in enumerate(zip(tilted_caps, nominal_caps, strict=True)):
+            for loc, cap, rs, ts in ((known, nc, r_base, t_base), (known, tc, r_known, t_known),
+                                     (spread30, tc, r_fit, t_fit)):
+                rr, tt = run(loc, [cap])
+                rs.append(rr[0])
+                ts[i] = tt[0]
         report("known axis, axis right (baseline)", nominal_caps, r_base, t_base)
         report("known-axis locator, tilted", tilted_caps, r_known, t_known)
         report("spread-30 locator, tilted", tilted_caps, r_fit, t_fit)
-        print(f"  time ratio spread-30 / known-axis (axis right), medians in this run: "
-              f"{np.median(t_fit) / np.median(t_base):.2f}  "
-              f"(per capture: median {np.median(t_fit / t_base):.2f})")
+        print(f"  time per capture, spread-30 / known-axis (axis right), interleaved: median "
+              f"{np.median(t_fit / t_base):.2f} (ratio of the medians "
+              f"{np.median(t_fit) / np.median(t_base):.2f})")
         if args.stretch:
             caps180, _ = make_captures(scene, args.n, seed + 50, 180.0, foreign=foreign)
             r_w, t_w = run(wide, caps180)

@@ -17,7 +17,10 @@ from workbench.testing import (
     BoxObstacle,
     MeshObstacle,
     World,
+    capture_set,
+    furnished_office,
     mismatched_office,
+    person,
     random_axis_in_cone,
     random_positions,
     random_world,
@@ -266,3 +269,53 @@ def test_narrowband_foreign_capture_agrees_with_the_project_synthesiser(office: 
         g = (y @ ref) / (ref @ ref)
         rel = np.linalg.norm(y - g * ref) / np.linalg.norm(y)
         assert lo <= rel < hi, (narrow, rel)
+
+
+def test_furnished_office_and_person(office: Scene) -> None:
+    furn = furnished_office(office)
+    assert [ob.name for ob in furn.obstacles] == ["table", "cabinet", "shelf"]
+    shelf = furn.obstacles[2]
+    assert isinstance(shelf, MeshObstacle)
+    assert shelf.contains(np.array([0.2, 4.9, 0.4])) and not shelf.contains(np.array([0.2, 4.9, 0.9]))
+    with pytest.raises(ParameterError, match="inside obstacle"):
+        furn.rays([0.2, 4.9, 0.4])
+    rng = np.random.default_rng(2)
+    pts = random_positions(furn, 50, rng)
+    assert not any(ob.contains(p) for p in pts for ob in furn.obstacles)
+    for p in walk(furn, 300, 10.0, 0.8, rng):
+        assert not any(ob.contains(p) for ob in furn.obstacles)
+    body = person(2.0, 2.0)
+    assert np.allclose(np.subtract(body.max_m, body.min_m), (0.45, 0.30, 1.80))
+    # a body right in front of the receiver towards the base station blocks the LoS
+    x = np.array([2.0, 4.0, 1.2])
+    h = np.asarray(office.base_position_m)[:2] - x[:2]
+    c = x[:2] + 0.25 * h / np.linalg.norm(h)
+    assert World.from_scene(office).rays(x, extra_obstacles=(person(*c, facing="y"),)).los_blocked
+
+
+def test_carrier_amplitudes_agree_with_the_project_ray_model(office: Scene, world: World) -> None:
+    """Per-ray narrow-band amplitudes: the same eqs. 1-2, implemented twice, agree to 1e-6."""
+    from workbench.physics.rays import arrivals
+
+    x = [1.2, 5.5, 1.4]
+    axis = np.array([0.3, -0.9, 0.2])
+    arr = arrivals(office, x, receiver_axis=axis)
+    rays = world.rays(x)
+    amp = world.carrier_amplitudes(rays, axis=axis)
+    assert np.allclose(amp, arr.amplitude, rtol=1e-6, atol=1e-12)
+
+
+def test_capture_set_is_reproducible(world: World) -> None:
+    a = capture_set(world, 2, 11, axis_spread_deg=30.0, t0_s=(0.0, 200e-6))
+    b = capture_set(world, 2, 11, axis_spread_deg=30.0, t0_s=(0.0, 200e-6))
+    for ca, cb in zip(a, b, strict=True):
+        assert np.array_equal(ca.samples, cb.samples) and ca.t0_s == cb.t0_s
+        assert np.degrees(np.arccos(ca.axis @ np.asarray(world.receiver_axis))) <= 30.0
+
+
+def test_interpolated_ray_amplitudes_match_the_direct_evaluation(world: World) -> None:
+    """The fast path (amplitudes on every 16th bin, interpolated) against every bin evaluated."""
+    x = [0.6, 6.8, 1.0]
+    y_direct, _ = world.clean_capture(x, amp_step=1)
+    y_fast, _ = world.clean_capture(x)
+    assert np.max(np.abs(y_fast - y_direct)) < 1e-4 * np.max(np.abs(y_direct))

@@ -31,7 +31,7 @@ from workbench.physics.orientation import (
 )
 from workbench.scene import load_scene, parse_scene
 
-SHIPPED = Path(__file__).resolve().parents[1] / "scenes" / "dijk2003-office.toml"
+SHIPPED = Path(__file__).resolve().parents[1] / "workbench" / "data" / "scenes" / "dijk2003-office.toml"
 RX = [2.6, 1.7, 1.27]
 
 

@@ -23,7 +23,7 @@ from workbench.scene import Scene
 
 foreign = pytest.importorskip("workbench.testing.foreign")
 
-SHIPPED = Path(__file__).resolve().parents[1] / "scenes" / "dijk2003-office.toml"
+SHIPPED = Path(__file__).resolve().parents[1] / "workbench" / "data" / "scenes" / "dijk2003-office.toml"
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,7 @@ from ._geometry import (
 
 __all__ = ["Resonator", "World", "ForeignCapture", "Rays", "BoxObstacle", "MeshObstacle",
            "random_world", "mismatched_office", "random_axis_in_cone", "tilted", "walk",
-           "random_positions"]
+           "random_positions", "furnished_office", "person", "capture_set"]
 
 Vec3 = tuple[float, float, float]
 
@@ -108,6 +108,7 @@ class ForeignCapture:
 
     samples : (n,) int16, signed 12-bit values. Sample k is at t0_s + k / sample_rate_hz
     after emission. position_m, axis : the truth. gain : ADC counts per model unit.
+    extra_obstacles : the per-capture obstacles it was synthesised with.
     """
 
     samples: np.ndarray
@@ -119,6 +120,7 @@ class ForeignCapture:
     gain: float
     los_blocked: bool
     n_rays: int
+    extra_obstacles: tuple[Obstacle, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -323,9 +325,32 @@ class World:
 
     # ------------------------------------------------------------------ capture
 
+    def carrier_amplitudes(self, rays: Rays, *, axis: ArrayLike | None = None) -> np.ndarray:
+        """(N,) amplitude of each ray at the carrier: Gamma D_T D_R / d 10^(-alpha d / 20) (eqs. 1-2).
+
+        The narrow-band amplitude the project's ray model states per ray (for comparing ray
+        lists); the captures themselves use the per-frequency form.
+        """
+        v = np.asarray(self.receiver_axis) if axis is None else _unit(axis)
+        c = self.speed_m_s
+        k = 2 * np.pi * self.carrier_hz / c
+        alpha = float(ac.iso9613_alpha_db_per_m(self.carrier_hz, temperature_c=self.temperature_c,
+                                                humidity_pct=self.humidity_pct,
+                                                pressure_kpa=self.pressure_kpa))
+        d = rays.length_m
+        dt = ac.piston_casing_pattern(rays.cos_tx, k * self.transmitter.piston_radius_m)
+        dr = ac.piston_casing_pattern(-(rays.cos_rx @ v) if d.size else np.zeros(0),
+                                      k * self.receiver.piston_radius_m)
+        return np.asarray(rays.gamma * dt * dr / d * 10.0 ** (-alpha * d / 20.0), dtype=float)
+
     def clean_capture(self, position_m: ArrayLike, *, axis: ArrayLike | None = None, t0_s: float = 0.0,
-                      extra_obstacles: tuple[Obstacle, ...] = ()) -> tuple[np.ndarray, Rays]:
-        """Noise-free capture in model units (float64, (n_samples,)) and the rays it holds."""
+                      extra_obstacles: tuple[Obstacle, ...] = (), amp_step: int = 16
+                      ) -> tuple[np.ndarray, Rays]:
+        """Noise-free capture in model units (float64, (n_samples,)) and the rays it holds.
+
+        amp_step : the per-ray amplitude (beampatterns, absorption) is evaluated on every
+        amp_step-th frequency bin and interpolated; 1 evaluates it at every bin.
+        """
         rays = self.rays(position_m, extra_obstacles=extra_obstacles)
         v = np.asarray(self.receiver_axis) if axis is None else _unit(axis)
         fs = float(self.adc_rate_hz)
@@ -336,18 +361,31 @@ class World:
             f_eval = np.full(1, self.carrier_hz)
         else:
             f_eval = f
+        # The ray amplitudes vary slowly over frequency: evaluate them on every amp_step-th
+        # band bin and interpolate linearly (error ~1e-5 of a ray's amplitude at 16; tested).
+        n_b = bins.size
+        seg: np.ndarray | None = None
+        wt: np.ndarray | None = None
+        if not self.narrowband and amp_step > 1 and n_b > 2 * amp_step:
+            c_idx = np.unique(np.append(np.arange(0, n_b, amp_step), n_b - 1))
+            f_eval = f[c_idx]
+            j = np.arange(n_b)
+            seg = np.minimum(np.searchsorted(c_idx, j, side="right") - 1, c_idx.size - 2)
+            wt = (j - c_idx[seg]) / (c_idx[seg + 1] - c_idx[seg])
         alpha = ac.iso9613_alpha_db_per_m(f_eval, temperature_c=self.temperature_c,
                                           humidity_pct=self.humidity_pct, pressure_kpa=self.pressure_kpa)
         k = 2 * np.pi * f_eval / c
-        acc = np.zeros(bins.size, dtype=complex)
+        acc = np.zeros(n_b, dtype=complex)
         cos_rx = -(rays.cos_rx @ v) if len(rays.length_m) else np.zeros(0)
+        ka_t = k[None, :] * self.transmitter.piston_radius_m
+        ka_r = k[None, :] * self.receiver.piston_radius_m
         for s in range(0, rays.length_m.size, 32):
             d = rays.length_m[s:s + 32, None]
-            ka_t = k[None, :] * self.transmitter.piston_radius_m
-            ka_r = k[None, :] * self.receiver.piston_radius_m
             dt = ac.piston_casing_pattern(rays.cos_tx[s:s + 32, None], ka_t)
             dr = ac.piston_casing_pattern(cos_rx[s:s + 32, None], ka_r)
             amp = rays.gamma[s:s + 32, None] * dt * dr / d * 10.0 ** (-alpha[None, :] * d / 20.0)
+            if seg is not None and wt is not None:
+                amp = amp[:, seg] * (1.0 - wt) + amp[:, seg + 1] * wt
             tau = d / c - t0_s
             acc += np.sum(amp * np.exp(-2j * np.pi * f[None, :] * tau), axis=0)
         spec = np.zeros(nfft // 2 + 1, dtype=complex)
@@ -385,7 +423,7 @@ class World:
         return ForeignCapture(samples=samples, sample_rate_hz=float(self.adc_rate_hz), t0_s=t0,
                               position_m=np.asarray(position_m, float).reshape(3).copy(), axis=v,
                               snr_db=snr_db, gain=float(gain), los_blocked=rays.los_blocked,
-                              n_rays=int(rays.length_m.size))
+                              n_rays=int(rays.length_m.size), extra_obstacles=tuple(extra_obstacles))
 
 
 # ---------------------------------------------------------------------- worlds
@@ -529,4 +567,60 @@ def walk(world: World, n: int, rate_hz: float, speed_mps: float, rng: np.random.
             nxt = p
         heading += turn * dt
         p = nxt
+    return out
+
+
+def furnished_office(scene: Scene | None = None, *, mesh_shelf: bool = True) -> World:
+    """Issue 13's furnished office: the shipped office (or ``scene``) with three pieces of furniture.
+
+    A table top 1.2 x 0.8 m at 0.72-0.76 m (Gamma 0.6), a cabinet 0.45 x 1.2 x 1.9 m
+    against the x = Lx wall (Gamma 0.5) and a low shelf 0.3 x 1.0 x 0.8 m against the
+    x = 0 wall (Gamma 0.5; a trimesh box when ``mesh_shelf``, to exercise the mesh path).
+    """
+    import trimesh
+
+    base = World.from_scene(scene or _load("dijk2003-office"))
+    lx = base.room_m[0]
+    table = BoxObstacle((1.4, 3.2, 0.72), (2.6, 4.0, 0.76), reflection=0.6, name="table")
+    cabinet = BoxObstacle((lx - 0.47, 5.4, 0.0), (lx - 0.02, 6.6, 1.9), reflection=0.5, name="cabinet")
+    lo, hi = (0.02, 4.4, 0.0), (0.32, 5.4, 0.8)
+    shelf: Obstacle = (MeshObstacle(trimesh.creation.box(bounds=np.array([lo, hi])), 0.5, "shelf")
+                       if mesh_shelf else BoxObstacle(lo, hi, reflection=0.5, name="shelf"))
+    return base.replace(obstacles=(table, cabinet, shelf))
+
+
+def person(x_m: float, y_m: float, *, facing: str = "y", reflection: float = 0.3,
+           name: str = "person") -> BoxObstacle:
+    """A standing person as a 0.45 x 0.30 x 1.80 m box centred at (x, y) on the floor.
+
+    facing : "y" puts the 0.30 m depth along y (the body faces +-y), "x" along x.
+    """
+    w, d = (0.45, 0.30) if facing == "y" else (0.30, 0.45)
+    return BoxObstacle((x_m - w / 2, y_m - d / 2, 0.0), (x_m + w / 2, y_m + d / 2, 1.80),
+                       reflection=reflection, name=name)
+
+
+def capture_set(world: World, n: int, seed: int | np.random.Generator, *,
+                snr_db: float | tuple[float, float] = (24.0, 30.0), tilt_deg: float = 0.0,
+                axis_spread_deg: float = 0.0, t0_s: float | tuple[float, float] = 0.0,
+                heights_m: tuple[float, float] = (1.0, 1.6),
+                extra_obstacles: tuple[Obstacle, ...] = ()) -> list[ForeignCapture]:
+    """n captures at random positions (:func:`random_positions`) of ``world``, reproducible from ``seed``.
+
+    snr_db : a value or a (lo, hi) range drawn uniformly per capture. tilt_deg : the world's
+    receiver axis tilted by exactly this angle in a random direction; axis_spread_deg :
+    uniform within that cone instead (issue 11). t0_s : as in :meth:`World.capture`.
+    The gain is unknown (clean peak at 20-90 % of full scale).
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    axis0 = np.asarray(world.receiver_axis)
+    out = []
+    for p in random_positions(world, n, rng, heights_m=heights_m):
+        snr = float(rng.uniform(*snr_db)) if isinstance(snr_db, tuple) else float(snr_db)
+        if axis_spread_deg > 0:
+            ax = random_axis_in_cone(axis0, axis_spread_deg, rng)
+        else:
+            ax = tilted(axis0, tilt_deg, rng) if tilt_deg else axis0
+        out.append(world.capture(p, axis=ax, snr_db=snr, seed=rng, t0_s=t0_s,
+                                 extra_obstacles=extra_obstacles))
     return out
