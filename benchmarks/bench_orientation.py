@@ -29,7 +29,9 @@ modes): their summaries were seen (p90 7.3 and 19.4 cm on 1102 and 1104, two ok
 answers 19-24 cm off), and two captures of 1104 were investigated (the truth
 fitted better than the estimate: the grid had missed the true region), which
 led to the ring of axes on the grid's best candidates and to dropping the two
-extra modes (time). 1105-1107 were never run before the committed output.
+extra modes (time). 1105-1107 were never run before the committed output (a
+run that timed the three locators one after the other was stopped while on
+1105, its 1105 lines unread, and replaced by this interleaved one).
 """
 
 from __future__ import annotations
