@@ -11,7 +11,15 @@ from pathlib import Path
 from ..match import METRICS, LocateOptions
 from ..match.evaluate import PERTURBATIONS, evaluate, make_set, summary, write_figures
 from ..scene import Scene
-from ._common import UsageError, add_scene_argument, output_file, scene_from, snr_db
+from ._common import (
+    UsageError,
+    add_person_argument,
+    add_scene_argument,
+    output_file,
+    scene_from,
+    snr_db,
+    world_scene,
+)
 from ._orientation import add_axis_spread_argument, axis_spread
 
 #: Most positions one run may synthesise and locate (about 0.1-0.5 s each).
@@ -44,6 +52,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         "(e.g. --figures out/evaluate); none are written without it")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_axis_spread_argument(p)
+    add_person_argument(p)
     p.set_defaults(func=run)
 
 
@@ -110,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     def progress(i: int, n: int) -> None:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
-    caps = make_set(scene, args.positions, seed=args.seed, snr_db=snr,
+    world = world_scene(scene, args.person)  # the locator is given scene, not the person
+    caps = make_set(world, args.positions, seed=args.seed, snr_db=snr,
                     heights_m=(args.heights[0], args.heights[1]), perturb=perturb,
                     axis_spread_deg=spread)
     ev = evaluate(scene, caps, options=LocateOptions(metric=args.metric), progress=progress)

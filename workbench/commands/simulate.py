@@ -12,8 +12,11 @@ from ..physics.orientation import random_axis_in_cone
 from ..physics.rays import arrivals
 from ..physics.synth import add_noise_and_quantise, clean_capture
 from ..physics.transducer import ray_waveform
+from ..scene import check_receiver
 from ._common import (
     UsageError,
+    add_holder_argument,
+    add_person_argument,
     add_receiver_arguments,
     add_scene_argument,
     max_distance,
@@ -21,6 +24,7 @@ from ._common import (
     receiver_pose,
     scene_from,
     snr_db,
+    world_scene,
 )
 from ._orientation import add_axis_spread_argument, add_imu_arguments, axis_spread, imu_model
 
@@ -46,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="time of sample 0 after the emission, microseconds (default 0)")
     p.add_argument("--max-distance", type=float, default=15.0, metavar="M",
                    help="longest ray path in metres (default 15)")
+    add_person_argument(p)
+    add_holder_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     add_axis_spread_argument(p)
@@ -54,8 +60,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    scene = scene_from(args)
+    scene = world_scene(scene_from(args), args.person)
     x, v = receiver_pose(scene, args.rx, args.axis)
+    if args.holder:
+        scene = world_scene(scene, None, holder_at=x)
+    check_receiver(scene, x)
     if not 1 <= args.frames <= 1_000_000:
         raise UsageError(f"--frames must be in [1, 1000000], got {args.frames}")
     if args.seed is not None and args.seed < 0:
@@ -89,6 +98,10 @@ def run(args: argparse.Namespace) -> int:
     axis_rng = np.random.default_rng(None if args.seed is None else [abs(args.seed), 0xA815])
     truth = {"truth_m": [float(c) for c in x], "axis": [float(c) for c in v],
              "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
+    if args.person is not None:
+        truth["person_m"] = [float(c) for c in args.person]
+    if args.holder:
+        truth["holder"] = True
     tmp = out.with_name(out.name + ".part")
     try:
         with open(tmp, "wb") as f:

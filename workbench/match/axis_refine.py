@@ -244,7 +244,7 @@ def refine_modes_axis(problem: Problem, ctx_coarse: MatchContext, ctx: MatchCont
 
     starts : (grid position, grid axis) per mode. mirrors : the room's mirrors
     (:func:`~.modes.mirror_planes`); the estimate's images are refined as modes,
-    each with the estimate's axis mirrored likewise.
+    each with the estimate's axis turned by the same mirror.
     """
     sch = problem.schedule
     model_error = (amplitude_uncertainty, 1.0) if wls else None
@@ -282,12 +282,11 @@ def refine_modes_axis(problem: Problem, ctx_coarse: MatchContext, ctx: MatchCont
     b = _best(fits)
     x_best = fits[b].fit.position_m
     for mirror in mirrors:
-        xm = mirror.apply(x_best, problem.base_m)
+        xm = mirror.apply(x_best)
         if not np.all((xm > 0) & (xm < problem.room_m)) or (
                 np.linalg.norm(xm - x_best) <= problem.near_m):
             continue
-        vm = np.array(fits[b].axis, dtype=float)
-        vm[list(mirror.axes)] = -vm[list(mirror.axes)]
+        vm = mirror.turn(fits[b].axis)  # the axis mirrored with the position
         start = AxisFit(ModeFit(xm, c0, -np.inf), vm, float(prior.penalty(vm)), k_eff)
         rm = finish(problem, weights, ctx, start, prior, schedule, h=h, reach=reach)
         near = [j for j, f in enumerate(fits)
