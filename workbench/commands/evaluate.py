@@ -20,6 +20,7 @@ from ._common import (
     snr_db,
     world_scene,
 )
+from ._orientation import add_axis_spread_argument, axis_spread
 
 #: Most positions one run may synthesise and locate (about 0.1-0.5 s each).
 MAX_POSITIONS = 100_000
@@ -50,6 +51,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="also write the figures STEM-topview.png and STEM-errors.png "
                         "(e.g. --figures out/evaluate); none are written without it")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_axis_spread_argument(p)
     add_person_argument(p)
     p.set_defaults(func=run)
 
@@ -109,13 +111,18 @@ def run(args: argparse.Namespace) -> int:
     scene = scene_from(args)
     snr, planned = _check(args, scene)
     perturb = parse_perturb(args.perturb, scene)
+    spread = axis_spread(args)
+    if spread > scene.receiver_axis_spread_deg:
+        # the locator is told what the captures are made with, unless the scene says more
+        scene = scene.replace(receiver_axis_spread_deg=spread)
 
     def progress(i: int, n: int) -> None:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     world = world_scene(scene, args.person)  # the locator is given scene, not the person
     caps = make_set(world, args.positions, seed=args.seed, snr_db=snr,
-                    heights_m=(args.heights[0], args.heights[1]), perturb=perturb)
+                    heights_m=(args.heights[0], args.heights[1]), perturb=perturb,
+                    axis_spread_deg=spread)
     ev = evaluate(scene, caps, options=LocateOptions(metric=args.metric), progress=progress)
     s = summary(ev)
     if not args.json:  # the results first: a failure to write a figure cannot lose them

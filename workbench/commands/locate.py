@@ -114,6 +114,17 @@ def _within(name: str, value: float, bounds: tuple[float, float], unit: str) -> 
     return v
 
 
+def _axis_fields(res: LocateResult) -> dict[str, Any]:
+    """The receiver axis of a row with a position (issue 11): the known or fitted axis,
+    its 1-sigma error, where its prior came from, and whether an IMU disagreed."""
+    if res.position_m is None or res.axis is None:
+        return {}
+    err = res.axis_error_deg
+    return {"axis": [round(float(v), 5) for v in res.axis],
+            "axis_error_deg": None if err is None else round(float(err), 3),
+            "axis_prior": res.axis_prior, "imu_disagrees": res.imu_disagrees}
+
+
 def _check(args: argparse.Namespace) -> None:
     """The options that do not depend on the scene."""
     if (args.capture is None) == (args.serial is None):
@@ -211,8 +222,9 @@ def run(args: argparse.Namespace) -> int:
                 continue
             t_start = time.perf_counter()
             res = locator.locate(fr.samples, t0_s=fr.t0_ns * 1e-9, sample_rate_hz=fr.sample_rate_hz,
-                                 adc_bits=fr.adc_bits)
+                                 adc_bits=fr.adc_bits, orientation=fr.orientation)
             row = _row(locator, fr, res, truths.pop(fr.seq, None), time.perf_counter() - t_start)
+            row.update(_axis_fields(res))
             rows.append(row)
             out.write((json.dumps(row) if args.json else _table_line(row)) + "\n")
             out.flush()

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 from ..capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
+from ..physics.orientation import random_axis_in_cone
 from ..physics.rays import arrivals
 from ..physics.synth import add_noise_and_quantise, clean_capture
 from ..physics.transducer import ray_waveform
@@ -25,6 +26,7 @@ from ._common import (
     snr_db,
     world_scene,
 )
+from ._orientation import add_axis_spread_argument, add_imu_arguments, axis_spread, imu_model
 
 #: Largest recording one ``simulate`` writes (int16 samples plus frame overhead).
 MAX_OUTPUT_BYTES = 4_000_000_000
@@ -52,6 +54,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_holder_argument(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.usig", help="output file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    add_axis_spread_argument(p)
+    add_imu_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -74,16 +78,24 @@ def run(args: argparse.Namespace) -> int:
     if not -1e6 < args.t0_us < 1e6:
         raise UsageError(f"--t0-us must be within +-1 s, got {args.t0_us}")
     snr = snr_db("--snr-db", args.snr_db)
+    spread = axis_spread(args)
+    imu = imu_model(args)
     out = output_file("-o", args.output, overwrite=args.overwrite)  # before any work
     d_max = max_distance(scene, "--max-distance", args.max_distance)
 
     fs = scene.signal.adc_rate_hz
     t0_ns = int(round(args.t0_us * 1e3))
-    arr = arrivals(scene, x, receiver_axis=v,
-                   max_distance=d_max)
-    clean = clean_capture(arr.delay_s, arr.amplitude, template=ray_waveform(scene),
-                          adc_rate_hz=fs, n_samples=args.samples, t0_s=t0_ns * 1e-9)
+    template = ray_waveform(scene)
+
+    def capture_at(axis: np.ndarray) -> tuple[np.ndarray, int]:
+        a = arrivals(scene, x, receiver_axis=axis, max_distance=d_max)
+        return clean_capture(a.delay_s, a.amplitude, template=template, adc_rate_hz=fs,
+                             n_samples=args.samples, t0_s=t0_ns * 1e-9), len(a)
+
+    clean, n_rays = capture_at(v)
     rng = np.random.default_rng(args.seed)
+    # the axes' own generator, so that the noise of a seed does not depend on the spread
+    axis_rng = np.random.default_rng(None if args.seed is None else [abs(args.seed), 0xA815])
     truth = {"truth_m": [float(c) for c in x], "axis": [float(c) for c in v],
              "snr_db": snr, "scene": scene.name, "source": "workbench simulate"}
     if args.person is not None:
@@ -94,15 +106,21 @@ def run(args: argparse.Namespace) -> int:
     try:
         with open(tmp, "wb") as f:
             for seq in range(args.frames):
+                axis = v
+                if spread:
+                    axis = random_axis_in_cone(v, spread, axis_rng)
+                    clean, n_rays = capture_at(axis)
                 samples = add_noise_and_quantise(clean, snr_db=snr, rng=rng)
-                f.write(encode_annotation(AnnotationFrame(seq=seq, data={"seq": seq, **truth})))
+                data = {"seq": seq, **truth, "axis": [float(c) for c in axis]}
+                f.write(encode_annotation(AnnotationFrame(seq=seq, data=data)))
                 f.write(encode_capture(CaptureFrame(
                     seq=seq, sample_rate_hz=fs, t0_ns=t0_ns, samples=samples, adc_bits=12,
-                    temperature_c=scene.air.temperature_c, humidity_pct=scene.air.humidity_pct)))
+                    temperature_c=scene.air.temperature_c, humidity_pct=scene.air.humidity_pct,
+                    orientation=None if imu is None else imu.reading(axis))))
         tmp.replace(out)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise UsageError(f"cannot write {out}: {exc.strerror or exc}") from None
     print(f"wrote {args.frames} capture(s) of {args.samples} samples to {out} "
-          f"({out.stat().st_size} bytes, {len(arr)} rays)", file=sys.stderr)
+          f"({out.stat().st_size} bytes, {n_rays} rays)", file=sys.stderr)
     return 0
