@@ -71,3 +71,21 @@ def test_staged_locator_gives_the_golden_answers(cases, name):
         assert got["model_error"] is None
     else:
         np.testing.assert_allclose(got["model_error"], want["model_error"], rtol=1e-6)
+
+
+def test_a_decoded_frame_is_located_with_its_own_start_time():
+    """Regression: locate(CaptureFrame) ignored the frame's t0 (frames carry t0_ns, not t0_s)."""
+    from workbench.capture import CaptureFrame
+    from workbench.match import Locator
+    from workbench.physics.synth import synthesise_capture
+    from workbench.scene import load_scene
+
+    scene = load_scene("dijk2003-office")
+    x = np.array([2.0, 3.0, 1.2])
+    y = synthesise_capture(scene, x, snr_db=30.0, rng=4, t0_s=150e-6)
+    fr = CaptureFrame(seq=0, sample_rate_hz=scene.signal.adc_rate_hz, t0_ns=150_000, samples=y)
+    loc = Locator(scene)
+    a = loc.locate(fr)
+    b = loc.locate(y, t0_s=150e-6)
+    assert a.status == "ok" and np.allclose(a.position_m, b.position_m)
+    assert np.linalg.norm(a.position_m - x) < 0.03

@@ -23,9 +23,9 @@ import time
 from collections.abc import Container, Sequence
 
 from ..errors import ParameterError
-from .decoder import DecodeStats
+from .decoder import DecodeStats, read_usig
 from .errors import CaptureError, RecordingError
-from .frame import AnnotationFrame, CaptureFrame, Frame, read_usig
+from .frame import AnnotationFrame, CaptureFrame, Frame
 from .source import SourceBase, SourceState, SourceStats
 
 __all__ = ["NoCaptureError", "ReplaySource", "describe_stats", "open_recording"]

@@ -39,6 +39,7 @@ from ._common import (
     snr_db,
     world_scene,
 )
+from ._orientation import add_axis_spread_argument, add_imu_arguments, axis_spread, imu_model
 
 #: Baud rate of ``--port`` when ``--baud`` is not given.
 DEFAULT_PORT_BAUD = 921_600
@@ -82,6 +83,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="captures that may wait for a slow reader before the oldest is dropped")
     p.add_argument("--no-wait", action="store_true",
                    help="start streaming at once, not when a reader opens the pty")
+    add_axis_spread_argument(p)
+    add_imu_arguments(p)
     p.add_argument("--status", action="store_true",
                    help="print a status line (made, sent, dropped, lost) to stderr every second")
     f = p.add_argument_group("fault injection (seeded by --seed)")
@@ -152,18 +155,20 @@ def run(args: argparse.Namespace) -> int:
     _validate(args)
     scene = world_scene(scene_from(args), args.person)
     snr = snr_db("--snr-db", args.snr_db)
+    spread, imu = axis_spread(args), imu_model(args)
     if args.path_file is not None:
         if args.holder:
             raise UsageError("--holder is for --rx only (the body does not follow a --path)")
         emulator = Emulator(scene, path=load_path(args.path_file, at_end=args.at_end),
-                            receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed)
+                            receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed,
+                            axis_spread_deg=spread, imu=imu)
     else:
         x, v = receiver_pose(scene, args.rx, args.axis)
         if args.holder:
             scene = world_scene(scene, None, holder_at=x)
         check_receiver(scene, x)
         emulator = Emulator(scene, receiver_m=x, receiver_axis=v, rate_hz=args.rate_hz,
-                            snr_db=snr, seed=args.seed)
+                            snr_db=snr, seed=args.seed, axis_spread_deg=spread, imu=imu)
     faults = _faults(args)
 
     open_port: Callable[[], DevicePort]

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
+from ..physics.orientation import angle_deg, random_axis_in_cone
 from ..physics.synthesiser import Synthesiser
 from ..scene import SURFACES, Room, Scene
 from .locate import LocateOptions, LocateResult, Locator
@@ -89,17 +90,22 @@ def _tilted(axis: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarra
 
 def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (24.0, 30.0),
              heights_m: tuple[float, float] = (1.0, 1.6), perturb: Mapping[str, float] | None = None,
-             margin_m: float = 0.2, n_samples: int = 12500) -> list[SyntheticCapture]:
+             margin_m: float = 0.2, n_samples: int = 12500,
+             axis_spread_deg: float = 0.0) -> list[SyntheticCapture]:
     """n captures at uniform random positions (heights in ``heights_m``), unknown gain.
 
     The random draws do not depend on the perturbation: one seed gives the same
-    positions, SNRs, gains and noise with and without it.
+    positions, SNRs, gains and noise with and without it. ``axis_spread_deg``
+    draws each receiver axis uniformly over the cone of that half-angle about
+    the scene's (then tilted by ``tilt_deg``, if perturbed), from a generator of
+    its own, so the other draws do not depend on it either.
     """
     perturb = dict(perturb or {})
     world = perturbed_scene(scene, perturb)
     rng = np.random.default_rng(seed)
     synth = Synthesiser(world, n_samples=n_samples)
     size = np.asarray(scene.room.size_m)
+    axis_rng = np.random.default_rng([seed, 0xA815])
     out = []
     for _ in range(n):
         x = np.array([rng.uniform(margin_m, size[0] - margin_m),
@@ -109,7 +115,10 @@ def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (
         while world.obstacle_at(x) is not None:
             x = np.array([rng.uniform(margin_m, size[0] - margin_m),
                           rng.uniform(margin_m, size[1] - margin_m), rng.uniform(*heights_m)])
-        axis = _tilted(np.asarray(scene.receiver_axis), perturb.get("tilt_deg", 0.0), rng)
+        axis = np.asarray(scene.receiver_axis)
+        if axis_spread_deg:
+            axis = random_axis_in_cone(axis, axis_spread_deg, axis_rng)
+        axis = _tilted(axis, perturb.get("tilt_deg", 0.0), rng)
         snr = float(rng.uniform(*snr_db))
         # the gain is unknown to the locator: the clean peak lands anywhere in 20-90 % of full scale
         headroom = float(rng.uniform(0.2, 0.9))
@@ -124,6 +133,7 @@ class Evaluation:
     results: list[LocateResult]
     errors_m: np.ndarray  # (N,) nan where no position
     elapsed_s: np.ndarray  # (N,)
+    axes: np.ndarray | None = None  # (N, 3) true receiver axes
 
     @property
     def statuses(self) -> list[str]:
@@ -146,7 +156,8 @@ def evaluate(scene: Scene, captures: list[SyntheticCapture], *,
         if progress:
             progress(i + 1, len(captures))
     return Evaluation(truth_m=np.array([c.truth_m for c in captures]), results=results,
-                      errors_m=np.array(errs), elapsed_s=np.array(times))
+                      errors_m=np.array(errs), elapsed_s=np.array(times),
+                      axes=np.array([c.axis for c in captures]))
 
 
 def summary(ev: Evaluation) -> dict[str, float | int]:
@@ -166,7 +177,17 @@ def summary(ev: Evaluation) -> dict[str, float | int]:
             "max_error_m": float(np.max(e[located])) if located.any() else float("nan"),
             "max_error_ok_m": float(np.max(e[ok])) if ok.any() else float("nan"),
             "over_30cm_ok": int(np.sum(e[ok] > 0.30)),
+            "median_axis_error_deg": _median_axis_error(ev),
             "median_elapsed_ms": float(np.median(ev.elapsed_s) * 1e3)}
+
+
+def _median_axis_error(ev: Evaluation) -> float:
+    """Median angle between the located captures' axes and the true ones, degrees."""
+    if ev.axes is None:
+        return float("nan")
+    errs = [float(angle_deg(r.axis, a)) for r, a in zip(ev.results, ev.axes, strict=True)
+            if r.position_m is not None and r.axis is not None]
+    return float(np.median(errs)) if errs else float("nan")
 
 
 def write_figures(scene: Scene, ev: Evaluation, stem: str | Path) -> list[Path]:
