@@ -45,10 +45,11 @@ def record(scene_name: str, rx: list[float], frames: int, seed: int, out: Path,
         rec = wb.Recorder(out, overwrite=True, max_captures=frames)
         deadline = time.monotonic() + timeout_s
         with wb.SerialSource(port, on_bytes=rec.write) as src:
-            while not rec.complete and time.monotonic() < deadline:
+            # the emulator sends each capture's annotation before it: done at the last capture
+            while rec.captures_written < frames and time.monotonic() < deadline:
                 src.get(timeout=0.1)  # the recorder is fed by on_bytes; keep the queue short
         rec.close()
-        if not rec.complete:
+        if rec.captures_written < frames:
             raise SystemExit(f"only {rec.captures_written} of {frames} captures in {timeout_s} s")
         return rec
     finally:

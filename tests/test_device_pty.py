@@ -204,7 +204,7 @@ def test_bad_options_are_one_line_errors(tmp_path: Path) -> None:
     for args, fragment in ((["--rx", "9", "1", "1"], "outside the room"),
                            (["--path", str(bad)], "bad.csv: line 3"),
                            (["--rx", *RX, "--flip-bits", "2"], "flip_bits"),
-                           (["--rx", *RX, "--path", str(bad)], "exactly one")):
+                           (["--rx", *RX, "--path", str(bad)], "not allowed with")):
         res = subprocess.run([sys.executable, "-m", "workbench", "emulate", "dijk2003-office", *args],
                              capture_output=True, text=True, timeout=TIMEOUT)
         assert res.returncode == 2 and fragment in res.stderr, res.stderr

@@ -75,5 +75,7 @@ def los_check(dec: Decision, *, k_eff: float, false_alarm: float) -> Decision:
         message=(f"no position on the first arrival's sphere explains the capture (chi^2 "
                  f"{chi2:.2f} per sample over {k_eff:.0f} independent samples, p = {p:.1e} < "
                  f"{false_alarm:g}): the line of sight is probably blocked and the first "
-                 "arrival a reflection"))
+                 "arrival a reflection, or the scene is off by far more than its stated "
+                 "uncertainties (e.g. a receiver axis it calls known: [receiver] "
+                 "axis_spread_deg)"))
 

@@ -400,8 +400,10 @@ class Locator:
         the IMU disagrees: the wide answer is returned, flagged and said so,
         rather than a confident position built on a wrong axis.
         """
-        if with_imu.position_m is None or wide.position_m is None or with_imu.context is None:
+        if wide.position_m is None or with_imu.context is None or with_imu.chi2 is None:
             return dataclasses.replace(with_imu, imu_disagrees=None)
+        # (a fit under the IMU's prior that fails the goodness-of-fit test, los_blocked, has
+        # no position but its chi^2: compared with the wide prior's like any other)
         k_eff = with_imu.context.s.size / self.pulses.pulse_width
         chi_i, chi_w = float(with_imu.chi2 or 0.0), float(wide.chi2 or 0.0)
         delta = (chi_i - chi_w) * k_eff / max(1.0, min(chi_i, chi_w))

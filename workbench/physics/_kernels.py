@@ -41,7 +41,7 @@ def rays_kernel(
         ray_row(x, v, p, img, axes, gamma, tx_poly, rx_poly, beta, max_distance, dist, amp)
 
 
-@numba.njit(fastmath=True, cache=True, error_model="numpy", inline="always")
+@kernel(fastmath=True, error_model="numpy", inline="always")
 def ray_row(x: np.ndarray, v: np.ndarray, p: int, img: np.ndarray, axes: np.ndarray,
             gamma: np.ndarray, tx_poly: np.ndarray, rx_poly: np.ndarray, beta: np.float32,
             max_distance: np.float32, dist: np.ndarray, amp: np.ndarray) -> None:
