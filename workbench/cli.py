@@ -12,7 +12,8 @@ from .errors import WorkbenchError
 
 #: Subcommand modules under ``workbench.commands``, in ``--help`` order. A
 #: module that is not there yet is skipped, so a partial install still runs.
-COMMANDS = ("view", "rays", "simulate", "locate", "evaluate", "emulate", "record")
+COMMANDS = ("view", "rays", "simulate", "locate", "evaluate", "emulate", "record",
+            "sensitivity", "calibrate")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,1 @@
+"""Studies over many captures: parameter sensitivity (on dask.distributed) and calibration."""
