@@ -80,6 +80,23 @@ def _row(cap: CaptureFrame, res: LocateResult, truth: list[float] | None, elapse
             "elapsed_ms": round(elapsed * 1e3, 1), "message": res.message}
 
 
+def frame_locator(locator: Locator, frame: CaptureFrame,
+                  cache: dict[tuple[float, float], Locator]) -> Locator:
+    """The locator for one frame: its measured temperature and humidity, when it has them,
+    override the scene's (rounded to 0.1 C and 1 %RH; one locator kept per air state)."""
+    if frame.temperature_c is None and frame.humidity_pct is None:
+        return locator
+    air = locator.scene.air
+    t = air.temperature_c if frame.temperature_c is None else round(float(frame.temperature_c), 1)
+    h = air.humidity_pct if frame.humidity_pct is None else round(float(frame.humidity_pct))
+    t = min(max(t, -50.0), 60.0)
+    h = min(max(h, 0.0), 100.0)
+    if (t, h) not in cache:
+        cache[(t, h)] = Locator(locator.scene.with_air(temperature_c=t, humidity_pct=h),
+                                locator.options)
+    return cache[(t, h)]
+
+
 def run(args: argparse.Namespace) -> int:
     scene = scene_from(args)
     if (args.capture is None) == (args.serial is None):
@@ -87,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         raise UsageError(f"--frames must be at least 1, got {args.frames}")
     locator = Locator(scene, options_from(args))
+    by_air: dict[tuple[float, float], Locator] = {}  # frames' measured air (docs/calibration.md)
     out = sys.stdout
     rows: list[dict[str, Any]] = []
     truths: dict[int, list[float]] = {}
@@ -110,8 +128,9 @@ def run(args: argparse.Namespace) -> int:
                     truths[fr.seq] = [float(v) for v in t]
                 continue
             t_start = time.perf_counter()
-            res = locator.locate(fr.samples, t0_s=fr.t0_ns * 1e-9, sample_rate_hz=fr.sample_rate_hz,
-                                 adc_bits=fr.adc_bits)
+            res = frame_locator(locator, fr, by_air).locate(fr.samples, t0_s=fr.t0_ns * 1e-9,
+                                                    sample_rate_hz=fr.sample_rate_hz,
+                                                    adc_bits=fr.adc_bits)
             row = _row(fr, res, truths.pop(fr.seq, None), time.perf_counter() - t_start)
             rows.append(row)
             if args.json:

@@ -1,0 +1,176 @@
+"""Calibration benchmark: the mismatched office of issue 10.
+
+The world: 21.5 C (scene 20), 35 % RH (50), room 3.74 x 7.69 x 2.975 m
+(3.73 x 7.70 x 2.97), floor Gamma 0.7 (0.9: the stated scene is the shipped one with the
+issue's floor), transmitter
+resonance 40.4 kHz (40.0), receiver Q 10 (12), each capture's receiver tilted
+6 degrees in a random direction, SNR 24 dB, sampling starting 0-200 us after
+the emission (known from the frame's t0).
+
+Captures come from ``--simulator``: ``own`` (this project's synthesiser: it
+agrees with the model by construction, so this is the easy case) or
+``foreign`` (``workbench.testing.foreign``, an image-source simulator this
+project did not write, when that module exists).
+
+1. Survey: 40 annotated captures at random positions -> fitted values against
+   the truth (targets: temperature +-0.5 C, each room dimension +-1 cm, floor
+   +-0.1).
+2. A separate set of 20 captures located with the fitted scene, the true
+   parameters and the stated scene (ok count, median, ok > 30 cm).
+3. Self-calibration from 200 captures of a walk (no annotations), and the same
+   separate set located with its scene; the time of each calibration.
+
+Seeds: survey 1001, separate set 1002, walk 1003 (none looked at before the
+first committed run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from workbench.match import Locator
+from workbench.physics.synth import synthesise_capture
+from workbench.scene import Room, Scene, load_scene
+from workbench.study.calibrate import calibrate
+from workbench.study.objective import CalCapture
+from workbench.study.params import tilted
+
+
+def true_world(stated: Scene) -> Scene:
+    w = stated.with_air(temperature_c=21.5, humidity_pct=35.0)
+    gam = list(stated.room.reflection)
+    gam[4] = 0.7
+    w = w.replace(room=Room(size_m=(3.74, 7.69, 2.975), reflection=tuple(gam)))  # type: ignore[arg-type]
+    return w.replace(transmitter=dataclasses.replace(stated.transmitter, center_hz=40400.0),
+                     receiver=dataclasses.replace(stated.receiver, q=10.0))
+
+
+def positions(n: int, rng: np.random.Generator, size: np.ndarray) -> np.ndarray:
+    return np.column_stack([rng.uniform(0.2, size[0] - 0.2, n), rng.uniform(0.2, size[1] - 0.2, n),
+                            rng.uniform(1.0, 1.6, n)])
+
+
+def walk(n: int, rng: np.random.Generator, size: np.ndarray) -> np.ndarray:
+    """A walk at 1 m/s, 10 Hz: a smooth random path through the room at hand height."""
+    p = np.array([size[0] / 2, 1.5, 1.2])
+    heading = rng.uniform(0, 2 * np.pi)
+    out = []
+    for _ in range(n):
+        heading += rng.normal(0, 0.25)
+        step = 0.1 * np.array([np.cos(heading), np.sin(heading), 0.0])
+        q = p + step
+        if not (0.3 < q[0] < size[0] - 0.3 and 0.3 < q[1] < size[1] - 0.3):
+            heading += np.pi / 2 + rng.uniform(0, np.pi / 2)
+            q = p.copy()
+        q[2] = 1.2 + 0.25 * np.sin(len(out) / 15.0)
+        p = q
+        out.append(p.copy())
+    return np.array(out)
+
+
+def synth_own(world: Scene, pts: np.ndarray, seed: int, annotate: bool) -> list[CalCapture]:
+    rng = np.random.default_rng(seed)
+    caps = []
+    for i, x in enumerate(pts):
+        axis = tilted(np.asarray(world.receiver_axis), 6.0, rng)
+        t0 = float(rng.uniform(0, 200e-6))
+        y = synthesise_capture(world, x, receiver_axis=axis, snr_db=24.0, t0_s=t0,
+                               headroom=float(rng.uniform(0.2, 0.9)), rng=rng)
+        caps.append(CalCapture(samples=y, t0_s=t0, seq=i, truth_m=x if annotate else None))
+    return caps
+
+
+def synth(kind: str, world: Scene, pts: np.ndarray, seed: int, annotate: bool) -> list[CalCapture]:
+    if kind == "own":
+        return synth_own(world, pts, seed, annotate)
+    from workbench.testing import foreign  # type: ignore[attr-defined]
+
+    return foreign.calibration_captures(world, pts, seed=seed, annotate=annotate)  # pragma: no cover
+
+
+def located(scene: Scene, caps: list[CalCapture]) -> dict[str, float]:
+    loc = Locator(scene)
+    st, err = [], []
+    for c in caps:
+        r = loc.locate(c.samples, t0_s=c.t0_s)
+        st.append(r.status)
+        err.append(np.nan if r.position_m is None else float(np.linalg.norm(r.position_m - c.truth_m)))
+    e = np.array(err)
+    ok = np.array([s == "ok" for s in st])
+    return {"ok": int(ok.sum()), "ambiguous": st.count("ambiguous"),
+            "median_cm": float(np.nanmedian(e) * 100), "ok_over_30cm": int(np.sum(e[ok] > 0.3)),
+            "max_ok_cm": float(np.max(e[ok]) * 100) if ok.any() else float("nan")}
+
+
+def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
+    from workbench.study.fitparams import stated_value
+
+    print(f"  {res.mode}: {len(res.used)} used, {len(res.rejected)} rejected, chi2/sample "
+          f"{res.chi2_before:.3f} -> {res.chi2_after:.3f}, {res.elapsed_s:.0f} s, "
+          f"{res.evaluations} evaluations")
+    for n, v in res.values.items():
+        t = stated_value(world, n)
+        flag = " (as stated: undetermined)" if n in res.undetermined else ""
+        print(f"    {n:36s} stated {res.stated_values[n]:10.4f}  fitted {v:10.4f} "
+              f"+- {res.sigma.get(n, float('nan')):8.4f}  truth {t:10.4f}  error {v - t:+9.4f}{flag}")
+    for w in res.warnings:
+        print("    warning:", w)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--survey", type=int, default=40)
+    ap.add_argument("--eval", type=int, default=20)
+    ap.add_argument("--walk", type=int, default=200)
+    ap.add_argument("--simulator", default="own", choices=["own", "foreign"])
+    ap.add_argument("--fit", nargs="*", default=None)
+    args = ap.parse_args()
+    shipped = load_scene("dijk2003-office")
+    gam = list(shipped.room.reflection)
+    gam[4] = 0.9  # the issue's stated floor
+    stated = shipped.replace(room=Room(size_m=shipped.room.size_m, reflection=tuple(gam)))  # type: ignore[arg-type]
+    world = true_world(stated)
+    size = np.asarray(world.room.size_m)
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine)")
+    print(f"simulator: {args.simulator}; world = issue 10's mismatched office; stated = "
+          f"{stated.name}")
+    ev = synth(args.simulator, world, positions(args.eval, np.random.default_rng(1002), size),
+               1002 + 50, True)
+    print("separate set synthesised", flush=True)
+    base = {"true parameters": located(world.replace(receiver_axis=stated.receiver_axis), ev),
+            "stated scene": located(stated, ev)}
+    if args.survey:
+        caps = synth(args.simulator, world, positions(args.survey, np.random.default_rng(1001), size),
+                     1001 + 50, True)
+        t, cpu = time.perf_counter(), time.process_time()
+        res = calibrate(stated, caps, fit=args.fit, mode="survey")
+        print(f"survey of {len(caps)} captures ({time.perf_counter() - t:.0f} s wall, "
+              f"{time.process_time() - cpu:.0f} s CPU, one process):")
+        show_fit(res, world)
+        base["survey-fitted scene"] = located(res.scene, ev)
+        sys.stdout.flush()
+    if args.walk:
+        caps = synth(args.simulator, world, walk(args.walk, np.random.default_rng(1003), size),
+                     1003 + 50, False)
+        t, cpu = time.perf_counter(), time.process_time()
+        res = calibrate(stated, caps, fit=args.fit, mode="self")
+        print(f"self-calibration from a walk of {len(caps)} captures ({time.perf_counter() - t:.0f} s "
+              f"wall, {time.process_time() - cpu:.0f} s CPU, one process):")
+        show_fit(res, world)
+        base["self-fitted scene"] = located(res.scene, ev)
+    print(f"separate set of {args.eval} captures (seed 1002):")
+    for k, v in base.items():
+        print(f"  {k:22s} ok {v['ok']:2d}  ambiguous {v['ambiguous']:2d}  median {v['median_cm']:6.2f} cm"
+              f"  ok > 30 cm {v['ok_over_30cm']}  max ok {v['max_ok_cm']:.1f} cm")
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

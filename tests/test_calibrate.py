@@ -1,0 +1,164 @@
+"""Calibration: survey fits recover what the world changed; wrong captures do not drag it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from workbench.capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
+from workbench.commands.locate import frame_locator
+from workbench.match import Locator
+from workbench.physics.synth import synthesise_capture
+from workbench.scene import Room, load_scene
+from workbench.study.calibrate import CalibrationError, calibrate, captures_from_frames
+from workbench.study.fitparams import apply_offsets, expand_fit, stated_value, tilt
+from workbench.study.objective import CalCapture
+
+POSITIONS = np.array([[2.6, 1.7, 1.27], [1.0, 3.0, 1.1], [3.0, 5.5, 1.5], [0.6, 6.8, 1.3],
+                      [2.2, 4.2, 1.0], [1.6, 2.2, 1.45], [3.2, 3.6, 1.2], [1.2, 5.0, 1.35]])
+
+
+def _captures(world, seed, positions=POSITIONS, snr=30.0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i, x in enumerate(positions):
+        t0 = float(rng.uniform(0, 200e-6))
+        y = synthesise_capture(world, x, snr_db=snr, t0_s=t0, rng=rng,
+                               headroom=float(rng.uniform(0.3, 0.9)))
+        out.append(CalCapture(samples=y, t0_s=t0, seq=i, truth_m=np.array(x)))
+    return out
+
+
+def test_fit_names_and_offsets(office):
+    assert "base_station.position_m.x" not in expand_fit(None)
+    assert expand_fit(["room.size_m", "temperature_c"]) == [
+        "temperature_c", "room.size_m.x", "room.size_m.y", "room.size_m.z"]
+    s = apply_offsets(office, {"room.size_m.y": 7.71, "room.reflection.z0": 1.3,
+                               "transducers.receiver.q": 10.0, "base_station.axis.u": 3.0})
+    assert s.room.size_m == (3.73, 7.71, 2.97) and s.room.reflection[4] == 1.0
+    assert s.receiver.q == 10.0 and stated_value(s, "transducers.receiver.q") == 10.0
+    angle = np.degrees(np.arccos(np.dot(s.base_axis, office.base_axis)))
+    assert angle == pytest.approx(3.0, abs=1e-9)
+    a = tilt(office.receiver_axis, 0.0, 5.0)
+    assert np.degrees(np.arccos(a @ np.asarray(office.receiver_axis))) == pytest.approx(5.0)
+
+
+def test_survey_recovers_temperature_and_room_length(office):
+    world = office.with_air(temperature_c=21.5).replace(
+        room=Room(size_m=(3.73, 7.69, 2.97), reflection=office.room.reflection))
+    res = calibrate(office, _captures(world, 3), fit=["temperature_c", "room.size_m.y"],
+                    mode="survey")
+    assert res.values["temperature_c"] == pytest.approx(21.5, abs=0.3)
+    assert res.values["room.size_m.y"] == pytest.approx(7.69, abs=0.005)
+    assert 0 < res.sigma["temperature_c"] < 0.5 and res.chi2_after < res.chi2_before
+    assert res.scene.air.temperature_c == res.values["temperature_c"]
+    assert res.scene.room.size_m[1] == res.values["room.size_m.y"]
+
+
+def test_a_wrongly_annotated_capture_is_rejected_and_does_not_drag(office):
+    world = office.with_air(temperature_c=22.0)
+    caps = _captures(world, 4)
+    bad = caps[2]
+    caps[2] = CalCapture(samples=bad.samples, t0_s=bad.t0_s, seq=bad.seq,
+                         truth_m=bad.truth_m + np.array([0.0, -1.0, 0.0]))
+    res = calibrate(office, caps, fit=["temperature_c"], mode="survey")
+    assert 2 in res.rejected and 2 not in res.used
+    assert res.values["temperature_c"] == pytest.approx(22.0, abs=0.3)
+
+
+def test_too_few_captures_is_an_error(office):
+    with pytest.raises(CalibrationError, match="at least"):
+        calibrate(office, _captures(office, 1, POSITIONS[:3]), fit=["temperature_c"],
+                  mode="survey")
+    with pytest.raises(CalibrationError, match="truth annotation"):
+        calibrate(office, [CalCapture(samples=np.zeros(10, np.int16))] * 6, mode="survey")
+
+
+def test_a_parameter_the_captures_cannot_see_is_left_as_stated(office):
+    # The piston-less corner: with every capture in one small region far from the x = 0
+    # wall and the transducer tie, Gamma of x0 is not determined from 5 noisy captures
+    # of a room whose surfaces all have Gamma = 1 (the bound): the fit must say so.
+    pts = np.array([[3.0, 6.8, 1.2], [3.1, 6.9, 1.3], [3.2, 6.7, 1.25], [3.05, 6.85, 1.1],
+                    [3.15, 6.75, 1.35]])
+    res = calibrate(office, _captures(office, 5, pts, snr=20.0),
+                    fit=["temperature_c", "room.reflection"], mode="survey")
+    assert res.undetermined, res.sigma
+    for n in res.undetermined:
+        assert res.values[n] == stated_value(office, n)
+        assert any(n in w for w in res.warnings)
+
+
+def test_frames_measured_air_overrides_the_scene_in_locate(office):
+    loc = Locator(office)
+    cache: dict = {}
+    fr = CaptureFrame(seq=1, sample_rate_hz=250000, t0_ns=0, samples=np.zeros(4, np.int16),
+                      temperature_c=23.44, humidity_pct=40.2)
+    got = frame_locator(loc, fr, cache)
+    assert got.scene.air.temperature_c == 23.4 and got.scene.air.humidity_pct == 40
+    assert frame_locator(loc, fr, cache) is got
+    plain = CaptureFrame(seq=2, sample_rate_hz=250000, t0_ns=0, samples=np.zeros(4, np.int16))
+    assert frame_locator(loc, plain, cache) is loc
+
+
+def _recording(path, caps, temperature=None):
+    with open(path, "wb") as f:
+        for c in caps:
+            f.write(encode_capture(CaptureFrame(seq=c.seq, sample_rate_hz=250000,
+                                                t0_ns=int(round(c.t0_s * 1e9)), samples=c.samples,
+                                                temperature_c=temperature)))
+            f.write(encode_annotation(AnnotationFrame(seq=c.seq, data={
+                "seq": c.seq, "truth_m": [float(v) for v in c.truth_m]})))
+
+
+def wb(*args):
+    return subprocess.run([sys.executable, "-m", "workbench", *args], capture_output=True, text=True)
+
+
+def test_command_writes_a_scene_every_command_accepts(tmp_path, office):
+    world = office.with_air(temperature_c=19.0)
+    caps = _captures(world, 6, POSITIONS[:6])
+    rec = tmp_path / "survey.usig"
+    _recording(rec, caps)
+    frames = captures_from_frames(__import__("workbench.capture", fromlist=["read_usig"])
+                                  .read_usig(rec)[0])
+    assert all(f.truth_m is not None for f in frames) and frames[0].temperature_c is None
+    out = tmp_path / "fitted.toml"
+    r = wb("calibrate", "dijk2003-office", str(rec), "-o", str(out), "--fit", "temperature_c",
+           "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["mode"] == "survey" and rep["captures_used"] == list(range(6))
+    t = rep["parameters"]["temperature_c"]
+    assert t["fitted"] == pytest.approx(19.0, abs=0.3) and t["sigma"] > 0
+    fitted = load_scene(out)
+    assert fitted.air.temperature_c == pytest.approx(t["fitted"])
+    assert "# Calibrated by `workbench calibrate` (survey mode)" in out.read_text()
+    assert "+-" in out.read_text()
+    r = wb("locate", str(out), str(rec), "--json")
+    assert r.returncode == 0, r.stderr
+    r = wb("calibrate", "dijk2003-office", str(rec), "-o", str(out), "--fit", "temperature_c")
+    assert r.returncode == 2 and "exists" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_command_uses_the_frames_temperature(tmp_path, office):
+    caps = _captures(office.with_air(temperature_c=24.0), 7, POSITIONS[:6])
+    rec = tmp_path / "t.usig"
+    _recording(rec, caps, temperature=24.0)
+    out = tmp_path / "fitted.toml"
+    r = wb("calibrate", "dijk2003-office", str(rec), "-o", str(out), "--fit", "temperature_c",
+           "room.size_m.y")
+    assert r.returncode == 0, r.stderr
+    assert "temperature_c is not fitted" in r.stderr
+    s = load_scene(out)
+    assert s.air.temperature_c == 24.0
+    assert s.room.size_m[1] == pytest.approx(7.70, abs=0.005)
+
+
+def test_command_bad_fit_name(tmp_path):
+    r = wb("calibrate", "dijk2003-office", str(tmp_path / "x.usig"), "-o", str(tmp_path / "o.toml"),
+           "--fit", "room.colour")
+    assert r.returncode == 2 and "unknown parameter" in r.stderr and r.stderr.count("\n") == 1

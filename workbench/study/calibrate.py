@@ -1,0 +1,559 @@
+"""Calibration: the room-wide parameters fitted to a recording (paper sections 4.2 and 6).
+
+Every capture in a room shares its parameters, so the captures can correct
+them. Two modes:
+
+* **Survey** (captures annotated with their true positions): the parameters
+  and each capture's receiver tilt (two small angles, a nuisance) are fitted
+  jointly, positions fixed.
+* **Self** (no positions): each capture is located with the current scene
+  (:class:`~workbench.match.Locator`), then the parameters, every capture's
+  position and tilt are fitted jointly (bundle adjustment, with a sparse
+  Jacobian); the captures are located again with the fitted scene and the fit
+  repeated. Only ``ok`` captures take part.
+
+Both minimise the weighted residuals of :mod:`workbench.study.objective` with
+``scipy.optimize.least_squares`` (trust-region reflective, bounds, finite
+differences grouped by the Jacobian's sparsity). Robustness: after each fit,
+a capture whose chi^2 per sample is more than 3 times the median is
+down-weighted by that ratio (a Cauchy-like weight), beyond 10 times it is
+rejected, and the fit is repeated: a wrong capture does not drag the room.
+
+Uncertainty: the covariance (J^T J)^-1 at the solution, scaled by the reduced
+chi^2 when above 1 and by the correlation length of the signature's samples
+(adjacent samples are not independent: the pulse spans several). A parameter
+whose 1-sigma uncertainty exceeds its resolution
+(:mod:`workbench.study.fitparams`) is reported as not determined, reset to its
+stated value, and the rest fitted again without it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import least_squares
+
+from ..errors import ParameterError
+from ..match import LocateOptions, Locator
+from ..scene import Scene
+from .fitparams import (
+    FIT_PARAMETERS,
+    apply_offsets,
+    expand_fit,
+    scene_is_physical,
+    stated_value,
+    tilt,
+)
+from .objective import CalCapture, Measured, Predictor, measure, residual, stated_chain
+
+__all__ = ["CalibrationResult", "calibrate", "captures_from_frames", "CalibrationError"]
+
+#: Minimum number of usable captures per mode.
+MIN_CAPTURES = {"survey": 5, "self": 10}
+
+
+class CalibrationError(ParameterError):
+    """The recording cannot support a calibration."""
+
+
+@dataclass
+class CalibrationResult:
+    scene: Scene
+    stated: Scene
+    mode: str
+    values: dict[str, float]
+    sigma: dict[str, float]
+    stated_values: dict[str, float]
+    undetermined: dict[str, str]
+    tied: list[list[str]]
+    chi2_before: float
+    chi2_after: float
+    used: list[int]
+    rejected: dict[int, str]
+    positions: dict[int, list[float]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    evaluations: int = 0
+
+    def report(self) -> dict[str, Any]:
+        """A JSON-serialisable report."""
+        return {
+            "mode": self.mode, "scene": self.stated.name,
+            "parameters": {n: {"stated": self.stated_values[n], "fitted": self.values.get(n),
+                               "sigma": self.sigma.get(n), "unit": FIT_PARAMETERS[n].unit,
+                               "determined": n not in self.undetermined,
+                               **({"reason": self.undetermined[n]} if n in self.undetermined else {})}
+                           for n in self.stated_values},
+            "tied": self.tied, "chi2_per_sample_before": self.chi2_before,
+            "chi2_per_sample_after": self.chi2_after, "captures_used": self.used,
+            "captures_rejected": {str(k): v for k, v in self.rejected.items()},
+            "positions_m": {str(k): v for k, v in self.positions.items()},
+            "warnings": self.warnings, "elapsed_s": round(self.elapsed_s, 2),
+            "evaluations": self.evaluations}
+
+    def header(self) -> list[str]:
+        """Comment lines for the fitted scene file."""
+        lines = [f"Calibrated by `workbench calibrate` ({self.mode} mode) from {len(self.used)} "
+                 f"captures of scene {self.stated.name!r}.",
+                 f"Fit quality (weighted chi^2 per sample): before {self.chi2_before:.3f}, "
+                 f"after {self.chi2_after:.3f}."]
+        for n, v0 in self.stated_values.items():
+            unit = FIT_PARAMETERS[n].unit
+            if n in self.undetermined:
+                lines.append(f"  {n} = {v0:g} {unit} (as stated: {self.undetermined[n]})")
+            else:
+                lines.append(f"  {n} = {self.values[n]:.6g} +- {self.sigma[n]:.2g} {unit} "
+                             f"(stated {v0:g})")
+        for group in self.tied:
+            lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
+        lines.append("Captures used (seq): " + _ranges(self.used))
+        if self.rejected:
+            lines.append("Captures rejected (seq): " + _ranges(sorted(self.rejected)))
+        for w in self.warnings:
+            lines.append("warning: " + w)
+        return lines
+
+
+def _ranges(seqs: Sequence[int]) -> str:
+    out: list[list[int]] = []
+    for s in sorted(seqs):
+        if out and out[-1][1] == s - 1:
+            out[-1][1] = s
+        else:
+            out.append([s, s])
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in out) or "none"
+
+
+def captures_from_frames(frames: Sequence[Any]) -> list[CalCapture]:
+    """Captures of a decoded recording, each with its truth annotation when there is one."""
+    from ..capture import AnnotationFrame, CaptureFrame
+
+    truths: dict[int, np.ndarray] = {}
+    for fr in frames:
+        if isinstance(fr, AnnotationFrame):
+            t = fr.data.get("truth_m")
+            if isinstance(t, list) and len(t) == 3 and all(isinstance(v, int | float) for v in t):
+                truths[fr.seq] = np.asarray(t, dtype=float)
+    out = []
+    for fr in frames:
+        if isinstance(fr, CaptureFrame):
+            out.append(CalCapture(samples=np.asarray(fr.samples), t0_s=fr.t0_ns * 1e-9, seq=fr.seq,
+                                  truth_m=truths.get(fr.seq), temperature_c=fr.temperature_c,
+                                  humidity_pct=fr.humidity_pct))
+    return out
+
+
+def capture_scene(scene: Scene, cap: CalCapture) -> Scene:
+    """The scene for one capture: its frame's measured air overrides the scene's."""
+    ch = {}
+    if cap.temperature_c is not None:
+        ch["temperature_c"] = float(cap.temperature_c)
+    if cap.humidity_pct is not None:
+        ch["humidity_pct"] = float(np.clip(cap.humidity_pct, 0.0, 100.0))
+    return scene.with_air(**ch) if ch else scene
+
+
+class _Problem:
+    """The stacked residuals of many captures, as a function of one vector x."""
+
+    def __init__(self, stated: Scene, caps: list[CalCapture], meas: list[Measured],
+                 positions: np.ndarray, variables: list[list[str]], free_positions: bool,
+                 predictor: Predictor, counter: Callable[[], None] | None) -> None:
+        self.stated = stated
+        self.caps = caps
+        self.meas = meas
+        self.p0 = positions
+        self.variables = variables
+        self.free_positions = free_positions
+        self.per = 5 if free_positions else 2
+        self.predictor = predictor
+        self.counter = counter
+        self.weights = np.ones(len(caps))
+        self.rx_axis = np.asarray(stated.receiver_axis, dtype=float)
+        self.n_global = len(variables)
+        self.rows = np.cumsum([0] + [m.size for m in meas])
+
+    def values(self, xg: np.ndarray) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for v, names in zip(xg, self.variables, strict=True):
+            for n in names:
+                out[n] = stated_value(self.stated, n) + float(v) * FIT_PARAMETERS[n].scale
+        return out
+
+    def scene(self, xg: np.ndarray) -> Scene:
+        return apply_offsets(self.stated, self.values(xg))
+
+    def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        loc = x[self.n_global:].reshape(len(self.caps), self.per)
+        pos = self.p0 + (0.01 * loc[:, :3] if self.free_positions else 0.0)
+        axes = np.array([tilt(tuple(self.rx_axis), 2.0 * a, 2.0 * b) for a, b in loc[:, -2:]])
+        return pos, axes
+
+    def per_capture(self, x: np.ndarray) -> list[np.ndarray]:
+        sc = self.scene(x[:self.n_global])
+        pos, axes = self.poses(x)
+        out = []
+        for cap, m, p, a in zip(self.caps, self.meas, pos, axes, strict=True):
+            e = self.predictor.envelope(capture_scene(sc, cap), p, a, m)
+            out.append(residual(m, e))
+        if self.counter:
+            self.counter()
+        return out
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        parts = self.per_capture(x)
+        return np.concatenate([r * np.sqrt(w) for r, w in zip(parts, self.weights, strict=True)])
+
+    def sparsity(self) -> sparse.csr_matrix:
+        n = len(self.caps)
+        m = int(self.rows[-1])
+        s = sparse.lil_matrix((m, self.n_global + n * self.per), dtype=np.int8)
+        s[:, :self.n_global] = 1
+        for i in range(n):
+            c0 = self.n_global + i * self.per
+            s[self.rows[i]:self.rows[i + 1], c0:c0 + self.per] = 1
+        return s.tocsr()
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = [], []
+        for names in self.variables:
+            p = FIT_PARAMETERS[names[0]]
+            v0 = stated_value(self.stated, names[0])
+            lo.append((p.lower - v0) / p.scale if np.isfinite(p.lower) else -np.inf)
+            hi.append((p.upper - v0) / p.scale if np.isfinite(p.upper) else np.inf)
+        n = len(self.caps) * self.per
+        lo_a, hi_a = np.array(lo), np.array(hi)
+        # a value at its bound (e.g. Gamma = 1) must still be inside for the solver
+        hi_a = np.where(hi_a <= 0, 1e-9, hi_a)
+        lo_a = np.where(lo_a >= 0, -1e-9, lo_a)
+        return (np.concatenate([lo_a, np.full(n, -10.0)]), np.concatenate([hi_a, np.full(n, 10.0)]))
+
+
+def _variables(names: list[str], warnings: list[str]) -> tuple[list[list[str]], list[list[str]]]:
+    """Free variables (tied groups) for the chosen names."""
+    variables: list[list[str]] = []
+    tied: list[list[str]] = []
+    done: set[str] = set()
+    for n in names:
+        if n in done:
+            continue
+        if n.startswith("transducers."):
+            field_ = n.rsplit(".", 1)[1]
+            pair = [f"transducers.transmitter.{field_}", f"transducers.receiver.{field_}"]
+            if all(p in names for p in pair):
+                variables.append(pair)
+                tied.append(pair)
+                done.update(pair)
+                continue
+        variables.append([n])
+        done.add(n)
+    return variables, tied
+
+
+def _pulse_width(chain: Any) -> float:
+    """Signature samples per independent sample: sum(p) / max(p) of one ray's |z|^2."""
+    from ..dsp.chain import baseband
+
+    y = np.zeros(chain.template.size * 4)
+    y[:chain.template.size] = chain.template
+    p = np.abs(baseband(y, chain=chain)) ** 2
+    return float(np.sum(p) / np.max(p))
+
+
+def _fit(prob: _Problem, x0: np.ndarray, *, max_nfev: int) -> np.ndarray:
+    lo, hi = prob.bounds()
+    x0 = np.clip(x0, lo + 1e-12, hi - 1e-12)
+    res = least_squares(prob, x0, jac_sparsity=prob.sparsity(), bounds=(lo, hi), method="trf",
+                        tr_solver="lsmr", x_scale=1.0, diff_step=0.05, max_nfev=max_nfev,
+                        xtol=1e-4, ftol=1e-5)
+    return np.asarray(res.x)
+
+
+#: Scans of the timing parameters, whose landscape ripples (see :func:`_scan`): the
+#: half-width and the step of the coarse and the fine grid, in each one's units.
+_SCANS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "temperature_c": ((4.0, 0.1), (0.12, 0.02)),
+    **{f"room.size_m.{a}": ((0.03, 0.001), (0.0015, 0.00025)) for a in "xyz"},
+}
+
+
+def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False) -> np.ndarray:
+    """Grid scans of temperature and room size, one at a time, each kept at its best value.
+
+    Overlapping rays add with their carrier phases, so the objective ripples with a
+    period of half a wavelength of path (4.3 mm): 2 mm of room size, 0.3 C of
+    temperature at 8 m. A local search from the stated value stalls in a ripple;
+    a scan over the plausible range (then a finer one about the best) does not.
+    ``narrow``: only the fine grid about the current value.
+    """
+    x = x.copy()
+    for i, names in enumerate(prob.variables):
+        if names[0] not in _SCANS:
+            continue
+        scale = FIT_PARAMETERS[names[0]].scale
+        lo, hi = prob.bounds()
+        grids = _SCANS[names[0]][1:] if narrow else _SCANS[names[0]]
+        for half, step in grids:
+            centre = x[i]
+            offsets = np.arange(-half, half + step / 2, step) / scale
+            cand = np.clip(centre + offsets, lo[i] + 1e-9, hi[i] - 1e-9)
+            costs = []
+            for v in cand:
+                x[i] = v
+                f = prob(x)
+                costs.append(float(f @ f))
+            x[i] = cand[int(np.argmin(costs))]
+    return x
+
+
+def _chi2(prob: _Problem, x: np.ndarray) -> np.ndarray:
+    return np.array([float(np.sum(r * r)) / r.size for r in prob.per_capture(x)])
+
+
+def _sigma(prob: _Problem, x: np.ndarray, width: float) -> np.ndarray:
+    """1-sigma uncertainty of each global variable (dimensionless units)."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    lo, hi = prob.bounds()
+    jac = approx_derivative(prob, x, method="2-point", rel_step=0.05, sparsity=prob.sparsity(),
+                            bounds=(lo, hi))
+    jac = sparse.csr_matrix(jac)
+    f = prob(x)
+    dof = max(f.size - x.size, 1)
+    s2 = max(float(f @ f) / dof, 1.0) * width
+    jtj = (jac.T @ jac).toarray()
+    try:
+        cov = np.linalg.pinv(jtj, rcond=1e-12, hermitian=True)
+    except np.linalg.LinAlgError:
+        return np.full(prob.n_global, np.inf)
+    d = np.diag(cov)[:prob.n_global] * s2
+    zero = np.diag(jtj)[:prob.n_global] <= 1e-12 * max(np.max(np.diag(jtj)), 1e-300)
+    return np.where(zero | ~np.isfinite(d) | (d < 0), np.inf, np.sqrt(np.abs(d)))
+
+
+def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
+    med = float(np.median(chi2[prob.weights > 0])) if np.any(prob.weights > 0) else 1.0
+    for i, q in enumerate(chi2):
+        ratio = q / med if med > 0 else 1.0
+        if ratio > 10:
+            prob.weights[i] = 0.0
+            rejected[prob.caps[i].seq] = f"chi2 {ratio:.1f} x the median: does not fit"
+        else:
+            prob.weights[i] = min(1.0, 3.0 / ratio) if ratio > 0 else 1.0
+            rejected.pop(prob.caps[i].seq, None)
+
+
+def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str] | None = None,
+              mode: str | None = None, rounds: int = 1, max_nfev: int = 10, max_captures: int = 80,
+              progress: Callable[[str, int], None] | None = None,
+              locate_options: LocateOptions | None = None) -> CalibrationResult:
+    """Fit the scene's room-wide parameters to ``captures`` (see the module docstring).
+
+    mode : "survey" (every used capture needs ``truth_m``), "self", or None:
+        survey when every capture has a truth annotation, else self.
+    max_captures : at most this many usable captures are fitted, spread evenly over
+        the recording (the others are listed as not needed): a walk's neighbouring
+        captures say nearly the same, and the cost grows with their number.
+    progress : called with (stage, count) as the work goes.
+    Raises :class:`CalibrationError` when the recording cannot support a fit.
+    """
+    t_start = time.perf_counter()
+    caps = list(captures)
+    if not caps:
+        raise CalibrationError("the recording holds no captures")
+    if mode is None:
+        mode = "survey" if all(c.truth_m is not None for c in caps) else "self"
+    if mode not in MIN_CAPTURES:
+        raise ParameterError(f"mode must be 'survey' or 'self', got {mode!r}")
+    names = expand_fit(fit)
+    warnings: list[str] = []
+    if "temperature_c" in names and all(c.temperature_c is not None for c in caps):
+        names.remove("temperature_c")
+        warnings.append("temperature_c is not fitted: every frame carries its measured temperature")
+    for which in ("transmitter", "receiver"):
+        if getattr(scene, which).kind != "resonator":
+            dropped = [n for n in names if n.startswith(f"transducers.{which}.")]
+            names = [n for n in names if n not in dropped]
+            if dropped:
+                warnings.append(f"the {which} is a measured response: its center_hz and q are "
+                                "not fitted")
+    stated_values = {n: stated_value(scene, n) for n in names}
+    chain = stated_chain(scene)
+    rejected: dict[int, str] = {}
+    count = [0]
+
+    def tick(stage: str) -> Callable[[], None]:
+        def f() -> None:
+            count[0] += 1
+            if progress:
+                progress(stage, count[0])
+        return f
+
+    # -- initial positions -------------------------------------------------------------
+    bs = np.asarray(scene.base_position_m)
+    if mode == "survey":
+        missing = [c.seq for c in caps if c.truth_m is None]
+        if missing:
+            raise CalibrationError(f"survey mode needs a truth annotation for every capture; "
+                                   f"{len(missing)} have none (first seq {missing[0]}); use --self")
+        used = caps
+        pos0 = np.array([c.truth_m for c in caps], dtype=float)
+    else:
+        used, pos0 = _locate_all(scene, caps, rejected, locate_options, tick("locate"))
+    if len(used) < MIN_CAPTURES[mode]:
+        raise CalibrationError(f"{len(used)} usable captures: {mode} calibration needs at least "
+                               f"{MIN_CAPTURES[mode]}")
+    if len(used) > max_captures:
+        spread = np.unique(np.linspace(0, len(used) - 1, max_captures).round().astype(int))
+        for i in set(range(len(used))) - set(spread.tolist()):
+            rejected[used[i].seq] = f"not needed: the fit uses {max_captures} captures spread over the set"
+        used = [used[i] for i in spread]
+        pos0 = pos0[spread]
+    c0 = chain.speed_m_s
+    meas = []
+    for cap, p in zip(used, pos0, strict=True):
+        d = float(np.linalg.norm(p - bs)) * c0 / float(capture_speed(scene, cap))
+        meas.append(measure(cap, d, chain=chain))
+    pulse_m = chain.template.size / chain.adc_rate_hz * c0
+    predictor = Predictor(chain, max_distance_m=max(float(np.max(
+        [(m.k1 + 1) * chain.decimation / chain.adc_rate_hz * c0 + c0 * m.t0_s for m in meas])) + pulse_m,
+        1.0))
+    variables, tied = _variables(names, warnings)
+    width = _pulse_width(chain)
+
+    def problem(vs: list[list[str]], p0: np.ndarray) -> _Problem:
+        return _Problem(scene, used, meas, p0, vs, mode == "self", predictor, tick("fit"))
+
+    prob = problem(variables, pos0)
+    x = np.zeros(prob.n_global + len(used) * prob.per)
+    chi2_before_caps = _chi2(prob, x)
+    undetermined: dict[str, str] = {}
+    for rnd in range(rounds + 1):
+        x = _scan(prob, x, narrow=rnd > 0)
+        x = _fit(prob, x, max_nfev=max_nfev)
+        _robust(prob, _chi2(prob, x), rejected)
+        if rnd == rounds - 1 or rnd == rounds:
+            sig = _sigma(prob, x, width)
+            bad = [i for i, vs in enumerate(prob.variables)
+                   if sig[i] * FIT_PARAMETERS[vs[0]].scale > FIT_PARAMETERS[vs[0]].resolution]
+            if not bad or rnd == rounds:
+                break
+            for i in bad:
+                for n in prob.variables[i]:
+                    s_ = sig[i] * FIT_PARAMETERS[n].scale
+                    undetermined[n] = ("not determined by this recording: uncertainty "
+                                       f"{s_:.3g} {FIT_PARAMETERS[n].unit} > "
+                                       f"{FIT_PARAMETERS[n].resolution:g}")
+            keep = [i for i in range(prob.n_global) if i not in bad]
+            old_w = prob.weights
+            prob_new = problem([prob.variables[i] for i in keep], prob.p0)
+            prob_new.weights = old_w
+            x = np.concatenate([x[keep], x[prob.n_global:]])
+            prob = prob_new
+        if mode == "self" and rnd < rounds:
+            x = _relocate(prob, x, scene, rejected, locate_options, tick("locate"))
+    sig = _sigma(prob, x, width) if prob.n_global else np.zeros(0)
+    values = prob.values(x[:prob.n_global])
+    sigma: dict[str, float] = {}
+    for i, vs in enumerate(prob.variables):
+        for n in vs:
+            sigma[n] = float(sig[i] * FIT_PARAMETERS[n].scale)
+            if sigma[n] > FIT_PARAMETERS[n].resolution:
+                undetermined[n] = (f"not determined by this recording: uncertainty {sigma[n]:.3g} "
+                                   f"{FIT_PARAMETERS[n].unit} > {FIT_PARAMETERS[n].resolution:g}")
+    fitted_values = {n: v for n, v in values.items() if n not in undetermined}
+    out_scene = apply_offsets(scene, fitted_values)
+    why = scene_is_physical(out_scene)
+    if why:
+        raise CalibrationError(f"the fit gives an impossible scene ({why}); nothing written")
+    chi2_after_caps = _chi2(prob, x)
+    w = prob.weights > 0
+    if not w.any():
+        raise CalibrationError("every capture was rejected as not fitting")
+    sizes = np.array([m.size for m in meas])
+    before = float(np.sum(chi2_before_caps[w] * sizes[w]) / np.sum(sizes[w]))
+    after = float(np.sum(chi2_after_caps[w] * sizes[w]) / np.sum(sizes[w]))
+    if after > before * 1.001:
+        raise CalibrationError(f"the fit does not improve on the stated scene (chi^2 per sample "
+                               f"{before:.3f} -> {after:.3f}); nothing written")
+    if "temperature_c" not in names and any(c.temperature_c is not None for c in caps):
+        temps = [c.temperature_c for c in caps if c.temperature_c is not None]
+        out_scene = out_scene.with_air(temperature_c=float(np.median(temps)))
+        warnings.append(f"temperature_c set to the frames' median measured {np.median(temps):.2f} C")
+    for n, why_ in undetermined.items():
+        warnings.append(f"{n}: {why_}; left as stated")
+    pos, _ = prob.poses(x)
+    positions = ({c.seq: [round(float(v), 4) for v in p] for c, p in zip(used, pos, strict=True)}
+                 if mode == "self" else {})
+    return CalibrationResult(
+        scene=out_scene, stated=scene, mode=mode,
+        values={n: values.get(n, stated_values[n]) if n not in undetermined else stated_values[n]
+                for n in stated_values},
+        sigma=sigma, stated_values=stated_values, undetermined=undetermined, tied=tied,
+        chi2_before=before, chi2_after=after,
+        used=[c.seq for c, wi in zip(used, prob.weights, strict=True) if wi > 0],
+        rejected=rejected, positions=positions, warnings=warnings,
+        elapsed_s=time.perf_counter() - t_start, evaluations=count[0])
+
+
+def capture_speed(scene: Scene, cap: CalCapture) -> float:
+    from .objective import speed
+
+    return speed(capture_scene(scene, cap).air.temperature_c)
+
+
+def _locators(scene: Scene, options: LocateOptions | None) -> Callable[[CalCapture], Locator]:
+    cache: dict[tuple[float, float], Locator] = {}
+
+    def get(cap: CalCapture) -> Locator:
+        s = capture_scene(scene, cap)
+        key = (round(s.air.temperature_c, 1), round(s.air.humidity_pct, 0))
+        if key not in cache:
+            cache[key] = Locator(s.with_air(temperature_c=key[0], humidity_pct=key[1])
+                                 if s is not scene else scene, options)
+        return cache[key]
+
+    return get
+
+
+def _locate_all(scene: Scene, caps: list[CalCapture], rejected: dict[int, str],
+                options: LocateOptions | None, tick: Callable[[], None]
+                ) -> tuple[list[CalCapture], np.ndarray]:
+    get = _locators(scene, options)
+    used, pos = [], []
+    for cap in caps:
+        r = get(cap).locate(cap.samples, t0_s=cap.t0_s)
+        tick()
+        if r.status == "ok" and r.position_m is not None:
+            used.append(cap)
+            pos.append(np.asarray(r.position_m, dtype=float))
+        else:
+            rejected[cap.seq] = f"not located ({r.status})"
+    return used, np.array(pos).reshape(-1, 3)
+
+
+def _relocate(prob: _Problem, x: np.ndarray, stated: Scene, rejected: dict[int, str],
+              options: LocateOptions | None, tick: Callable[[], None]) -> np.ndarray:
+    """Locate the used captures again with the fitted scene; a capture whose new estimate is
+    a different mode (> 0.3 m from its fitted position) is rejected."""
+    fitted = prob.scene(x[:prob.n_global])
+    get = _locators(fitted, options)
+    pos, _ = prob.poses(x)
+    x = x.copy()
+    for i, cap in enumerate(prob.caps):
+        if prob.weights[i] == 0:
+            continue
+        r = get(cap).locate(cap.samples, t0_s=cap.t0_s)
+        tick()
+        if r.status != "ok" or r.position_m is None:
+            prob.weights[i] = 0.0
+            rejected[cap.seq] = f"not located with the fitted scene ({r.status})"
+        elif np.linalg.norm(r.position_m - pos[i]) > 0.3:
+            prob.weights[i] = 0.0
+            rejected[cap.seq] = "located with the fitted scene away from its fitted position"
+    return x
