@@ -9,8 +9,9 @@ the emission (known from the frame's t0).
 
 Captures come from ``--simulator``: ``own`` (this project's synthesiser: it
 agrees with the model by construction, so this is the easy case) or
-``foreign`` (``workbench.testing.foreign``, an image-source simulator this
-project did not write, when that module exists).
+``foreign`` (``workbench.testing.foreign``: pyroomacoustics' image sources,
+broadband beampatterns and absorption, its own resonators and burst; its
+``mismatched_office`` is this world).
 
 1. Survey: 40 annotated captures at random positions -> fitted values against
    the truth (targets: temperature +-0.5 C, each room dimension +-1 cm, floor
@@ -27,8 +28,8 @@ first committed run).
 from __future__ import annotations
 
 import argparse
-import os
 import dataclasses
+import os
 import sys
 import time
 
@@ -89,9 +90,18 @@ def synth_own(world: Scene, pts: np.ndarray, seed: int, annotate: bool) -> list[
 def synth(kind: str, world: Scene, pts: np.ndarray, seed: int, annotate: bool) -> list[CalCapture]:
     if kind == "own":
         return synth_own(world, pts, seed, annotate)
-    from workbench.testing import foreign  # type: ignore[attr-defined]
+    from workbench.testing import mismatched_office
+    from workbench.testing import tilted as f_tilted
 
-    return foreign.calibration_captures(world, pts, seed=seed, annotate=annotate)  # pragma: no cover
+    fw = mismatched_office()  # the same world, built by the foreign simulator from the shipped scene
+    rng = np.random.default_rng(seed)
+    caps = []
+    for i, x in enumerate(pts):
+        axis = f_tilted(world.receiver_axis, 6.0, rng)
+        c = fw.capture(x, axis=axis, snr_db=24.0, seed=rng, t0_s=(0.0, 200e-6))
+        caps.append(CalCapture(samples=c.samples, t0_s=c.t0_s, seq=i,
+                               truth_m=np.asarray(x) if annotate else None))
+    return caps
 
 
 def located(scene: Scene, caps: list[CalCapture]) -> dict[str, float]:

@@ -79,9 +79,9 @@ def test_too_few_captures_is_an_error(office):
 
 
 def test_a_parameter_the_captures_cannot_see_is_left_as_stated(office):
-    # The piston-less corner: with every capture in one small region far from the x = 0
-    # wall and the transducer tie, Gamma of x0 is not determined from 5 noisy captures
-    # of a room whose surfaces all have Gamma = 1 (the bound): the fit must say so.
+    # Five noisy captures huddled in the far corner (x ~ 3.1, y ~ 6.8): some of the six
+    # reflection factors (the x = 0 wall, the near wall y = 0 behind the base station)
+    # leave too little trace in them; the fit must say which and leave them as stated.
     pts = np.array([[3.0, 6.8, 1.2], [3.1, 6.9, 1.3], [3.2, 6.7, 1.25], [3.05, 6.85, 1.1],
                     [3.15, 6.75, 1.35]])
     res = calibrate(office, _captures(office, 5, pts, snr=20.0),

@@ -433,32 +433,33 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     x = np.zeros(prob.n_global + len(used) * prob.per)
     chi2_before_caps = _chi2(prob, x)
     undetermined: dict[str, str] = {}
+    sig = np.zeros(0)
     for rnd in range(rounds + 1):
         x = _scan(prob, x, narrow=rnd > 0)
         x = _fit(prob, x, max_nfev=max_nfev)
         _robust(prob, _chi2(prob, x), rejected)
-        if rnd == rounds - 1 or rnd == rounds:
+        final = rnd == rounds
+        if rnd >= rounds - 1:
             sig = _sigma(prob, x, width)
             bad = [i for i, vs in enumerate(prob.variables)
                    if sig[i] * FIT_PARAMETERS[vs[0]].scale > FIT_PARAMETERS[vs[0]].resolution]
-            if not bad or rnd == rounds:
-                break
-            for i in bad:
-                for n in prob.variables[i]:
-                    s_ = sig[i] * FIT_PARAMETERS[n].scale
-                    undetermined[n] = ("not determined by this recording: uncertainty "
-                                       f"{s_:.3g} {FIT_PARAMETERS[n].unit} > "
-                                       f"{FIT_PARAMETERS[n].resolution:g}")
-            keep = [i for i in range(prob.n_global) if i not in bad]
-            old_w = prob.weights
-            prob_new = problem([prob.variables[i] for i in keep], prob.p0)
-            prob_new.weights = old_w
-            x = np.concatenate([x[keep], x[prob.n_global:]])
-            prob = prob_new
-        if mode == "self" and rnd < rounds:
+            if bad and not final:  # reset them and fit the others again without them
+                for i in bad:
+                    for n in prob.variables[i]:
+                        s_ = sig[i] * FIT_PARAMETERS[n].scale
+                        undetermined[n] = ("not determined by this recording: uncertainty "
+                                           f"{s_:.3g} {FIT_PARAMETERS[n].unit} > "
+                                           f"{FIT_PARAMETERS[n].resolution:g}")
+                keep = [i for i in range(prob.n_global) if i not in bad]
+                prob_new = problem([prob.variables[i] for i in keep], prob.p0)
+                prob_new.weights = prob.weights
+                x = np.concatenate([x[keep], x[prob.n_global:]])
+                prob = prob_new
+        if final:
+            break
+        if mode == "self":
             x = _relocate(prob, x, scene, rejected, locate_options, tick("locate"))
-    sig = _sigma(prob, x, width) if prob.n_global else np.zeros(0)
-    values = prob.values(x[:prob.n_global])
+    values = prob.values(x[:prob.n_global])  # sig: computed at this x in the last round
     sigma: dict[str, float] = {}
     for i, vs in enumerate(prob.variables):
         for n in vs:
