@@ -206,7 +206,7 @@ def write_figure(rows: Sequence[dict[str, Any]], path: str | Path, *, title: str
         ax.plot(x, med, "o-", label="median")
         ax.plot(x, p90, "s--", label="p90")
         ax.set_yscale("log")
-        ax.set_xlabel(f"{key} error ({rs[0]['unit']})")
+        ax.set_xlabel(f"{key} error ({PARAMETERS[key][0]})")
         ax.set_ylabel("3D error (cm)")
         ax.grid(True, which="both", alpha=0.3)
         ax2 = ax.twinx()
@@ -220,7 +220,7 @@ def write_figure(rows: Sequence[dict[str, Any]], path: str | Path, *, title: str
         if key == keys[0]:
             h1, l1 = ax.get_legend_handles_labels()
             h2, l2 = ax2.get_legend_handles_labels()
-            ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+            ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower right")
     for ax in list(axes.flat)[len(keys):]:
         ax.set_visible(False)
     if title:
