@@ -174,6 +174,7 @@ class _Problem:
         self.predictor = predictor
         self.counter = counter
         self.weights = np.ones(len(caps))
+        self.located_at = stated  # the scene the positions p0 were located with
         self.rx_axis = np.asarray(stated.receiver_axis, dtype=float)
         self.n_global = len(variables)
         self.rows = np.cumsum([0] + [m.size for m in meas])
@@ -189,8 +190,18 @@ class _Problem:
         return apply_offsets(self.stated, self.values(xg))
 
     def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Receiver positions and axes. With free positions, a capture's position is its
+        located one scaled about the base station by the ratio of the sound speeds (a
+        located position's LoS distance is c t: a warmer room puts it further out), plus
+        its own offset; so the temperature does not have to drag every position with it."""
         loc = x[self.n_global:].reshape(len(self.caps), self.per)
-        pos = self.p0 + (0.01 * loc[:, :3] if self.free_positions else 0.0)
+        pos = self.p0
+        if self.free_positions:
+            sc = self.scene(x[:self.n_global])
+            bs = np.asarray(self.stated.base_position_m)
+            ratio = np.array([capture_speed(sc, c) / capture_speed(self.located_at, c)
+                              for c in self.caps])
+            pos = bs + (self.p0 - bs) * ratio[:, None] + 0.01 * loc[:, :3]
         axes = np.array([tilt(tuple(self.rx_axis), 2.0 * a, 2.0 * b) for a, b in loc[:, -2:]])
         return pos, axes
 
@@ -282,7 +293,8 @@ _SCANS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
 }
 
 
-def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False) -> np.ndarray:
+def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False,
+          narrow_names: Sequence[str] = ()) -> np.ndarray:
     """Grid scans of temperature and room size, one at a time, each kept at its best value.
 
     Overlapping rays add with their carrier phases, so the objective ripples with a
@@ -297,7 +309,7 @@ def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False) -> np.ndarray:
             continue
         scale = FIT_PARAMETERS[names[0]].scale
         lo, hi = prob.bounds()
-        grids = _SCANS[names[0]][1:] if narrow else _SCANS[names[0]]
+        grids = _SCANS[names[0]][1:] if narrow or names[0] in narrow_names else _SCANS[names[0]]
         for half, step in grids:
             centre = x[i]
             offsets = np.arange(-half, half + step / 2, step) / scale
@@ -396,6 +408,9 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
 
     # -- initial positions -------------------------------------------------------------
     bs = np.asarray(scene.base_position_m)
+    scene_t = scene  # the scene the captures were located with (self mode)
+    located_at = scene
+    x_temp = 0.0
     if mode == "survey":
         missing = [c.seq for c in caps if c.truth_m is None]
         if missing:
@@ -404,7 +419,22 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         used = caps
         pos0 = np.array([c.truth_m for c in caps], dtype=float)
     else:
-        used, pos0 = _locate_all(scene, caps, rejected, locate_options, tick("locate"))
+        used, pos0, speeds = _locate_all(scene, caps, rejected, locate_options, tick("locate"))
+        # The locator fits each capture's sound speed too (with a +-1 C prior about the
+        # scene's temperature): their median is where the temperature scan starts. The
+        # captures are located again there until it settles (at most 3 times), so that
+        # the positions the fit starts from belong to that temperature.
+        if "temperature_c" in names and speeds.size:
+            for _ in range(3):
+                t_new = _temperature_of(float(np.median(speeds)))
+                if abs(t_new - scene_t.air.temperature_c) < 0.1:
+                    break
+                scene_t = scene_t.with_air(temperature_c=t_new)
+                used, pos0, speeds = _locate_all(scene_t, caps, rejected, locate_options,
+                                                 tick("locate"))
+            x_temp = (scene_t.air.temperature_c - scene.air.temperature_c) / FIT_PARAMETERS[
+                "temperature_c"].scale
+            located_at = scene_t
     if len(used) < MIN_CAPTURES[mode]:
         raise CalibrationError(f"{len(used)} usable captures: {mode} calibration needs at least "
                                f"{MIN_CAPTURES[mode]}")
@@ -430,12 +460,15 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         return _Problem(scene, used, meas, p0, vs, mode == "self", predictor, tick("fit"))
 
     prob = problem(variables, pos0)
+    prob.located_at = located_at
     x = np.zeros(prob.n_global + len(used) * prob.per)
     chi2_before_caps = _chi2(prob, x)
+    if x_temp:
+        x[[i for i, v in enumerate(variables) if v == ["temperature_c"]]] = x_temp
     undetermined: dict[str, str] = {}
     sig = np.zeros(0)
     for rnd in range(rounds + 1):
-        x = _scan(prob, x, narrow=rnd > 0)
+        x = _scan(prob, x, narrow=rnd > 0, narrow_names=("temperature_c",) if x_temp else ())
         x = _fit(prob, x, max_nfev=max_nfev)
         _robust(prob, _chi2(prob, x), rejected)
         final = rnd == rounds
@@ -453,6 +486,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                 keep = [i for i in range(prob.n_global) if i not in bad]
                 prob_new = problem([prob.variables[i] for i in keep], prob.p0)
                 prob_new.weights = prob.weights
+                prob_new.located_at = prob.located_at
                 x = np.concatenate([x[keep], x[prob.n_global:]])
                 prob = prob_new
         if final:
@@ -524,18 +558,26 @@ def _locators(scene: Scene, options: LocateOptions | None) -> Callable[[CalCaptu
 
 def _locate_all(scene: Scene, caps: list[CalCapture], rejected: dict[int, str],
                 options: LocateOptions | None, tick: Callable[[], None]
-                ) -> tuple[list[CalCapture], np.ndarray]:
+                ) -> tuple[list[CalCapture], np.ndarray, np.ndarray]:
     get = _locators(scene, options)
-    used, pos = [], []
+    used, pos, speeds = [], [], []
     for cap in caps:
         r = get(cap).locate(cap.samples, t0_s=cap.t0_s)
         tick()
         if r.status == "ok" and r.position_m is not None:
             used.append(cap)
             pos.append(np.asarray(r.position_m, dtype=float))
+            if r.speed_m_s and cap.temperature_c is None:
+                speeds.append(float(r.speed_m_s))
+            rejected.pop(cap.seq, None)
         else:
             rejected[cap.seq] = f"not located ({r.status})"
-    return used, np.array(pos).reshape(-1, 3)
+    return used, np.array(pos).reshape(-1, 3), np.array(speeds)
+
+
+def _temperature_of(speed_m_s: float) -> float:
+    """The inverse of c = 343.2 sqrt(T / 293.15) (``physics.air.speed_of_sound``)."""
+    return float(293.15 * (speed_m_s / 343.2) ** 2 - 273.15)
 
 
 def _relocate(prob: _Problem, x: np.ndarray, stated: Scene, rejected: dict[int, str],
