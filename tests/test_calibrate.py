@@ -162,3 +162,17 @@ def test_command_bad_fit_name(tmp_path):
     r = wb("calibrate", "dijk2003-office", str(tmp_path / "x.usig"), "-o", str(tmp_path / "o.toml"),
            "--fit", "room.colour")
     assert r.returncode == 2 and "unknown parameter" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_self_mode_from_unannotated_captures(office):
+    # 12 captures without annotations in a room 1.5 C warmer than stated: located, then
+    # fitted with their positions free (development set: this one, seed 8).
+    world = office.with_air(temperature_c=21.5)
+    pts = np.vstack([POSITIONS, POSITIONS[:4] + [0.3, 0.2, 0.1]])
+    caps = [CalCapture(samples=c.samples, t0_s=c.t0_s, seq=c.seq) for c in _captures(world, 8, pts)]
+    res = calibrate(office, caps, fit=["temperature_c"])
+    assert res.mode == "self" and sorted(res.positions) == list(range(12))
+    assert res.values["temperature_c"] == pytest.approx(21.5, abs=1.0)
+    err = [np.linalg.norm(np.asarray(p) - pts[s]) for s, p in res.positions.items()]
+    assert max(err) < 0.05
+    assert res.chi2_after < res.chi2_before
