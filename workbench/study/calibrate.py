@@ -85,7 +85,7 @@ class CalibrationResult:
         return {
             "mode": self.mode, "scene": self.stated.name,
             "parameters": {n: {"stated": self.stated_values[n], "fitted": self.values.get(n),
-                               "sigma": self.sigma.get(n), "unit": FIT_PARAMETERS[n].unit,
+                               "sigma": _finite(self.sigma.get(n)), "unit": FIT_PARAMETERS[n].unit,
                                "determined": n not in self.undetermined,
                                **({"reason": self.undetermined[n]} if n in self.undetermined else {})}
                            for n in self.stated_values},
@@ -117,6 +117,11 @@ class CalibrationResult:
         for w in self.warnings:
             lines.append("warning: " + w)
         return lines
+
+
+def _finite(v: float | None) -> float | None:
+    """JSON has no infinity: an unbounded uncertainty is reported as null."""
+    return v if v is not None and np.isfinite(v) else None
 
 
 def _ranges(seqs: Sequence[int]) -> str:
