@@ -343,14 +343,31 @@ def _sigma(prob: _Problem, x: np.ndarray, width: float) -> np.ndarray:
     f = prob(x)
     dof = max(f.size - x.size, 1)
     s2 = max(float(f @ f) / dof, 1.0) * width
-    jtj = (jac.T @ jac).toarray()
+    # The globals' marginal covariance through the Schur complement of the per-capture
+    # blocks (each capture's nuisances form a small block of their own):
+    # cov_gg = (A - sum_i B_i D_i^-1 B_i^T)^-1, A = J_g^T J_g, B_i = J_g^T J_i, D_i = J_i^T J_i.
+    ng = prob.n_global
+    jg = jac[:, :ng].toarray()
+    schur = jg.T @ jg
+    for i in range(len(prob.caps)):
+        c0 = ng + i * prob.per
+        ji = jac[:, c0:c0 + prob.per].toarray()
+        rows = np.flatnonzero(np.any(ji != 0, axis=1))
+        if rows.size == 0:
+            continue
+        ji, jgi = ji[rows], jg[rows]
+        d_i = ji.T @ ji
+        b_i = jgi.T @ ji
+        schur -= b_i @ np.linalg.pinv(d_i, rcond=1e-10, hermitian=True) @ b_i.T
+    scale = np.sqrt(np.maximum(np.diag(schur), 1e-300))
+    corr = schur / np.outer(scale, scale)
     try:
-        cov = np.linalg.pinv(jtj, rcond=1e-12, hermitian=True)
+        cov = np.linalg.pinv(corr, rcond=1e-10, hermitian=True) / np.outer(scale, scale)
     except np.linalg.LinAlgError:
-        return np.full(prob.n_global, np.inf)
-    d = np.diag(cov)[:prob.n_global] * s2
-    zero = np.diag(jtj)[:prob.n_global] <= 1e-12 * max(np.max(np.diag(jtj)), 1e-300)
-    return np.where(zero | ~np.isfinite(d) | (d < 0), np.inf, np.sqrt(np.abs(d)))
+        return np.full(ng, np.inf)
+    d = np.diag(cov) * s2
+    zero = np.diag(jg.T @ jg) <= 1e-300
+    return np.where(zero | ~np.isfinite(d) | (d <= 0), np.inf, np.sqrt(np.abs(d)))
 
 
 def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
