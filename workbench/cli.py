@@ -11,7 +11,8 @@ from . import __version__
 from .errors import WorkbenchError
 
 #: Subcommand modules under ``workbench.commands``, in ``--help`` order.
-COMMANDS = ("view", "rays", "simulate", "locate", "evaluate", "emulate", "record")
+COMMANDS = ("view", "rays", "simulate", "locate", "evaluate", "emulate", "record",
+            "sensitivity", "calibrate")
 
 
 def build_parser() -> argparse.ArgumentParser:
