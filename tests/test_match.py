@@ -386,3 +386,21 @@ def test_schedule_is_an_option(office):
         Locator(office, LocateOptions(schedule=RefineSchedule(scan_spacing_m=0.0)))
     with pytest.raises(ParameterError, match="fractions"):
         LocateOptions(schedule=RefineSchedule(model_error_fractions=(0.0, 2.0))).validated()
+
+
+def test_decide_reports_each_alternatives_likelihood_ratio():
+    """Hand-computed: delta = (chi_j - chi_b) k_eff / max(1, chi_b), ratio = exp(delta / 2)."""
+    import math
+
+    from workbench.match.decide import decide
+    from workbench.match.refine import ModeFit
+
+    fits = [ModeFit(np.array([1.0, 1.0, 1.0]), 343.0, 0.0, chi2=0.80),
+            ModeFit(np.array([2.0, 1.0, 1.0]), 343.0, 0.0, chi2=0.82),   # delta 2: ratio e
+            ModeFit(np.array([1.0, 3.0, 1.0]), 343.0, 0.0, chi2=0.90),   # delta 10: ratio > 100
+            ModeFit(np.array([1.0, 1.0, 1.01]), 343.0, 0.0, chi2=0.805)]  # the same place
+    dec = decide(fits, k_eff=100.0, ambiguity_evidence=100.0, near_m=0.1)
+    assert dec.status == "ambiguous" and len(dec.alternatives) == 1
+    assert dec.likelihood_ratios == [pytest.approx(math.e)]
+    one = decide(fits[:1], k_eff=100.0, ambiguity_evidence=100.0, near_m=0.1)
+    assert one.status == "ok" and one.likelihood_ratios == []

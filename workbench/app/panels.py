@@ -322,8 +322,11 @@ class Panels:
             if cv.scores:
                 est += f", match value {cv.scores[0]:.3f}"
             lines.append(est)
+        ratios = list(res.alternatives_likelihood_ratio)
         for i, a in enumerate(res.alternatives_m, start=1):
             alt = f"alternative {i}: {_fmt(a)} m"
+            if len(ratios) >= i:
+                alt += f", likelihood ratio {ratios[i - 1]:.3g} : 1 against the estimate"
             if len(cv.scores) > i:
                 alt += (f", match value {cv.scores[i]:.3f} "
                         f"({cv.scores[0] - cv.scores[i]:+.3f} below the estimate)")
@@ -385,9 +388,12 @@ def match_map_image(cv: CaptureView, *, scale: str, step_rad: float, center: np.
 
     if res.position_m is not None:
         marks.append(figures.Mark(*angles(res.position_m), "estimate", "estimate"))
+    ratios = list(res.alternatives_likelihood_ratio)
     for i, a in enumerate(res.alternatives_m, start=1):
         lab = f"{i}"
-        if len(cv.scores) > i:
+        if len(ratios) >= i:
+            lab += f" (LR {ratios[i - 1]:.2g})"
+        elif len(cv.scores) > i:
             lab += f" ({cv.scores[i] - cv.scores[0]:+.2f})"
         marks.append(figures.Mark(*angles(a), lab, "alternative"))
     if cv.truth_m is not None:

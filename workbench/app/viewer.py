@@ -633,7 +633,10 @@ class Viewer:
         for i, a in enumerate(res.alternatives_m[:_MAX_ALT_LABELS], start=1):
             h = labels[f"alt{i}"]
             text = f"alternative {i}"
-            if len(cv.scores) > i:
+            ratios = list(res.alternatives_likelihood_ratio)
+            if len(ratios) >= i:
+                text += f" (likelihood ratio {ratios[i - 1]:.2g})"
+            elif len(cv.scores) > i:
                 text += f" ({cv.scores[i] - cv.scores[0]:+.2f})"
             h.text = text
             h.position = tuple(np.asarray(a, float) + lift)

@@ -172,6 +172,8 @@ def _row(locator: Locator, cap: CaptureFrame, res: LocateResult, truth: list[flo
     return {"seq": cap.seq, "status": res.status, "position_m": pos,
             "alternatives": [[round(float(v), 4) for v in a] for a in res.alternatives_m],
             "alternative_scores": alt_scores,
+            "alternative_likelihood_ratios": [round(float(v), 3)
+                                              for v in res.alternatives_likelihood_ratio],
             "los_distance_m": _r(res.d_los_m, 4), "match": _r(res.match_value, 5),
             "chi2": _r(res.chi2, 5),
             "model_error": None if res.model_error is None

@@ -71,7 +71,7 @@ def los_check(dec: Decision, *, k_eff: float, false_alarm: float) -> Decision:
     if p >= false_alarm:
         return dec
     return dataclasses.replace(
-        dec, status="los_blocked", alternatives=[],
+        dec, status="los_blocked", alternatives=[], likelihood_ratios=[],
         message=(f"no position on the first arrival's sphere explains the capture (chi^2 "
                  f"{chi2:.2f} per sample over {k_eff:.0f} independent samples, p = {p:.1e} < "
                  f"{false_alarm:g}): the line of sight is probably blocked and the first "

@@ -32,6 +32,9 @@ class Decision:
     best: ModeFit
     alternatives: list[ModeFit] = field(default_factory=list)
     message: str = ""
+    #: Each alternative's likelihood ratio against the best, exp(delta / 2) with delta the
+    #: chi^2 difference over the independent samples, scaled by the dispersion (>= 1).
+    likelihood_ratios: list[float] = field(default_factory=list)
 
 
 def decide(fits: list[ModeFit], *, k_eff: float, ambiguity_evidence: float,
@@ -49,14 +52,17 @@ def decide(fits: list[ModeFit], *, k_eff: float, ambiguity_evidence: float,
     evidence = 2.0 * np.log(ambiguity_evidence)
     dispersion = max(1.0, float(chi[b]))
     alternatives: list[ModeFit] = []
+    ratios: list[float] = []
     for j in order[1:]:
         far = all(np.linalg.norm(fits[j].position_m - q.position_m) > near_m
                   for q in [fits[b], *alternatives])
         delta = (chi[j] - chi[b]) * k_eff / dispersion
         if far and delta < evidence:
             alternatives.append(fits[j])
+            ratios.append(float(np.exp(0.5 * delta)))
     if not alternatives:
         return Decision(status="ok", best=fits[b])
     return Decision(status="ambiguous", best=fits[b], alternatives=alternatives,
+                    likelihood_ratios=ratios,
                     message=f"{len(alternatives)} other position(s) fit as well (likelihood "
                             f"ratio < {ambiguity_evidence:g})")

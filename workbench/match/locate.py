@@ -220,7 +220,9 @@ class LocateResult:
     is better; the heat map). position_m: the refined estimate (None unless
     status is "ok" or "ambiguous"; "los_blocked": no position on the first
     arrival's sphere explains the capture, docs/blocked-los.md). alternatives_m: other modes that fit
-    (nearly) as well, and alternatives_chi2 their chi2. chi2: WLS chi^2 of the
+    (nearly) as well, alternatives_chi2 their chi2 and
+    alternatives_likelihood_ratio their likelihood ratio against the estimate (the
+    ambiguity test's, below ``ambiguity_evidence``). chi2: WLS chi^2 of the
     estimate over the window, per sample (with the stated model uncertainties:
     about 1 or less when the model explains the capture). model_error:
     (relative amplitude uncertainty, scale of the timing term) the estimate was
@@ -241,6 +243,7 @@ class LocateResult:
     grid_position_m: np.ndarray | None = None
     alternatives_m: list[np.ndarray] = field(default_factory=list)
     alternatives_chi2: list[float] = field(default_factory=list)
+    alternatives_likelihood_ratio: list[float] = field(default_factory=list)
     d_los_m: float | None = None
     match_value: float | None = None
     chi2: float | None = None
@@ -456,7 +459,8 @@ class Locator:
             position_m=None if dec.status == "los_blocked" else dec.best.position_m,
             grid_position_m=grid.positions[modes[0]],
             alternatives_m=[a.position_m for a in dec.alternatives],
-            alternatives_chi2=[a.chi2 for a in dec.alternatives], d_los_m=hyp.distance_m,
+            alternatives_chi2=[a.chi2 for a in dec.alternatives],
+            alternatives_likelihood_ratio=list(dec.likelihood_ratios), d_los_m=hyp.distance_m,
             match_value=dec.best.value, chi2=dec.best.chi2, model_error=model_error,
             speed_m_s=dec.best.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
             phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
@@ -501,13 +505,14 @@ class Locator:
                                 false_alarm=opt.fit_false_alarm)
             if checked.status == "los_blocked":
                 dec = dataclasses.replace(dec, status="los_blocked", message=checked.message,
-                                          alternatives=[])
+                                          alternatives=[], likelihood_ratios=[])
         return LocateResult(
             status=dec.status, message=dec.message,
             position_m=None if dec.status == "los_blocked" else best.fit.position_m,
             grid_position_m=grid.positions[modes[0]],
             alternatives_m=[a.position_m for a in dec.alternatives],
-            alternatives_chi2=[a.chi2 for a in dec.alternatives], d_los_m=hyp.distance_m,
+            alternatives_chi2=[a.chi2 for a in dec.alternatives],
+            alternatives_likelihood_ratio=list(dec.likelihood_ratios), d_los_m=hyp.distance_m,
             match_value=best.fit.value, chi2=best.fit.chi2, model_error=model_error,
             speed_m_s=best.fit.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
             phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
