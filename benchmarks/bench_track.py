@@ -35,11 +35,13 @@ from workbench.track.measure import LocatorMeasurer  # noqa: E402
 
 def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray) -> str:
     ok = np.array([s == "ok" for s in status])
-    e_miss = np.where(ok, err, np.inf)  # every capture not ok is a miss
+    e_miss = np.where(ok, err, np.inf)  # every capture not ok is a miss (inf: p90 inf when
+    # more than a tenth are misses; "higher" keeps inf - inf out of the interpolation)
     e_ok = err[ok]
     return (f"{name:<22} ok {ok.sum():>3}/{len(ok)}  amb {status.count('ambiguous'):>3}  "
-            f"coast {status.count('coasted'):>3}  median {np.median(e_miss) * 100:6.2f} cm  "
-            f"p90 {np.percentile(e_miss, 90) * 100:7.2f} cm  max ok "
+            f"coast {status.count('coasted'):>3}  median "
+            f"{np.percentile(e_miss, 50, method='higher') * 100:6.2f} cm  "
+            f"p90 {np.percentile(e_miss, 90, method='higher') * 100:7.2f} cm  max ok "
             f"{(e_ok.max() if e_ok.size else float('nan')) * 100:6.1f} cm  ok>30cm "
             f"{int(np.sum(e_ok > 0.30)):>2}  ms p50 {np.median(ms):6.1f} p90 "
             f"{np.percentile(ms, 90):6.1f} max {ms.max():6.1f}")

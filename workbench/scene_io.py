@@ -67,11 +67,23 @@ def scene_to_toml(scene: Scene, *, header: str | Iterable[str] = "") -> str:
     out += ["", "[base_station]", f"position_m = {_vec(scene.base_position_m)}",
             f"axis = {_vec(scene.base_axis)}"]
     out += ["", "[receiver]", f"axis = {_vec(scene.receiver_axis)}"]
+    if scene.receiver_axis_spread_deg:
+        out.append(f"axis_spread_deg = {_num(scene.receiver_axis_spread_deg)}")
     out += ["", *_transducer("transmitter", scene.transmitter), "",
             *_transducer("receiver", scene.receiver)]
     s = scene.signal
     out += ["", "[signal]", f"carrier_hz = {_num(s.carrier_hz)}", f"burst_cycles = {s.burst_cycles}",
             f"adc_rate_hz = {s.adc_rate_hz}", f"signature_rate_hz = {s.signature_rate_hz}"]
+    for ob in scene.obstacles:  # a mesh is referred to by its file's absolute path
+        out += ["", "[[obstacles]]", f"name = {_string(ob.name)}", f"kind = {_string(ob.kind)}"]
+        if ob.kind == "box":
+            out += [f"min_m = {_vec(ob.min_m)}", f"max_m = {_vec(ob.max_m)}"]
+        else:
+            if ob.file is None:
+                raise ParameterError(f"obstacle {ob.name!r} is a mesh without a file: it cannot "
+                                     "be written to a scene file")
+            out.append(f"file = {_string(str(Path(ob.file).absolute()))}")
+        out.append(f"reflection = {_num(ob.reflection)}")
     return "\n".join(out) + "\n"
 
 

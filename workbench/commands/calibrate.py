@@ -33,7 +33,9 @@ def register(subparsers: Any) -> None:
                "temperature or humidity override the scene's for that capture.")
     add_scene_argument(p)
     p.add_argument("recording", help="the captures (.usig)")
-    p.add_argument("-o", "--output", required=True, metavar="FITTED.toml")
+    p.add_argument("-o", "--output", required=True, metavar="FITTED.toml",
+                   help="the fitted scene, a complete scene file (refused if it exists, unless "
+                        "--overwrite)")
     p.add_argument("--self", dest="self_mode", action="store_true",
                    help="self-calibration: ignore annotations, fit the captures' positions too")
     p.add_argument("--fit", nargs="+", default=None, metavar="NAME",

@@ -38,16 +38,19 @@ def register(subparsers: Any) -> None:
                    help="a parameter key and its error sizes (repeatable)")
     p.add_argument("--positions", type=int, default=20, metavar="N",
                    help="captures per parameter and error (default 20)")
-    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the positions, SNRs, gains and noise (the same for every row)")
     p.add_argument("--snr-db", type=float, nargs="+", default=[24.0, 30.0], metavar="DB",
                    help="one SNR, or a range LO HI drawn uniformly (default 24 30)")
-    p.add_argument("--heights", type=float, nargs=2, default=[1.0, 1.6], metavar=("LO", "HI"))
+    p.add_argument("--heights", type=float, nargs=2, default=[1.0, 1.6], metavar=("LO", "HI"),
+                   help="receiver heights drawn uniformly in [LO, HI] m (default 1.0 1.6)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="LocalCluster worker processes (default: one per core)")
     p.add_argument("--chunk", type=int, default=4, metavar="K", help="captures per task")
-    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="folder for sensitivity.json and sensitivity.png (made if missing)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
     p.set_defaults(func=run)
 
