@@ -114,3 +114,19 @@ def test_clear_los_with_a_person_behind_stays_ok(world: World, locator: Locator)
         assert r.status == "ok", (r.status, r.chi2)
         assert r.position_m is not None
         assert np.linalg.norm(r.position_m - cap.position_m) < 0.05
+
+
+def test_importing_the_locator_does_not_import_scipy_stats():
+    """Regression: blocked.py imported scipy.stats (about 1 s) at import, every process start."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import sys, workbench.match; "
+                        "print('scipy.stats' in sys.modules)"], capture_output=True, text=True,
+                       check=True)
+    assert r.stdout.strip() == "False"
+
+
+def test_p_value_is_the_chi2_survival_function():
+    for c, k in [(1.5, 77.6), (0.5, 60.0), (3.2, 41.5), (1.0, 2.0)]:
+        assert fit_p_value(c, k) == pytest.approx(chi2.sf(c * k, k), rel=1e-10)

@@ -47,7 +47,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.stats import chi2 as chi2_dist
+from scipy.special import gammaincc
 
 from .decide import Decision
 
@@ -59,7 +59,8 @@ def fit_p_value(chi2_per_sample: float, k_eff: float) -> float:
     is when the model explains the capture within its stated errors."""
     if not k_eff > 0:
         return 1.0
-    return float(chi2_dist.sf(chi2_per_sample * k_eff, k_eff))
+    # the chi^2 survival function, Q(k/2, x/2) (scipy.stats costs a second to import)
+    return float(gammaincc(0.5 * k_eff, 0.5 * chi2_per_sample * k_eff))
 
 
 def los_check(dec: Decision, *, k_eff: float, false_alarm: float) -> Decision:
