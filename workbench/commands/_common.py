@@ -186,3 +186,12 @@ def world_scene(scene: Scene, person: Sequence[float] | None, *,
     if holder_at is not None:
         scene = scene.with_obstacles(holder_obstacle(scene.base_position_m, holder_at))
     return scene
+
+
+def annotation_truth(frame: object) -> list[float] | None:
+    """The true position ``truth_m`` an annotation frame gives its capture, if any."""
+    data = getattr(frame, "data", None)
+    t = data.get("truth_m") if isinstance(data, dict) else None
+    if isinstance(t, list) and len(t) == 3:
+        return [float(v) for v in t]
+    return None

@@ -20,7 +20,7 @@ from ..capture import AnnotationFrame, CaptureFrame
 from ..match import Locator
 from ..track import Tracker, TrackOptions, TrackUpdate, smooth
 from ..track.measure import LocatorMeasurer
-from ._common import UsageError, positive
+from ._common import UsageError, annotation_truth, positive
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -83,9 +83,9 @@ def tracked_rows(args: argparse.Namespace, locator: Locator,
     n_frames = 0
     for fr in frames:
         if isinstance(fr, AnnotationFrame):
-            t = fr.data.get("truth_m")
-            if isinstance(t, list) and len(t) == 3:
-                truths[fr.seq] = [float(v) for v in t]
+            truth = annotation_truth(fr)
+            if truth is not None:
+                truths[fr.seq] = truth
             continue
         t_start = time.perf_counter()
         upd = tracker.update(fr, seq=fr.seq)

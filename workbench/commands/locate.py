@@ -25,7 +25,14 @@ from ..errors import WorkbenchError
 from ..match import METRICS, LocateOptions, LocateResult, Locator
 from ..scene import Scene
 from . import _tracking
-from ._common import UsageError, add_scene_argument, output_folder, positive, scene_from
+from ._common import (
+    UsageError,
+    add_scene_argument,
+    annotation_truth,
+    output_folder,
+    positive,
+    scene_from,
+)
 from ._export import export_capture
 
 
@@ -236,9 +243,9 @@ def run(args: argparse.Namespace) -> int:
             frames = iter(())
         for fr in frames:
             if isinstance(fr, AnnotationFrame):
-                t = fr.data.get("truth_m")
-                if isinstance(t, list) and len(t) == 3:
-                    truths[fr.seq] = [float(v) for v in t]
+                truth = annotation_truth(fr)
+                if truth is not None:
+                    truths[fr.seq] = truth
                 continue
             t_start = time.perf_counter()
             res = frame_locator(locator, fr, by_air).locate(

@@ -97,7 +97,7 @@ from . import _kernels as K
 from .axis_refine import AxisSchedule, axis_score, grid_with_axes, refine_modes_axis
 from .blocked import los_check
 from .candidates import SphereGrid, sphere_grid
-from .decide import Status, decide
+from .decide import Decision, Status, decide
 from .grid import grid_match, region_model
 from .los import LosHypothesis, detect_los
 from .measure import (
@@ -454,18 +454,9 @@ class Locator:
                      near_m=problem.near_m)
         if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
             dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
-        return LocateResult(
-            status=dec.status, message=dec.message,
-            position_m=None if dec.status == "los_blocked" else dec.best.position_m,
-            grid_position_m=grid.positions[modes[0]],
-            alternatives_m=[a.position_m for a in dec.alternatives],
-            alternatives_chi2=[a.chi2 for a in dec.alternatives],
-            alternatives_likelihood_ratio=list(dec.likelihood_ratios), d_los_m=hyp.distance_m,
-            match_value=dec.best.value, chi2=dec.best.chi2, model_error=model_error,
-            speed_m_s=dec.best.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
-            phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
-            signature=meas.sig, context=ctx, los=hyps, noise_std=meas.sigma_raw,
-            metric=opt.metric, axis=problem.axis.copy(), axis_error_deg=0.0)
+        return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
+                       hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
+                       axis=problem.axis, axis_error_deg=0.0)
 
     def _search_axis(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
                      timings: dict[str, float], prior: AxisPrior, problem: Problem,
@@ -506,19 +497,9 @@ class Locator:
             if checked.status == "los_blocked":
                 dec = dataclasses.replace(dec, status="los_blocked", message=checked.message,
                                           alternatives=[], likelihood_ratios=[])
-        return LocateResult(
-            status=dec.status, message=dec.message,
-            position_m=None if dec.status == "los_blocked" else best.fit.position_m,
-            grid_position_m=grid.positions[modes[0]],
-            alternatives_m=[a.position_m for a in dec.alternatives],
-            alternatives_chi2=[a.chi2 for a in dec.alternatives],
-            alternatives_likelihood_ratio=list(dec.likelihood_ratios), d_los_m=hyp.distance_m,
-            match_value=best.fit.value, chi2=best.fit.chi2, model_error=model_error,
-            speed_m_s=best.fit.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
-            phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
-            signature=meas.sig, context=ctx, los=hyps, noise_std=meas.sigma_raw,
-            metric=opt.metric, axis=best.axis.copy(), axis_error_deg=axis_err,
-            axis_prior=prior.source)
+        return _result(dec, best.fit, grid=grid, first_mode=modes[0], match=match, meas=meas,
+                       hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
+                       axis=best.axis, axis_error_deg=axis_err, axis_prior=prior.source)
 
     def _contexts(self, meas: Measurement, d_los: float
                   ) -> tuple[tuple[float, float], MatchContext, MatchContext]:
@@ -643,6 +624,28 @@ def refine_modes(problem: Problem, ctx_coarse: MatchContext, ctx: MatchContext,
         if rm.chi2 < fits[j].chi2:
             fits[j] = rm
     return fits, model_error
+
+
+def _result(dec: Decision, best: ModeFit, *, grid: SphereGrid, first_mode: int,
+            match: np.ndarray, meas: Measurement, hyp: LosHypothesis,
+            hyps: list[LosHypothesis], ctx: MatchContext,
+            model_error: tuple[float, float] | None, metric: str, axis: np.ndarray,
+            axis_error_deg: float, axis_prior: str = "fixed") -> LocateResult:
+    """The result of one LoS hypothesis' search: the decision, its best fit (``best``, the
+    fit itself where the decision judged a posterior), the grid and the measurement."""
+    return LocateResult(
+        status=dec.status, message=dec.message,
+        position_m=None if dec.status == "los_blocked" else best.position_m,
+        grid_position_m=grid.positions[first_mode],
+        alternatives_m=[a.position_m for a in dec.alternatives],
+        alternatives_chi2=[a.chi2 for a in dec.alternatives],
+        alternatives_likelihood_ratio=list(dec.likelihood_ratios), d_los_m=hyp.distance_m,
+        match_value=best.value, chi2=best.chi2, model_error=model_error,
+        speed_m_s=best.speed_m_s, candidates_m=grid.positions, theta=grid.theta,
+        phi=grid.phi, grid_index=grid.index, grid_shape=grid.shape, match=match,
+        signature=meas.sig, context=ctx, los=hyps, noise_std=meas.sigma_raw,
+        metric=metric, axis=np.asarray(axis, dtype=float).copy(), axis_error_deg=axis_error_deg,
+        axis_prior=axis_prior)
 
 
 def _best(fits: list[ModeFit]) -> int:
