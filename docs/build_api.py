@@ -27,6 +27,13 @@ from pathlib import Path
 from typing import Any
 
 #: Modules rendered into the reference (the viewer and the CLI are thin and left out).
+#: The checkout's package is documented (and checked), not a copy installed in
+#: site-packages: with a non-editable install (CI's ``pip install .``) pdoc would
+#: otherwise find two ``workbench`` packages and warn, failing the strict build.
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
 MODULES = ["workbench", "workbench.scene", "workbench.errors", "workbench.physics",
            "workbench.dsp", "workbench.match", "workbench.capture", "workbench.device"]
 
