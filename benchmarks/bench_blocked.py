@@ -34,30 +34,7 @@ import numpy as np
 
 from workbench.match import Locator
 from workbench.scene import load_scene
-from workbench.testing import ForeignCapture, World, person, random_positions
-
-
-def blocked_capture(world: World, rng: np.random.Generator, *, towards: bool) -> ForeignCapture:
-    """One capture with a person on the horizontal line receiver -> base station
-    (``towards``: between them, LoS blocked; else behind the receiver, LoS clear)."""
-    base = np.asarray(world.base_position_m)
-    size = np.asarray(world.room_m)
-    while True:
-        p = random_positions(world, 1, rng)[0]
-        h = base[:2] - p[:2]
-        if np.linalg.norm(h) < 0.8:
-            continue
-        u = h / np.linalg.norm(h) * (1.0 if towards else -1.0)
-        c = p[:2] + float(rng.uniform(0.35, 0.6)) * u
-        facing = "y" if abs(u[1]) >= abs(u[0]) else "x"
-        body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
-        if not (np.all(c > 0.25) and np.all(c < size[:2] - 0.25)) or body.contains(base) \
-                or body.contains(p):
-            continue
-        cap = world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
-                            extra_obstacles=(body,))
-        if cap.los_blocked == towards:
-            return cap
+from workbench.testing import World, holder_capture
 
 
 def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail: bool
@@ -65,7 +42,7 @@ def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail:
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        cap = blocked_capture(world, rng, towards=towards)
+        cap = holder_capture(world, rng, towards=towards)
         t = time.perf_counter()
         r = loc.locate(cap.samples, t0_s=cap.t0_s)
         dt = time.perf_counter() - t

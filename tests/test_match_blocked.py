@@ -19,30 +19,7 @@ from workbench.match.blocked import fit_p_value, los_check
 from workbench.match.decide import Decision
 from workbench.match.refine import ModeFit
 from workbench.scene import Scene
-from workbench.testing import ForeignCapture, World, person, random_positions
-
-
-def _capture(world: World, rng: np.random.Generator, *, towards: bool) -> ForeignCapture:
-    """As benchmarks/bench_blocked.py: a person 0.35-0.6 m from the receiver on the
-    horizontal line towards the base station (LoS blocked) or away from it (clear)."""
-    base = np.asarray(world.base_position_m)
-    size = np.asarray(world.room_m)
-    while True:
-        p = random_positions(world, 1, rng)[0]
-        h = base[:2] - p[:2]
-        if np.linalg.norm(h) < 0.8:
-            continue
-        u = h / np.linalg.norm(h) * (1.0 if towards else -1.0)
-        c = p[:2] + float(rng.uniform(0.35, 0.6)) * u
-        facing = "y" if abs(u[1]) >= abs(u[0]) else "x"
-        body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
-        if not (np.all(c > 0.25) and np.all(c < size[:2] - 0.25)) or body.contains(base) \
-                or body.contains(p):
-            continue
-        cap = world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
-                            extra_obstacles=(body,))
-        if cap.los_blocked == towards:
-            return cap
+from workbench.testing import ForeignCapture, World, holder_capture
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +34,7 @@ def locator(office: Scene) -> Locator:
 
 def _set(world: World, seed: int, n: int, *, towards: bool) -> list[ForeignCapture]:
     rng = np.random.default_rng(seed)
-    return [_capture(world, rng, towards=towards) for _ in range(n)]
+    return [holder_capture(world, rng, towards=towards) for _ in range(n)]
 
 
 def test_p_value_against_the_closed_form_for_two_degrees_of_freedom() -> None:

@@ -13,6 +13,7 @@ from .foreign import (
     World,
     capture_set,
     furnished_office,
+    holder_capture,
     mismatched_office,
     person,
     random_axis_in_cone,
@@ -23,5 +24,5 @@ from .foreign import (
 )
 
 __all__ = ["BoxObstacle", "ForeignCapture", "MeshObstacle", "Rays", "Resonator", "World", "capture_set",
-           "furnished_office", "mismatched_office", "person", "random_axis_in_cone", "random_positions",
-           "random_world", "tilted", "walk"]
+           "furnished_office", "holder_capture", "mismatched_office", "person",
+           "random_axis_in_cone", "random_positions", "random_world", "tilted", "walk"]

@@ -638,3 +638,27 @@ def capture_set(world: World, n: int, seed: int | np.random.Generator, *,
         out.append(world.capture(p, axis=ax, snr_db=snr, seed=rng, t0_s=t0_s,
                                  extra_obstacles=extra_obstacles))
     return out
+
+
+def holder_capture(world: World, rng: np.random.Generator, *, towards: bool) -> ForeignCapture:
+    """One capture with a person 0.35-0.6 m from the receiver on the horizontal line
+    receiver -> base station (``towards``: between them, LoS blocked; else behind the
+    receiver, LoS clear), at a random position and SNR 24-30 dB (issue 13's holder)."""
+    base = np.asarray(world.base_position_m)
+    size = np.asarray(world.room_m)
+    while True:
+        p = random_positions(world, 1, rng)[0]
+        h = base[:2] - p[:2]
+        if np.linalg.norm(h) < 0.8:
+            continue
+        u = h / np.linalg.norm(h) * (1.0 if towards else -1.0)
+        c = p[:2] + float(rng.uniform(0.35, 0.6)) * u
+        facing = "y" if abs(u[1]) >= abs(u[0]) else "x"
+        body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
+        if not (np.all(c > 0.25) and np.all(c < size[:2] - 0.25)) or body.contains(base) \
+                or body.contains(p):
+            continue
+        cap = world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
+                            extra_obstacles=(body,))
+        if cap.los_blocked == towards:
+            return cap
