@@ -267,6 +267,14 @@ class Session:
                            n_samples=int(frame.samples.shape[-1]), t0_s=t0,
                            seconds=time.perf_counter() - t, scores=scores)
 
+    def remember(self, frame: CaptureFrame, annotation: AnnotationFrame | None,
+                 result: LocateResult) -> None:
+        """Keep a capture located elsewhere (the tracker, :mod:`.tracking`) as the last one:
+        its signature is the measured one of the plot and the match value."""
+        with self._lock:
+            self.last_capture = (frame, annotation)
+            self._measured = (result.signature, result)
+
     def relocate(self) -> CaptureView | None:
         """Locate the last capture again (after a model change)."""
         last = self.last_capture

@@ -37,6 +37,7 @@ from ..scene import Scene
 from . import figures, state
 from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
+from .tracking import TrackingLayer
 from .worker import LatestWins
 
 __all__ = ["Viewer", "SourceKind", "GIZMO_SCALE_PX"]
@@ -80,8 +81,10 @@ class Viewer:
                  receiver_m: tuple[float, float, float] | None = None,
                  options: LocateOptions | None = None, verbose: bool = False,
                  rotatable_receiver: bool = False, require_client: bool = True,
-                 export_dir: str | Path | None = None) -> None:
+                 export_dir: str | Path | None = None, track: bool = True) -> None:
         self.scene = scene
+        self.track = track  # captures go through the tracker (the GUI's toggle: tracking)
+        self.tracking: TrackingLayer | None = None
         self.source = source
         self.source_kind: SourceKind = source_kind if source is not None else "none"
         self.host = host
@@ -162,6 +165,8 @@ class Viewer:
         emu_t = self.scene.air.temperature_c
         self.panels = Panels(self.server, self.session, self, source_kind=self.source_kind,
                              emulator_temperature_c=emu_t)
+        self.tracking = TrackingLayer(self.server, self.session, enabled=self.track,
+                                      device=self._follow_device)
         self.request_pose()
         self.submit("sphere", self._predicted_sphere)
         if self.source is not None:
@@ -393,6 +398,14 @@ class Viewer:
             self.h_device_body.position = tuple(c)
         self.submit("device", lambda: source.set_receiver(c))
 
+    def _follow_device(self, truth_m: np.ndarray) -> None:
+        """The emulated device's box follows its truth (a walking device), unless its gizmo
+        is out for a drag."""
+        if self.h_device_body is None or (self.h_device is not None and self.h_device.visible):
+            return
+        self.device_m = np.asarray(truth_m, float).copy()
+        self.h_device_body.position = tuple(self.device_m)
+
     def _on_sphere_click(self, event: viser.SceneNodePointerEvent[Any]) -> None:
         self.submit("pick", lambda: self._pick(event.ray_origin, event.ray_direction))
 
@@ -552,8 +565,11 @@ class Viewer:
     def on_capture(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> None:
         """Locate a capture and show it (a slow job)."""
         assert self.session is not None
-        cv = self.session.locate(frame, annotation)
+        cv = (self.tracking.locate(frame, annotation) if self.tracking is not None
+              else self.session.locate(frame, annotation))
         self._show_capture(cv)
+        if self.tracking is not None:
+            self.tracking.show()
         self.request_pose()
 
     def _repaint(self) -> None:

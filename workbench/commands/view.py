@@ -6,13 +6,24 @@ import argparse
 import socket
 import sys
 import threading
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from ..errors import WorkbenchError
 from ._common import UsageError, add_scene_argument, receiver_pose, scene_from
 
 if TYPE_CHECKING:  # the viewer (viser, matplotlib) is imported when `view` runs
     from ..app.viewer import Viewer
+    from ..device.path import ReceiverPath
+    from ..scene import Scene
+
+#: the walk the default emulator's device follows (no --rx, no --path)
+DEFAULT_WALK = Path(__file__).resolve().parents[1] / "data" / "paths" / "office-walk.csv"
+
+#: the room the shipped walk was laid out in (dijk2003-office)
+_WALK_ROOM_M = (3.73, 7.70, 2.97)
 
 
 class ViewError(WorkbenchError):
@@ -37,7 +48,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--baud", type=int, default=115_200, metavar="B",
                    help="serial baud rate (default 115200)")
     p.add_argument("--rx", nargs=3, type=float, metavar=("X", "Y", "Z"), default=None,
-                   help="where the receiver (and the emulated device) starts, m")
+                   help="where the receiver starts, m; with the emulator the device stands "
+                        "still there (default: it walks the shipped path, "
+                        "workbench/data/paths/office-walk.csv)")
+    p.add_argument("--path", metavar="FILE.csv", dest="path_file", default=None,
+                   help="the emulated device walks this path (waypoints as for "
+                        "`emulate --path`) instead of the shipped walk")
+    p.add_argument("--no-track", dest="track", action="store_false",
+                   help="locate each capture alone at start (the GUI's 'track the receiver' "
+                        "box switches it; default: tracked)")
     p.add_argument("--host", default=None,
                    help="address to bind (default 127.0.0.1; anything else is reachable "
                         "from the network)")
@@ -76,6 +95,19 @@ def _check_port(host: str, port: int) -> None:
                             f"({exc.strerror or exc}); choose another with --port") from None
 
 
+def default_walk(scene: Scene) -> ReceiverPath:
+    """The shipped walk (:data:`DEFAULT_WALK`), stretched to the scene's room when the room is
+    not the one it was laid out in (the same fractions of the room's size)."""
+    from ..device.path import ReceiverPath, load_path
+
+    walk = load_path(DEFAULT_WALK)
+    size = np.asarray(scene.room.size_m, float)
+    if np.allclose(size, _WALK_ROOM_M):
+        return walk
+    pts = walk.points_m / np.asarray(_WALK_ROOM_M) * size
+    return ReceiverPath(pts, walk.times_s, walk.lines, walk.source, walk.at_end)
+
+
 def build_viewer(args: argparse.Namespace) -> Viewer:
     """The :class:`~workbench.app.viewer.Viewer` the arguments ask for (not started)."""
     from ..app.viewer import SourceKind, Viewer
@@ -95,6 +127,8 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
         if host not in ("127.0.0.1", "localhost", "::1"):
             print(f"workbench view: warning: binding to {host}; the viewer is reachable "
                   "from the network", file=sys.stderr)
+    if args.path_file is not None and (args.replay or args.serial):
+        raise UsageError("--path is for the built-in emulator, not --serial or --replay")
     kind: SourceKind
     source: CaptureSource
     if args.replay:
@@ -102,12 +136,19 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
         source, kind = ReplaySource(args.replay, rate_hz=None, loop=args.loop), "replay"
     elif args.serial:
         source, kind = SerialSource(args.serial, baudrate=args.baud), "serial"
-    else:
+    elif args.rx is not None and args.path_file is None:  # held still at --rx
         source = EmulatorSource(scene, receiver_m=tuple(rx))
+        kind = "emulator"
+    else:  # a walk: --path, or the shipped one
+        from ..device.path import load_path
+
+        walk = load_path(args.path_file) if args.path_file is not None else default_walk(scene)
+        walk.check_inside(scene.room.size_m, avoid=scene.base_position_m)
+        source = EmulatorSource(scene, path=walk)
         kind = "emulator"
     return Viewer(scene, source=source, source_kind=kind, host=host, port=args.port,
                   receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])),
-                  export_dir=args.export_dir)
+                  export_dir=args.export_dir, track=args.track)
 
 
 def run(args: argparse.Namespace) -> int:
