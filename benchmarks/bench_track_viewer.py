@@ -1,0 +1,224 @@
+"""Soak of the viewer with tracking on: a pty at 10 Hz into ``workbench view``'s Viewer, a
+headless Chromium connected (issue 12, deliverable 4, the viewer's half).
+
+    python benchmarks/bench_track_viewer.py [--minutes 10] [--seed 1201]
+
+Captures of the foreign simulator (pyroomacoustics' image sources: a walk at about
+0.8 m/s through issue 12's mismatched office, as bench_track_live.py makes them),
+each after its truth annotation, are encoded as USIG frames and written to a real
+pseudo-terminal at 10 Hz by a writer thread (the walk's 200 captures again and again
+with increasing sequence numbers: the receiver jumps back to the walk's start every
+20 s, a re-acquisition). The viewer reads the other side (SerialSource, as
+``workbench view --serial PORT``), tracks every capture it takes (the tracker of
+``workbench locate --track``) and draws it, trail, ellipsoid and prediction
+included, while Chromium (Playwright, /usr/bin/chromium, software WebGL) renders
+the page.
+
+Reported: captures written, answered (tracked and drawn), skipped by the viewer
+(a newer capture came while one was being tracked: the viewer's latest-wins runner
+keeps the newest, and the tracker predicts over the gap), dropped by the source's
+queue and lost on the link; the tracked status words; the accuracy of the answers;
+the p50/p99 of the time per capture (tracking plus drawing, on the viewer's slow
+runner); resident memory of this process (the viewer) and of the browser's
+processes, sampled every 10 s, and their growth after the first minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+import threading
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+from bench_track_live import rss_mb, walk_captures
+from playwright.sync_api import sync_playwright
+
+from workbench.app.viewer import Viewer
+from workbench.capture import AnnotationFrame, CaptureFrame, SerialSource, encode_frame
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+class TimedViewer(Viewer):
+    """The viewer, timing each capture's job (tracking + drawing) and keeping its error."""
+
+    def __init__(self, *args: object, **kw: object) -> None:
+        super().__init__(*args, **kw)  # type: ignore[arg-type]
+        self.ms: list[float] = []
+        self.cpu_ms: list[float] = []  # CPU time of the runner's thread (load-independent)
+        self.err: list[float] = []
+
+    def on_capture(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> None:
+        t, c = time.perf_counter(), time.thread_time()
+        super().on_capture(frame, annotation)
+        self.ms.append((time.perf_counter() - t) * 1e3)
+        self.cpu_ms.append((time.thread_time() - c) * 1e3)
+        cv = self.last_capture
+        ok = cv is not None and cv.error_m is not None and cv.result.status == "ok"
+        self.err.append(float(cv.error_m) if ok and cv is not None and cv.error_m is not None
+                        else np.inf)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (the Playwright driver and Chromium's processes)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(d.name))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def rss_of(pids: list[int]) -> float:
+    total = 0.0
+    for p in pids:
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1]) / 1024.0
+        except OSError:
+            pass
+    return total
+
+
+def run(seed: int, minutes: float) -> None:
+    scene, path, caps = walk_captures(seed, 200)
+    n = len(caps)
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    src = SerialSource(os.ttyname(slave))
+    viewer = TimedViewer(scene, source=src, source_kind="serial", port=free_port(), track=True)
+    viewer.start()
+    total = int(round(minutes * 60 * 10))
+    stop = threading.Event()
+    sent = [0]
+
+    def writer() -> None:
+        t_next = time.perf_counter()
+        for k in range(total):
+            if stop.is_set():
+                return
+            c = caps[k % n]
+            data = encode_frame(AnnotationFrame(seq=k, data={"truth_m": path[k % n].tolist()}))
+            data += encode_frame(CaptureFrame(seq=k, sample_rate_hz=int(c.sample_rate_hz),
+                                              t0_ns=int(round(c.t0_s * 1e9)),
+                                              samples=c.samples))
+            view = memoryview(data)
+            while view and not stop.is_set():
+                view = view[os.write(master, view):]
+            sent[0] = k + 1
+            t_next += 0.1
+            time.sleep(max(0.0, t_next - time.perf_counter()))
+
+    rss: list[tuple[float, float, float]] = []  # (t, viewer MB, browser MB)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 850})
+        page.goto(viewer.url)
+        page.wait_for_selector('canvas[data-engine^="three.js"]', timeout=120_000)
+        t_wait = time.monotonic()
+        while viewer.clients == 0 and time.monotonic() - t_wait < 60:
+            time.sleep(0.2)
+        # compile the locator's kernels before the clock starts (first capture: ~10 s)
+        viewer.on_capture(CaptureFrame(seq=0, sample_rate_hz=int(caps[0].sample_rate_hz),
+                                       t0_ns=int(round(caps[0].t0_s * 1e9)),
+                                       samples=caps[0].samples), None)
+        viewer.ms.clear()
+        viewer.cpu_ms.clear()
+        viewer.err.clear()
+        assert viewer.tracking is not None
+        viewer.tracking.set_enabled(True)  # a new track for the run
+        viewer.tracking.stats.words.clear()
+        th = threading.Thread(target=writer, daemon=True)
+        t0 = time.perf_counter()
+        th.start()
+        me = os.getpid()
+        next_sample = 10.0
+        while th.is_alive():
+            th.join(0.5)
+            now = time.perf_counter() - t0
+            if now >= next_sample:
+                rss.append((now, rss_mb(), rss_of(descendants(me))))
+                next_sample += 10.0
+                if len(rss) % 6 == 0:
+                    print(f"  {now / 60:.1f} min: {sent[0]} written, "
+                          f"{viewer.tracking.stats.tracked} tracked, viewer {rss[-1][1]:.0f} MB, "
+                          f"browser {rss[-1][2]:.0f} MB", file=sys.stderr, flush=True)
+        time.sleep(1.0)
+        viewer.wait_idle(30)
+        shown = page.locator('canvas[data-engine^="three.js"]').count() > 0
+        page.close()
+        browser.close()
+    stop.set()
+    st = src.stats
+    tr = viewer.tracking
+    trail = len(tr.trail)
+    viewer.stop()
+    os.close(master)
+    m = np.array(viewer.ms)
+    c = np.array(viewer.cpu_ms)
+    e = np.array(viewer.err)
+    ok = np.isfinite(e)
+    print(f"viewer soak seed {seed}, {minutes:g} min at 10 Hz: written {sent[0]}, answered "
+          f"{tr.stats.tracked} (tracked and drawn), skipped by the viewer "
+          f"{viewer.captures_skipped}, dropped by the source's queue {st.dropped_captures}, "
+          f"lost on the link {st.decoder.seq_gaps}, without a browser "
+          f"{viewer.captures_without_client}; the page still up: {shown}")
+    words = ", ".join(f"{k} {v}" for k, v in sorted(tr.stats.words.items()))
+    print(f"  tracked status: {words}; trail {trail} points at the end")
+    if ok.any():
+        print(f"  accuracy of the answers: ok {ok.sum()} of {len(e)} ({100 * ok.mean():.1f} %), "
+              f"median {np.median(e) * 100:.2f} cm, p90 {np.quantile(e, 0.9, method='higher') * 100:.2f} cm "
+              "(not ok counts as a miss)")
+    if m.size:
+        print(f"  time per capture (tracking + drawing): p50 {np.median(m):.1f} ms, "
+              f"p99 {np.percentile(m, 99):.1f} ms, max {m.max():.1f} ms (wall clock); CPU time of "
+              f"the viewer's thread p50 {np.median(c):.1f} ms, p99 {np.percentile(c, 99):.1f} ms")
+    if rss:
+        k1 = min(5, len(rss) - 1)  # the sample at 60 s
+        print(f"  resident memory, viewer: {rss[0][1]:.0f} MB at {rss[0][0]:.0f} s, "
+              f"{rss[k1][1]:.0f} MB at {rss[k1][0]:.0f} s, {rss[-1][1]:.0f} MB at the end: "
+              f"growth after the first minute {rss[-1][1] - rss[k1][1]:+.1f} MB")
+        print(f"  resident memory, browser (Playwright driver + Chromium): {rss[0][2]:.0f} MB, "
+              f"{rss[k1][2]:.0f} MB, {rss[-1][2]:.0f} MB: growth {rss[-1][2] - rss[k1][2]:+.1f} MB")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--seed", type=int, default=1201)
+    a = ap.parse_args()
+    load = os.getloadavg()
+    print(f"# viewer soak: a pty at 10 Hz into the tracking viewer with headless Chromium "
+          f"({os.cpu_count()} cores, load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} at "
+          f"the start, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'unset')}); "
+          "foreign simulator, mismatched office, walk at 0.8 m/s", flush=True)
+    run(a.seed, a.minutes)
+    load = os.getloadavg()
+    print(f"# load average at the end {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
