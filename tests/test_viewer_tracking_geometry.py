@@ -164,3 +164,26 @@ def test_the_status_words() -> None:
     assert track_word(amb, had_track=True, new_track=False) == "ambiguous"
     none = TrackUpdate(seq=1, status="no_los")
     assert track_word(none, had_track=True, new_track=False) == "no track"
+
+
+def test_switching_tracking_from_code_does_not_deadlock_on_the_checkbox_callback() -> None:
+    """Regression: set_enabled assigns the checkbox, whose callback (run synchronously by
+    viser) calls set_enabled again under the layer's lock."""
+    import threading
+
+    from workbench.app.tracking import TrackingLayer
+    from workbench.app.viewer import Viewer
+    from workbench.scene import load_scene
+
+    v = Viewer(load_scene("dijk2003-office"), port=0)
+    with v:
+        tr = v.tracking
+        assert tr is not None and tr.enabled
+        th = threading.Thread(target=tr.set_enabled, args=(False,), daemon=True)
+        th.start()
+        th.join(10.0)
+        assert not th.is_alive(), "set_enabled(False) deadlocked"
+        assert not tr.enabled and tr.g_enabled.value is False
+        tr.set_enabled(True)
+        assert tr.enabled and tr.g_enabled.value is True
+        assert isinstance(tr, TrackingLayer)

@@ -246,7 +246,7 @@ class TrackingLayer:
         self.prediction_m: np.ndarray | None = None
         self.n_sigma = 1.0
         self._device = device  # called with the truth of each capture (the walking device)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # set_enabled re-enters through the checkbox callback
         self._tracker: Tracker | None = None
         self._locator: Locator | None = None
         self._measurer: _KeepingMeasurer | None = None
