@@ -46,7 +46,10 @@ def browser() -> Iterator[Browser]:
 
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
-    args = build_parser().parse_args(["view", "--port", str(free_port()), "--export-dir",
+    # --rx holds the emulated device still (by default it walks: test_viewer_tracking.py),
+    # so that "the drag did not move the device" means something
+    args = build_parser().parse_args(["view", "--rx", "2.6", "1.7", "1.27", "--port",
+                                      str(free_port()), "--export-dir",
                                       str(tmp_path_factory.mktemp("figures"))])
     v = build_viewer(args)
     assert v.source_kind == "emulator"
