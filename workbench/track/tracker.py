@@ -331,6 +331,10 @@ class Tracker:
                     h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
                 for h in self.hypotheses:
                     if id(h) not in measured:
+                        if searched == "full":
+                            # the whole grid found nothing near it: a missed detection
+                            # (else it outlives the measured ones for free after a gap)
+                            h.log_w -= np.log(o.birth_evidence)
                         h.coast(seq)
                 self._births(full_fixes, ev, seq, chi2_min)
             else:
