@@ -133,7 +133,7 @@ def trail_segments(points_m: ArrayLike, track_ids: ArrayLike | None = None
     seg = np.stack([p[:-1], p[1:]], axis=1)[keep]
     age = np.linspace(1.0, 0.0, n)  # 1 the oldest, 0 the newest
     a = np.stack([age[:-1], age[1:]], axis=1)[keep][..., None]
-    col = _TRAIL_RGB + (_TRAIL_FADED - _TRAIL_RGB) * (0.85 * a)
+    col = _TRAIL_RGB + (_TRAIL_FADED - _TRAIL_RGB) * (0.6 * a)
     return seg, np.rint(col).astype(np.uint8)
 
 
