@@ -97,6 +97,7 @@ class Panels:
         self._errors: dict[str, str] = {}
         self._err_lock = threading.Lock()
         tabs = gui.add_tab_group()
+        self.g_tabs = tabs  # other layers add their own tabs (app/orientation.py)
         with tabs.add_tab("Receiver"):
             self.g_pose = gui.add_markdown("")
             self.g_arrivals = gui.add_markdown("")

@@ -249,7 +249,8 @@ class Session:
         t = time.perf_counter()
         t0 = frame.t0_ns * 1e-9
         res = model.locator.locate(np.asarray(frame.samples), t0_s=t0,
-                                   sample_rate_hz=frame.sample_rate_hz, adc_bits=frame.adc_bits)
+                                   sample_rate_hz=frame.sample_rate_hz, adc_bits=frame.adc_bits,
+                                   orientation=frame.orientation)
         with self._lock:
             self.last_capture = (frame, annotation)
             self._measured = (res.signature, res)
@@ -261,8 +262,8 @@ class Session:
             err = float(np.linalg.norm(np.asarray(res.position_m) - truth))
         scores: tuple[float, ...] = ()
         if res.position_m is not None and res.context is not None:
-            scores = tuple(float(model.locator.score(res, p))
-                           for p in [res.position_m, *res.alternatives_m])
+            scores = tuple(float(model.locator.score(res, p, receiver_axis=res.axis))
+                           for p in [res.position_m, *res.alternatives_m])  # the fitted axis
         return CaptureView(seq=frame.seq, result=res, truth_m=truth, error_m=err,
                            n_samples=int(frame.samples.shape[-1]), t0_s=t0,
                            seconds=time.perf_counter() - t, scores=scores)

@@ -35,6 +35,7 @@ from ..match import LocateOptions
 from ..physics.images import reflection_paths
 from ..scene import Scene
 from . import figures, state
+from .orientation import OrientationLayer
 from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .worker import LatestWins
@@ -101,6 +102,7 @@ class Viewer:
         self.worker: LatestWins | None = None  # fast: poses, picks, source controls
         self.slow: LatestWins | None = None  # captures, model, match map, figures
         self.panels: Panels | None = None
+        self.orientation: OrientationLayer | None = None  # arrow, cone, orientation map
         self.last_pose: PoseView | None = None
         self.last_capture: CaptureView | None = None
         self.pose_updates = 0
@@ -162,6 +164,7 @@ class Viewer:
         emu_t = self.scene.air.temperature_c
         self.panels = Panels(self.server, self.session, self, source_kind=self.source_kind,
                              emulator_temperature_c=emu_t)
+        self.orientation = OrientationLayer(self)
         self.request_pose()
         self.submit("sphere", self._predicted_sphere)
         if self.source is not None:
@@ -498,6 +501,8 @@ class Viewer:
             self.h_paths.colors = seg_col
             if panels is not None:
                 panels.show_pose(pv, mask, measured)
+            if self.orientation is not None:
+                self.orientation.show_pose(pv.axis)
         self.pose_updates += 1
 
     def _predicted_radius(self) -> float:
@@ -606,6 +611,8 @@ class Viewer:
                 self.h_error.visible = False
             if self.panels is not None:
                 self.panels.show_capture(cv, image, legend)
+        if self.orientation is not None:
+            self.orientation.show_capture(cv, live=live)
         if count:
             self.captures_shown += 1
 

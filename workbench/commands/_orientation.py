@@ -13,6 +13,7 @@ import argparse
 import math
 
 from ..device.imu import ImuModel
+from ..scene import Scene
 from ._common import UsageError
 
 
@@ -40,6 +41,14 @@ def axis_spread(args: argparse.Namespace) -> float:
     if not (math.isfinite(v) and 0.0 <= v <= 180.0):
         raise UsageError(f"--axis-spread must be in [0, 180] degrees, got {args.axis_spread}")
     return v
+
+
+def locator_scene(scene: Scene, spread_deg: float) -> Scene:
+    """The scene the locator is given for captures made with ``--axis-spread``: the
+    scene's own ``axis_spread_deg``, raised to ``spread_deg`` (never lowered)."""
+    if spread_deg > scene.receiver_axis_spread_deg:
+        return scene.replace(receiver_axis_spread_deg=spread_deg)
+    return scene
 
 
 def imu_model(args: argparse.Namespace) -> ImuModel | None:

@@ -20,7 +20,7 @@ from ._common import (
     snr_db,
     world_scene,
 )
-from ._orientation import add_axis_spread_argument, axis_spread
+from ._orientation import add_axis_spread_argument, axis_spread, locator_scene
 
 #: Most positions one run may synthesise and locate (about 0.1-0.5 s each).
 MAX_POSITIONS = 100_000
@@ -112,9 +112,8 @@ def run(args: argparse.Namespace) -> int:
     snr, planned = _check(args, scene)
     perturb = parse_perturb(args.perturb, scene)
     spread = axis_spread(args)
-    if spread > scene.receiver_axis_spread_deg:
-        # the locator is told what the captures are made with, unless the scene says more
-        scene = scene.replace(receiver_axis_spread_deg=spread)
+    # the locator is told what the captures are made with, unless the scene says more
+    scene = locator_scene(scene, spread)
 
     def progress(i: int, n: int) -> None:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)

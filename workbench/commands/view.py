@@ -10,6 +10,13 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import WorkbenchError
 from ._common import UsageError, add_scene_argument, receiver_pose, scene_from
+from ._orientation import (
+    add_axis_spread_argument,
+    add_imu_arguments,
+    axis_spread,
+    imu_model,
+    locator_scene,
+)
 
 if TYPE_CHECKING:  # the viewer (viser, matplotlib) is imported when `view` runs
     from ..app.viewer import Viewer
@@ -48,6 +55,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--export-dir", metavar="DIR", default="figures",
                    help="folder the GUI's 'export figures' button writes PNGs to "
                         "(default ./figures)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="the built-in emulator's seed (noise, --axis-spread axes, --imu)")
+    add_axis_spread_argument(p)  # also tells the locator the spread (as evaluate does)
+    add_imu_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -95,6 +106,13 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
         if host not in ("127.0.0.1", "localhost", "::1"):
             print(f"workbench view: warning: binding to {host}; the viewer is reachable "
                   "from the network", file=sys.stderr)
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed must be non-negative, got {args.seed}")
+    spread, imu = axis_spread(args), imu_model(args)
+    if imu is not None and (args.replay or args.serial):
+        raise UsageError("--imu is an option of the built-in emulator (a recording or a "
+                         "device sends its own orientation)")
+    scene = locator_scene(scene, spread)  # the emulator's axes come from `spread` itself
     kind: SourceKind
     source: CaptureSource
     if args.replay:
@@ -103,11 +121,14 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     elif args.serial:
         source, kind = SerialSource(args.serial, baudrate=args.baud), "serial"
     else:
-        source = EmulatorSource(scene, receiver_m=tuple(rx))
+        source = EmulatorSource(scene, receiver_m=tuple(rx), seed=args.seed,
+                                axis_spread_deg=spread, imu=imu)
         kind = "emulator"
+    # the receiver gizmo rotates from the start when the axis is not known
+    rotatable = scene.receiver_axis_spread_deg > 0 or imu is not None
     return Viewer(scene, source=source, source_kind=kind, host=host, port=args.port,
                   receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])),
-                  export_dir=args.export_dir)
+                  export_dir=args.export_dir, rotatable_receiver=rotatable)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -352,7 +352,9 @@ class EmulatorSource(QueuedSource):
     ``max_frames`` stops after that many captures; the source then closes once
     they are consumed. :meth:`set_receiver`, :meth:`set_air`, :meth:`set_snr`
     and :meth:`set_path` are the emulator's, thread-safe, effective from the
-    next capture made.
+    next capture made. ``axis_spread_deg`` and ``imu`` are the
+    :class:`Emulator`'s (random receiver axes within a cone; an emulated IMU's
+    orientation in every capture).
     """
 
     def __init__(
@@ -369,6 +371,8 @@ class EmulatorSource(QueuedSource):
         max_queue: int = 64,
         max_frames: int | None = None,
         n_samples: int | None = None,
+        axis_spread_deg: float = 0.0,
+        imu: ImuModel | None = None,
     ) -> None:
         if max_frames is not None and (
             isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 1
@@ -376,7 +380,8 @@ class EmulatorSource(QueuedSource):
             raise EmulatorError(f"max_frames must be a positive int or None, got {max_frames!r}")
         self._emulator = Emulator(scene, receiver_m=receiver_m, receiver_axis=receiver_axis,
                                   path=path, at_end=at_end, rate_hz=rate_hz, snr_db=snr_db,
-                                  seed=seed, n_samples=n_samples)
+                                  seed=seed, n_samples=n_samples,
+                                  axis_spread_deg=axis_spread_deg, imu=imu)
         self._queue = FrameQueue(max_queue)
         self._period = 1.0 / self._emulator.rate_hz
         self._max_frames = max_frames
