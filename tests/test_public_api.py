@@ -75,3 +75,32 @@ def test_the_module_doctests_run():
         assert failures == 0, module.__name__
         total += tried
     assert total >= 12
+
+
+def test_orientation_names_for_a_researcher():
+    """Issue 11 from ``wb`` alone: a capture held 20 degrees off the scene's axis, the IMU's
+    reading of it, the locator fitting the axis under that prior, and the match over axes."""
+    from workbench.capture import ImuOrientation
+    from workbench.device.imu import ImuModel
+    from workbench.match.axis_map import orientation_map
+
+    assert (wb.ImuOrientation, wb.ImuModel, wb.orientation_map) == (
+        ImuOrientation, ImuModel, orientation_map)
+    scene = wb.load_scene("dijk2003-office").replace(receiver_axis_spread_deg=30.0)
+    rng = np.random.default_rng(8)
+    axis = wb.random_axis_in_cone(scene.receiver_axis, 25.0, rng)
+    cap = wb.Synthesiser(scene).capture([2.2, 3.1, 1.3], axis=axis, snr_db=30.0, seed=2)
+    imu = wb.ImuModel(noise_deg=1.0, seed=3).reading(axis)
+    assert isinstance(imu, wb.ImuOrientation)
+    assert wb.angle_deg(wb.axis_from_quaternion(imu.quaternion), axis) < 5.0
+    loc = wb.Locator(scene)
+    res = loc.locate(cap, orientation=imu)
+    assert res.status == "ok" and res.axis_prior == "imu"
+    assert wb.angle_deg(res.axis, axis) < 3.0
+    amap = wb.orientation_map(loc, res, n=11)
+    assert isinstance(amap, wb.AxisMap) and amap.values.shape == (11, 11)
+    np.testing.assert_allclose(
+        wb.match_over_axes(loc, res, res.position_m, [res.axis]),
+        [loc.score(res, res.position_m, receiver_axis=res.axis)])
+    q = wb.quaternion_from_axis(axis)
+    np.testing.assert_allclose(wb.axis_from_quaternion(q), axis, atol=1e-12)

@@ -14,6 +14,12 @@ The public API is this module: ``import workbench as wb`` gives
   :class:`Recorder`, and the live sources :class:`SerialSource`,
   :class:`ReplaySource` and :class:`EmulatorSource` (all
   :class:`CaptureSource`), with :class:`Emulator`, the device stand-in;
+- the receiver's orientation (paper section 4.4): :class:`ImuOrientation`
+  (a device's IMU reading, as a capture carries it), :class:`ImuModel` (an
+  emulated IMU), the axis geometry :func:`axis_from_quaternion`,
+  :func:`quaternion_from_axis`, :func:`angle_deg` and
+  :func:`random_axis_in_cone`, and the match value over axes
+  :func:`orientation_map` (an :class:`AxisMap`) and :func:`match_over_axes`;
 - the errors: :class:`WorkbenchError` and its subclasses.
 
 The names are loaded on first use (module ``__getattr__``), so
@@ -59,6 +65,15 @@ _EXPORTS: dict[str, str] = {
     "ParameterError": "workbench.errors",
     "SceneError": "workbench.errors",
     "CaptureError": "workbench.capture",
+    "ImuOrientation": "workbench.capture",
+    "ImuModel": "workbench.device.imu",
+    "axis_from_quaternion": "workbench.physics.orientation",
+    "quaternion_from_axis": "workbench.physics.orientation",
+    "angle_deg": "workbench.physics.orientation",
+    "random_axis_in_cone": "workbench.physics.orientation",
+    "orientation_map": "workbench.match.axis_map",
+    "match_over_axes": "workbench.match.axis_map",
+    "AxisMap": "workbench.match.axis_map",
 }
 
 __all__ = [
@@ -69,6 +84,8 @@ __all__ = [
     "read_usig", "Recorder", "CaptureFrame", "AnnotationFrame",
     "CaptureSource", "SerialSource", "ReplaySource", "Emulator", "EmulatorSource",
     "WorkbenchError", "ParameterError", "SceneError", "CaptureError",
+    "ImuOrientation", "ImuModel", "axis_from_quaternion", "quaternion_from_axis", "angle_deg",
+    "random_axis_in_cone", "orientation_map", "match_over_axes", "AxisMap",
 ]
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ loads these
@@ -77,14 +94,23 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ loads t
         CaptureError,
         CaptureFrame,
         CaptureSource,
+        ImuOrientation,
         Recorder,
         ReplaySource,
         SerialSource,
         read_usig,
     )
     from .device import Emulator, EmulatorSource
+    from .device.imu import ImuModel
     from .errors import ParameterError, SceneError, WorkbenchError
     from .match import LocateOptions, LocateResult, Locator
+    from .match.axis_map import AxisMap, match_over_axes, orientation_map
+    from .physics.orientation import (
+        angle_deg,
+        axis_from_quaternion,
+        quaternion_from_axis,
+        random_axis_in_cone,
+    )
     from .physics.synthesiser import Capture, Synthesiser
     from .scene import Scene, load_scene
 
