@@ -137,6 +137,16 @@ def test_rotating_the_receiver_gizmo_turns_the_prediction_and_the_match_value(
                     and float(angle_deg(viewer.last_pose.axis, rest)) < 1e-6, 10)
     assert viewer.worker.wait_idle(30)
     assert viewer.last_pose.score == pytest.approx(before.score, abs=1e-9)
+    # unticked, the gizmo has no rings: the same drag turns nothing
+    page.get_by_label("rotate the receiver").uncheck()
+    assert wait_for(lambda: viewer.h_receiver.disable_rotations, 10)
+    time.sleep(1.0)  # the client re-renders the gizmo
+    rotate_about_z(page, viewer, 35.0)
+    time.sleep(1.5)
+    np.testing.assert_allclose(viewer.h_receiver.wxyz, (1, 0, 0, 0), atol=1e-9)
+    np.testing.assert_allclose(viewer.receiver_axis(), rest, atol=1e-12)
+    page.get_by_label("rotate the receiver").check()
+    assert wait_for(lambda: not viewer.h_receiver.disable_rotations, 10)
 
 
 def test_a_fitted_axis_shows_its_arrow_cone_and_the_orientation_map(
