@@ -200,9 +200,9 @@ def map_marks(amap: AxisMap, *, estimate: ArrayLike | None, error_deg: float | N
     cone, the IMU's axis and accuracy, the estimate and its 1-sigma circle, the truth."""
     c = amap.centre
     marks = [_point(c, c, "scene axis", "scene")]
-    for m in (_circle(c, c, prior_spread_deg, f"prior {prior_spread_deg:g}°", "prior"),):
-        if m is not None:
-            marks.append(m)
+    cone = _circle(c, c, prior_spread_deg, f"prior {prior_spread_deg:g}°", "prior")
+    if cone is not None:
+        marks.append(cone)
     if imu is not None:
         marks.append(_point(c, imu, "IMU", "imu"))
         if imu_accuracy_deg:
@@ -391,6 +391,8 @@ class OrientationLayer:
             self.h_truth_arrow.visible = False
         self.g_estimate.content = self._estimate_text(cv, truth, imu, imu_axis)
         if pos is None or res.context is None:
+            self.g_map_text.content = (f"capture {cv.seq} has no position: the map above is "
+                                       "an earlier capture's" if self.maps_drawn else "")
             return
         now = time.monotonic()
         if live and now - self._map_at < MAP_INTERVAL_S:
