@@ -227,3 +227,36 @@ def test_session_locates_with_the_frame_imu_and_scores_at_the_fitted_axis(tmp_pa
     assert cv.scores[0] == pytest.approx(session.locator.score(res, res.position_m,
                                                                receiver_axis=res.axis))
     assert cv.scores[0] > session.locator.score(res, res.position_m)  # the scene's axis
+
+
+def test_a_known_axis_draws_no_arrow_but_still_maps_the_match_over_axes(tmp_path, office):
+    """A scene with a known axis (spread 0): the capture's axis was not fitted, so no arrow
+    and no cone; the map is there (is the known axis where the signature says?)."""
+    import time
+
+    from workbench.app.viewer import Viewer
+    from workbench.capture import ReplaySource
+    from workbench.cli import main as cli_main
+
+    rec = tmp_path / "plain.usig"
+    assert cli_main(["simulate", "dijk2003-office", "--rx", "2.6", "1.7", "1.27", "--frames", "1",
+                     "--seed", "1", "-o", str(rec)]) == 0
+    v = Viewer(office, source=ReplaySource(rec, rate_hz=None), source_kind="replay", port=0,
+               require_client=False, export_dir=tmp_path)
+    v.start()
+    try:
+        end = time.monotonic() + 120
+        while v.captures_shown < 1 and time.monotonic() < end:
+            time.sleep(0.2)
+        assert v.wait_idle(60) and v.captures_shown == 1, v.errors
+        layer = v.orientation
+        assert layer is not None and v.last_capture is not None
+        assert v.last_capture.result.axis_prior == "fixed"
+        assert not layer.h_arrow.visible and not layer.h_cone.visible
+        assert layer.h_truth_arrow.visible  # simulate's annotation gives the axis
+        assert layer.maps_drawn == 1 and layer.last_map is not None
+        assert angle_deg(layer.last_map.best_axis(), office.receiver_axis) < 3.0
+        assert "(known, not fitted)" in layer.g_estimate.content
+        assert not v.rotatable_receiver and v.h_receiver.disable_rotations
+    finally:
+        v.stop()
