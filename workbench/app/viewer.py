@@ -35,6 +35,7 @@ from ..match import LocateOptions
 from ..physics.images import reflection_paths
 from ..scene import Scene
 from . import figures, state
+from .orientation import OrientationLayer
 from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .tracking import TrackingLayer
@@ -104,6 +105,7 @@ class Viewer:
         self.worker: LatestWins | None = None  # fast: poses, picks, source controls
         self.slow: LatestWins | None = None  # captures, model, match map, figures
         self.panels: Panels | None = None
+        self.orientation: OrientationLayer | None = None  # arrow, cone, orientation map
         self.last_pose: PoseView | None = None
         self.last_capture: CaptureView | None = None
         self.pose_updates = 0
@@ -167,6 +169,7 @@ class Viewer:
                              emulator_temperature_c=emu_t)
         self.tracking = TrackingLayer(self.server, self.session, enabled=self.track,
                                       device=self._follow_device)
+        self.orientation = OrientationLayer(self)
         self.request_pose()
         self.submit("sphere", self._predicted_sphere)
         if self.source is not None:
@@ -511,6 +514,8 @@ class Viewer:
             self.h_paths.colors = seg_col
             if panels is not None:
                 panels.show_pose(pv, mask, measured)
+            if self.orientation is not None:
+                self.orientation.show_pose(pv.axis)
         self.pose_updates += 1
 
     def _predicted_radius(self) -> float:
@@ -622,6 +627,8 @@ class Viewer:
                 self.h_error.visible = False
             if self.panels is not None:
                 self.panels.show_capture(cv, image, legend)
+        if self.orientation is not None:
+            self.orientation.show_capture(cv, live=live)
         if count:
             self.captures_shown += 1
 
