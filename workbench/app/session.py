@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike
 from ..capture import AnnotationFrame, CaptureFrame
 from ..dsp.chain import Chain, Signature, build_chain
 from ..match import METRICS, LocateOptions, LocateResult, Locator
+from ..physics.paths import RayPaths, ray_paths
 from ..physics.rays import Arrivals, RayModel, arrivals
 from ..scene import SURFACES, Room, Scene, parse_scene
 
@@ -213,7 +214,18 @@ class Session:
         self.settings = settings
         self._model = model
 
+    def set_base_scene(self, scene: Scene) -> None:
+        """A new base scene (an obstacle moved in the viewer): rebuild as :meth:`apply` does."""
+        model = self._build(self.settings.scene(scene), self._model.options)
+        self.base_scene = scene
+        self._model = model
+
     # ------------------------------------------------------------------ poses
+
+    def paths(self, position_m: ArrayLike, axis: ArrayLike) -> RayPaths:
+        """Every path of a pose, clear and blocked (:func:`~workbench.physics.paths.ray_paths`)."""
+        model = self._model
+        return ray_paths(model.scene, position_m, receiver_axis=axis, model=model.ray_model)
 
     def pose(self, position_m: ArrayLike, axis: ArrayLike) -> PoseView:
         """Arrivals, predicted signature and match value of one receiver pose."""

@@ -35,6 +35,7 @@ from ..match import LocateOptions
 from ..physics.images import reflection_paths
 from ..scene import Scene
 from . import figures, state
+from .obstacles import ObstacleLayer
 from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .worker import LatestWins
@@ -53,7 +54,7 @@ GIZMO_SCALE_PX = 150.0
 MAP_INTERVAL_S = 1.0
 
 #: keys of the jobs that run on the slow runner
-_SLOW = ("capture", "model", "repaint", "export")
+_SLOW = ("capture", "model", "repaint", "export", "obstacles")
 
 _RECEIVER_RGB = (30, 110, 230)
 _DEVICE_RGB = (200, 30, 30)
@@ -101,6 +102,7 @@ class Viewer:
         self.worker: LatestWins | None = None  # fast: poses, picks, source controls
         self.slow: LatestWins | None = None  # captures, model, match map, figures
         self.panels: Panels | None = None
+        self.obstacle_layer: ObstacleLayer | None = None
         self.last_pose: PoseView | None = None
         self.last_capture: CaptureView | None = None
         self.pose_updates = 0
@@ -162,6 +164,9 @@ class Viewer:
         emu_t = self.scene.air.temperature_c
         self.panels = Panels(self.server, self.session, self, source_kind=self.source_kind,
                              emulator_temperature_c=emu_t)
+        self.obstacle_layer = ObstacleLayer.create(  # None in an empty room
+            self.server, self.scene, receiver_m=lambda: self.receiver_m,
+            on_moved=self.request_obstacles, gizmo_scale_px=GIZMO_SCALE_PX)
         self.request_pose()
         self.submit("sphere", self._predicted_sphere)
         if self.source is not None:
@@ -477,6 +482,9 @@ class Viewer:
         cls = state.size_classes(arr.amplitude)
         colors = state.order_colors(arr.order)
         top = state.strongest(arr.amplitude, mask, n_paths)
+        if self.obstacle_layer is not None:  # obstacle reflections and blocked paths: its own
+            top = self.obstacle_layer.show_rays(session.paths(pv.position_m, pv.axis), arr, top,
+                                                max_distance_m=max_d, max_order=max_o, n=n_paths)
         lines = reflection_paths(self.scene.base_position_m, self.room_size,
                                  arr.image_m[top], pv.position_m)
         seg, seg_col = state.path_segments(lines, colors[top])
@@ -650,6 +658,19 @@ class Viewer:
         assert self.session is not None and self.panels is not None
         self.session.apply(self.panels.model_settings())
         self.panels.show_model_status()
+        self.request_pose()
+        cv = self.session.relocate()
+        if cv is not None:
+            self._show_capture(cv)
+            self.request_pose()
+
+    def request_obstacles(self, scene: Scene) -> None:
+        self.submit("obstacles", lambda: self.apply_obstacles(scene))
+
+    def apply_obstacles(self, scene: Scene) -> None:
+        """An obstacle was moved: rebuild the model with ``scene``, re-run prediction and match."""
+        assert self.session is not None
+        self.session.set_base_scene(scene)
         self.request_pose()
         cv = self.session.relocate()
         if cv is not None:

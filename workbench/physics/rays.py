@@ -41,7 +41,7 @@ from .beampattern import BeamSeries, beampattern, ka_of
 from .images import ImageSources, image_sources_for_box
 from .obstacles import ImageCopies, ObstacleTables, image_copies, obstacle_tables
 
-__all__ = ["RayModel", "RayBatch", "Arrivals", "arrivals"]
+__all__ = ["RayModel", "RayBatch", "Arrivals", "arrivals", "direct_rays"]
 
 
 @dataclass(frozen=True)
@@ -256,6 +256,33 @@ class RayModel:
                         n_images=self.n_images)
 
 
+def direct_rays(m: RayModel, receiver: ArrayLike, receiver_axis: ArrayLike | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every source's ray at one receiver, float64, before occlusion (eqs. 1-3).
+
+    Returns ``(x (3,), sources (M', 3), distance (M',), cos_tx (M',), cos_rx
+    (M',), amplitude (M',))``: the amplitude a ray would have were nothing in
+    its way (:func:`arrivals` then drops the blocked and the invalid ones).
+    """
+    x = np.asarray(receiver, dtype=float).reshape(3)
+    v = m.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float).reshape(3)
+    nv = np.linalg.norm(v)
+    if not nv > 0:
+        raise ParameterError("receiver_axis must not be the zero vector")
+    v = v / nv
+    img = m.source_positions()
+    diff = x[None, :] - img
+    d = np.sqrt(np.sum(diff**2, axis=1))
+    u = diff / np.maximum(d, 1e-12)[:, None]
+    cos_t = np.sum(m.source_tx_axes() * u, axis=1)
+    cos_r = -(u @ v)
+    dt = beampattern(np.arccos(np.clip(cos_t, -1, 1)), ka=m.tx_beam.ka)
+    dr = beampattern(np.arccos(np.clip(cos_r, -1, 1)), ka=m.rx_beam.ka)
+    amp = (m.source_gammas() * dt * dr / d
+           * 10.0 ** (-m.alpha_db_per_m * d / 20.0))
+    return x, img, d, cos_t, cos_r, amp
+
+
 def arrivals(
     scene: Scene,
     receiver: ArrayLike,
@@ -271,23 +298,8 @@ def arrivals(
     tested against.
     """
     m = model or RayModel.build(scene, max_distance=max_distance)
-    x = np.asarray(receiver, dtype=float).reshape(3)
-    v = m.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float).reshape(3)
-    nv = np.linalg.norm(v)
-    if not nv > 0:
-        raise ParameterError("receiver_axis must not be the zero vector")
-    v = v / nv
-    img = m.source_positions()
+    x, img, d, cos_t, cos_r, amp = direct_rays(m, receiver, receiver_axis)
     n_img = m.n_images
-    diff = x[None, :] - img
-    d = np.sqrt(np.sum(diff**2, axis=1))
-    u = diff / np.maximum(d, 1e-12)[:, None]
-    cos_t = np.sum(m.source_tx_axes() * u, axis=1)
-    cos_r = -(u @ v)
-    dt = beampattern(np.arccos(np.clip(cos_t, -1, 1)), ka=m.tx_beam.ka)
-    dr = beampattern(np.arccos(np.clip(cos_r, -1, 1)), ka=m.rx_beam.ka)
-    amp = (m.source_gammas() * dt * dr / d
-           * 10.0 ** (-m.alpha_db_per_m * d / 20.0))
     clear = np.ones((1, d.size))  # zeroed where blocked or not a valid reflection
     m.apply_obstacles(x[None, :], np.ascontiguousarray(img.T), clear)
     keep = (d <= m.max_distance) & (clear[0] != 0)
