@@ -63,7 +63,7 @@ def obstacle_mesh(ob: Obstacle) -> tuple[np.ndarray, np.ndarray]:
     v = np.where(bits == 1, hi[None, :], lo[None, :])
     quads = np.array([(0, 4, 6, 2), (1, 3, 7, 5), (0, 1, 5, 4), (2, 6, 7, 3), (0, 2, 3, 1),
                       (4, 5, 7, 6)])  # x0, x1, y0, y1, z0, z1 (as Obstacle.triangles)
-    f = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    f = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1).reshape(12, 3)
     return v, f.astype(np.int64)
 
 
