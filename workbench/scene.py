@@ -189,6 +189,17 @@ class Obstacle:
                  (4, 5, 7, 6))  # x0, x1, y0, y1, z0, z1, each counter-clockwise from outside
         return np.array([c[list(t)] for a, b, cc, d in quads for t in ((a, b, cc), (a, cc, d))])
 
+    def moved(self, delta_m: ArrayLike) -> Obstacle:
+        """A copy translated by ``delta_m [shape=(3,)]`` metres (a mesh's planes keep their
+        normals and faces; no room check: :meth:`Scene.with_obstacles` does that)."""
+        d = np.asarray(delta_m, dtype=float).reshape(3)
+        lo, hi = np.asarray(self.min_m) + d, np.asarray(self.max_m) + d
+        changes: dict[str, Any] = {"min_m": (float(lo[0]), float(lo[1]), float(lo[2])),
+                                   "max_m": (float(hi[0]), float(hi[1]), float(hi[2]))}
+        if self.vertices is not None:
+            changes["vertices"] = np.asarray(self.vertices, dtype=float) + d[None, :]
+        return dataclasses.replace(self, **changes)
+
     def contains(self, points: ArrayLike) -> np.ndarray:
         """Boolean mask of ``points [shape=(..., 3)]`` strictly inside the obstacle.
 

@@ -73,14 +73,8 @@ def obstacle_center(ob: Obstacle) -> np.ndarray:
 
 
 def translate_obstacle(ob: Obstacle, delta_m: ArrayLike) -> Obstacle:
-    """``ob`` moved by ``delta_m [shape=(3,)]`` (a new frozen Obstacle; planes keep their normals)."""
-    d = np.asarray(delta_m, dtype=float).reshape(3)
-    lo = tuple(float(v) for v in np.asarray(ob.min_m) + d)
-    hi = tuple(float(v) for v in np.asarray(ob.max_m) + d)
-    changes: dict[str, object] = {"min_m": lo, "max_m": hi}
-    if ob.vertices is not None:
-        changes["vertices"] = np.asarray(ob.vertices, dtype=float) + d[None, :]
-    return dataclasses.replace(ob, **changes)  # type: ignore[arg-type]
+    """``ob`` moved by ``delta_m [shape=(3,)]`` (a new frozen Obstacle: :meth:`Obstacle.moved`)."""
+    return ob.moved(delta_m)
 
 
 def moved_scene(scene: Scene, name: str, delta_m: ArrayLike) -> Scene:

@@ -8,11 +8,15 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import WorkbenchError
 from ..scene import Scene, load_scene
+
+if TYPE_CHECKING:
+    from ..device.person import PersonWalk
 
 
 class UsageError(WorkbenchError):
@@ -166,6 +170,25 @@ def add_person_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--person", type=float, nargs=2, default=None, metavar=("X", "Y"),
                         help="a person (assets/person.stl, 0.45 x 0.30 x 1.80 m) standing at "
                              "X, Y on the floor: in the synthesised world only, not in the scene")
+    parser.add_argument("--person-path", default=None, metavar="FILE.csv",
+                        help="the same person walking along these floor waypoints (t_s,x,y or "
+                             "x,y; capture seq at seq / rate, 10 Hz unless --rate-hz; looping): "
+                             "in the synthesised world only (docs/obstacles.md)")
+
+
+def person_walk(args: argparse.Namespace, scene: Scene, *,
+                receiver_m: Sequence[float] | np.ndarray | None = None) -> PersonWalk | None:
+    """The walk of ``--person-path`` checked against ``scene`` (and a fixed receiver), or None."""
+    from ..device.person import PersonWalk
+
+    file = getattr(args, "person_path", None)
+    if file is None:
+        return None
+    if getattr(args, "person", None) is not None:
+        raise UsageError("give at most one of --person X Y and --person-path FILE.csv")
+    walk = PersonWalk.load(file)
+    walk.check(scene, receiver_m=receiver_m)
+    return walk
 
 
 def add_holder_argument(parser: argparse.ArgumentParser) -> None:

@@ -34,6 +34,7 @@ from ._common import (
     add_person_argument,
     add_receiver_arguments,
     add_scene_argument,
+    person_walk,
     receiver_pose,
     scene_from,
     snr_db,
@@ -159,16 +160,26 @@ def run(args: argparse.Namespace) -> int:
     if args.path_file is not None:
         if args.holder:
             raise UsageError("--holder is for --rx only (the body does not follow a --path)")
-        emulator = Emulator(scene, path=load_path(args.path_file, at_end=args.at_end),
-                            receiver_axis=args.axis, rate_hz=args.rate_hz, snr_db=snr, seed=args.seed,
-                            axis_spread_deg=spread, imu=imu)
+        rpath = load_path(args.path_file, at_end=args.at_end)
+        walk = person_walk(args, scene)
+        if walk is not None:  # the receiver must not walk into the person: each capture checked
+            if args.frames is None:
+                raise UsageError("--person-path with --path needs --frames N (each capture's "
+                                 "receiver is checked to be outside the person)")
+            walk.check_captures([rpath.position(k, args.rate_hz) for k in range(args.frames)],
+                                args.rate_hz)
+        emulator = Emulator(scene, path=rpath, receiver_axis=args.axis, rate_hz=args.rate_hz,
+                            snr_db=snr, seed=args.seed, axis_spread_deg=spread, imu=imu,
+                            person=walk)
     else:
         x, v = receiver_pose(scene, args.rx, args.axis)
         if args.holder:
             scene = world_scene(scene, None, holder_at=x)
         check_receiver(scene, x)
+        walk = person_walk(args, scene, receiver_m=x)
         emulator = Emulator(scene, receiver_m=x, receiver_axis=v, rate_hz=args.rate_hz,
-                            snr_db=snr, seed=args.seed, axis_spread_deg=spread, imu=imu)
+                            snr_db=snr, seed=args.seed, axis_spread_deg=spread, imu=imu,
+                            person=walk)
     faults = _faults(args)
 
     open_port: Callable[[], DevicePort]

@@ -16,6 +16,7 @@ from ._common import (
     add_person_argument,
     add_scene_argument,
     output_file,
+    person_walk,
     scene_from,
     snr_db,
     world_scene,
@@ -120,9 +121,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"\rlocated {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     world = world_scene(scene, args.person)  # the locator is given scene, not the person
+    walk = person_walk(args, world)
     caps = make_set(world, args.positions, seed=args.seed, snr_db=snr,
                     heights_m=(args.heights[0], args.heights[1]), perturb=perturb,
-                    axis_spread_deg=spread)
+                    axis_spread_deg=spread,
+                    world_at=None if walk is None else (lambda i: walk.world(world, i)))
     ev = evaluate(scene, caps, options=LocateOptions(metric=args.metric), progress=progress)
     s = summary(ev)
     if not args.json:  # the results first: a failure to write a figure cannot lose them

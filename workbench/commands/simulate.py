@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 from ..capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
+from ..device.person import CAPTURE_RATE_HZ
 from ..physics.orientation import random_axis_in_cone
 from ..physics.rays import arrivals
 from ..physics.synth import add_noise_and_quantise, clean_capture
@@ -21,6 +22,7 @@ from ._common import (
     add_scene_argument,
     max_distance,
     output_file,
+    person_walk,
     receiver_pose,
     scene_from,
     snr_db,
@@ -65,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     if args.holder:
         scene = world_scene(scene, None, holder_at=x)
     check_receiver(scene, x)
+    walk = person_walk(args, scene, receiver_m=x)
     if not 1 <= args.frames <= 1_000_000:
         raise UsageError(f"--frames must be in [1, 1000000], got {args.frames}")
     if args.seed is not None and args.seed < 0:
@@ -87,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
     t0_ns = int(round(args.t0_us * 1e3))
     template = ray_waveform(scene)
 
-    def capture_at(axis: np.ndarray) -> tuple[np.ndarray, int]:
-        a = arrivals(scene, x, receiver_axis=axis, max_distance=d_max)
+    def capture_at(axis: np.ndarray, seq: int = 0) -> tuple[np.ndarray, int]:
+        world = scene if walk is None else walk.world(scene, seq)
+        a = arrivals(world, x, receiver_axis=axis, max_distance=d_max)
         return clean_capture(a.delay_s, a.amplitude, template=template, adc_rate_hz=fs,
                              n_samples=args.samples, t0_s=t0_ns * 1e-9), len(a)
 
@@ -109,9 +113,13 @@ def run(args: argparse.Namespace) -> int:
                 axis = v
                 if spread:
                     axis = random_axis_in_cone(v, spread, axis_rng)
-                    clean, n_rays = capture_at(axis)
+                if spread or (walk is not None and seq > 0):
+                    clean, n_rays = capture_at(axis, seq)
                 samples = add_noise_and_quantise(clean, snr_db=snr, rng=rng)
                 data = {"seq": seq, **truth, "axis": [float(c) for c in axis]}
+                if walk is not None:
+                    data["person_m"] = [float(c) for c in walk.position(seq)]
+                    data["t_s"] = seq / CAPTURE_RATE_HZ
                 f.write(encode_annotation(AnnotationFrame(seq=seq, data=data)))
                 f.write(encode_capture(CaptureFrame(
                     seq=seq, sample_rate_hz=fs, t0_ns=t0_ns, samples=samples, adc_bits=12,

@@ -43,6 +43,7 @@ from ..scene import Scene
 from .errors import EmulatorError
 from .imu import ImuModel
 from .path import AtEnd, ReceiverPath, load_path
+from .person import PersonWalk
 
 __all__ = ["Emulator", "EmulatorSource"]
 
@@ -111,6 +112,9 @@ class Emulator:
         generator of its own seeded by ``seed``; 0 (default) keeps the axis.
     imu : an :class:`~.imu.ImuModel`: each capture carries the orientation it
         reports for the capture's true axis (a version-2 frame); None: none.
+    person : a :class:`~.person.PersonWalk`: a person walking through the world,
+        where its path puts it at ``seq / rate_hz`` (checked by the caller:
+        :meth:`~.person.PersonWalk.check`); the annotation gives ``person_m``.
     """
 
     def __init__(
@@ -129,6 +133,7 @@ class Emulator:
         gain: float | None = None,
         axis_spread_deg: float = 0.0,
         imu: ImuModel | None = None,
+        person: PersonWalk | None = None,
     ) -> None:
         if not isinstance(scene, Scene):
             raise EmulatorError(f"scene must be a Scene, got {type(scene).__name__}")
@@ -156,6 +161,7 @@ class Emulator:
             raise EmulatorError(f"imu must be an ImuModel or None, got {type(imu).__name__}")
         self._spread = spread
         self._imu = imu
+        self._person = person
         self._axis_rng = np.random.default_rng(None if seed is None else [seed, _AXIS_STREAM])
         self._rate = rate
         self._n = n_samples
@@ -315,8 +321,11 @@ class Emulator:
             axis = (st.axis if not self._spread
                     else random_axis_in_cone(st.axis, self._spread, self._axis_rng))
             imu = None if self._imu is None else self._imu.reading(axis)
-            samples = st.synth.samples(x, axis=axis, snr_db=st.snr_db, rng=self._rng,
-                                       t0_s=self._t0_s, gain=self._gain)
+            synth = st.synth
+            if self._person is not None:  # the world with the person where it is now
+                synth = synth.with_obstacles(self._person.obstacle(seq, self._rate))
+            samples = synth.samples(x, axis=axis, snr_db=st.snr_db, rng=self._rng,
+                                    t0_s=self._t0_s, gain=self._gain)
             self._seq = (seq + 1) % _SEQ_MOD
         data: dict[str, Any] = {
             "seq": seq,
@@ -329,6 +338,8 @@ class Emulator:
             "t_s": seq / self._rate,
             "source": "workbench emulate",
         }
+        if self._person is not None:
+            data["person_m"] = [float(c) for c in self._person.position(seq, self._rate)]
         capture = CaptureFrame(
             seq=seq, sample_rate_hz=int(scene.signal.adc_rate_hz),
             t0_ns=int(round(self._t0_s * 1e9)), samples=samples, adc_bits=12,

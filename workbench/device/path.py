@@ -13,6 +13,9 @@ File format (UTF-8 text, one waypoint per line)::
 * With ``x,y,z`` only, waypoint ``k`` is the position of capture ``k``
   (one waypoint per capture, no interpolation).
 
+A person's path on the floor (``plan=True``: ``workbench simulate --person-path``,
+see :mod:`.person`) has the columns ``t_s,x,y`` or ``x,y``; its points get z = 0.
+
 At the end of the path the receiver either starts again at the first waypoint
 (``at_end="loop"``, the default: a closed path is a smooth loop, an open one
 jumps back) or stays at the last waypoint (``at_end="stop"``).
@@ -35,6 +38,8 @@ __all__ = ["AtEnd", "ReceiverPath", "parse_path", "load_path"]
 AtEnd: TypeAlias = Literal["loop", "stop"]
 
 _HEADERS: dict[tuple[str, ...], bool] = {("t_s", "x", "y", "z"): True, ("x", "y", "z"): False}
+#: a plan path (``plan=True``: a person walking on the floor): no z column
+_PLAN_HEADERS: dict[tuple[str, ...], bool] = {("t_s", "x", "y"): True, ("x", "y"): False}
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,13 +108,20 @@ def _number(source: str, line: int, text: str) -> float:
     return v
 
 
-def parse_path(text: str, *, source: str = "<memory>", at_end: AtEnd = "loop") -> ReceiverPath:
+def parse_path(text: str, *, source: str = "<memory>", at_end: AtEnd = "loop",
+               plan: bool = False) -> ReceiverPath:
     """Parse the text of a waypoint file (see the module docstring).
+
+    ``plan``: a path on the floor (a person walking), columns ``t_s,x,y`` or
+    ``x,y``; its points get z = 0.
 
     Raises :class:`PathFileError` naming ``source`` and the line for: a wrong
     header, a wrong number of columns, a non-numeric or non-finite value, times
     that do not strictly increase, or no waypoint at all.
     """
+    headers = _PLAN_HEADERS if plan else _HEADERS
+    spatial = "x,y" if plan else "x,y,z"
+    n_sp = 2 if plan else 3
     timed: bool | None = None
     rows: list[list[float]] = []
     lines: list[int] = []
@@ -120,19 +132,20 @@ def parse_path(text: str, *, source: str = "<memory>", at_end: AtEnd = "loop") -
         fields = [f.strip() for f in body.split(",")]
         if not rows and timed is None and fields and not _looks_numeric(fields[0]):
             key = tuple(f.lower() for f in fields)
-            if key not in _HEADERS:
+            if key not in headers:
                 raise PathFileError(source, lineno,
-                                    f"header must be 't_s,x,y,z' or 'x,y,z', got {body!r}")
-            timed = _HEADERS[key]
+                                    f"header must be 't_s,{spatial}' or '{spatial}', got {body!r}")
+            timed = headers[key]
             continue
         if timed is None:
-            if len(fields) not in (3, 4):
+            if len(fields) not in (n_sp, n_sp + 1):
                 raise PathFileError(source, lineno,
-                                    f"expected 3 (x,y,z) or 4 (t_s,x,y,z) columns, got {len(fields)}")
-            timed = len(fields) == 4
-        want = 4 if timed else 3
+                                    f"expected {n_sp} ({spatial}) or {n_sp + 1} (t_s,{spatial}) "
+                                    f"columns, got {len(fields)}")
+            timed = len(fields) == n_sp + 1
+        want = n_sp + 1 if timed else n_sp
         if len(fields) != want:
-            names = "t_s,x,y,z" if timed else "x,y,z"
+            names = f"t_s,{spatial}" if timed else spatial
             raise PathFileError(source, lineno, f"expected {want} columns ({names}), got {len(fields)}")
         values = [_number(source, lineno, f) for f in fields]
         if timed and rows and not values[0] > rows[-1][0]:
@@ -148,6 +161,8 @@ def parse_path(text: str, *, source: str = "<memory>", at_end: AtEnd = "loop") -
         points = arr[:, 1:]
     else:
         times, points = None, arr
+    if plan:
+        points = np.column_stack([points, np.zeros(len(points))])
     return ReceiverPath(np.ascontiguousarray(points), times, tuple(lines), source).with_at_end(at_end)
 
 
@@ -159,8 +174,10 @@ def _looks_numeric(text: str) -> bool:
     return True
 
 
-def load_path(path: str | os.PathLike[str], *, at_end: AtEnd = "loop") -> ReceiverPath:
-    """Read and parse a waypoint file; :class:`PathFileError` if unreadable or invalid."""
+def load_path(path: str | os.PathLike[str], *, at_end: AtEnd = "loop",
+              plan: bool = False) -> ReceiverPath:
+    """Read and parse a waypoint file (``plan``: x, y only); :class:`PathFileError` if
+    unreadable or invalid."""
     name = os.fspath(path)
     try:
         with open(name, encoding="utf-8") as fh:
@@ -168,4 +185,4 @@ def load_path(path: str | os.PathLike[str], *, at_end: AtEnd = "loop") -> Receiv
     except (OSError, UnicodeDecodeError) as exc:
         reason = getattr(exc, "strerror", None) or exc
         raise PathFileError(name, None, f"cannot read: {reason}") from None
-    return parse_path(text, source=name, at_end=at_end)
+    return parse_path(text, source=name, at_end=at_end, plan=plan)

@@ -91,14 +91,17 @@ def _tilted(axis: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarra
 def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (24.0, 30.0),
              heights_m: tuple[float, float] = (1.0, 1.6), perturb: Mapping[str, float] | None = None,
              margin_m: float = 0.2, n_samples: int = 12500,
-             axis_spread_deg: float = 0.0) -> list[SyntheticCapture]:
+             axis_spread_deg: float = 0.0,
+             world_at: Callable[[int], Scene] | None = None) -> list[SyntheticCapture]:
     """n captures at uniform random positions (heights in ``heights_m``), unknown gain.
 
     The random draws do not depend on the perturbation: one seed gives the same
     positions, SNRs, gains and noise with and without it. ``axis_spread_deg``
     draws each receiver axis uniformly over the cone of that half-angle about
     the scene's (then tilted by ``tilt_deg``, if perturbed), from a generator of
-    its own, so the other draws do not depend on it either.
+    its own, so the other draws do not depend on it either. ``world_at(i)``: the
+    world of capture i (``scene`` plus a person walking, say), perturbed likewise;
+    a receiver it holds is drawn again.
     """
     perturb = dict(perturb or {})
     world = perturbed_scene(scene, perturb)
@@ -107,7 +110,10 @@ def make_set(scene: Scene, n: int, *, seed: int, snr_db: tuple[float, float] = (
     size = np.asarray(scene.room.size_m)
     axis_rng = np.random.default_rng([seed, 0xA815])
     out = []
-    for _ in range(n):
+    for i in range(n):
+        if world_at is not None:  # this capture's world (a person moved on)
+            world = perturbed_scene(world_at(i), perturb)
+            synth = Synthesiser(world, n_samples=n_samples)
         x = np.array([rng.uniform(margin_m, size[0] - margin_m),
                       rng.uniform(margin_m, size[1] - margin_m), rng.uniform(*heights_m)])
         # a receiver inside furniture records nothing: draw again (an empty room never

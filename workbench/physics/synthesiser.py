@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ParameterError
-from ..scene import Scene
+from ..scene import Obstacle, Scene
 from .rays import RayModel
 from .synth import OVERSAMPLE, oversampled_template, synthesise_capture
 from .transducer import ray_waveform
@@ -202,6 +202,18 @@ class Synthesiser:
         new = object.__new__(Synthesiser)
         new.__dict__.update(self.__dict__)
         new._scene = self._scene.with_air(**changes)
+        new._model = RayModel.build(new._scene, max_distance=self._max_distance)
+        return new
+
+    def with_obstacles(self, *extra: Obstacle) -> Synthesiser:
+        """A synthesiser of the scene with more obstacles (a person walking through the world).
+
+        The ray model is rebuilt; the per-ray waveform is shared. The obstacles
+        are checked as :meth:`~workbench.scene.Scene.with_obstacles` does.
+        """
+        new = object.__new__(Synthesiser)
+        new.__dict__.update(self.__dict__)
+        new._scene = self._scene.with_obstacles(*extra)
         new._model = RayModel.build(new._scene, max_distance=self._max_distance)
         return new
 
