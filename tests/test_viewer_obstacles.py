@@ -128,3 +128,17 @@ def test_blocked_selection_picks_blocked_paths_among_the_strongest(furnished: Sc
     np.testing.assert_array_equal(sel, strongest[p.blocked[strongest]])
     assert sel.size >= 1 and np.all(p.blocked[sel])
     assert blocked_selection(p, max_distance_m=10.0, max_order=3, n=0).size == 0
+
+
+def test_the_arrival_table_names_an_obstacle_reflection(furnished: Scene) -> None:
+    """An obstacle reflection has no wall counts: it was listed as "direct"."""
+    from workbench.app.state import arrival_table
+
+    a = arrivals(furnished, [2.0, 3.9, 1.0])
+    labels = [a.obstacle_names[o] if o >= 0 else "" for o in a.obstacle]
+    table = arrival_table(a.distance_m, a.amplitude, a.order, a.wall_counts, limit=len(a),
+                          labels=labels)
+    rows = table.splitlines()[2:]
+    assert sum(r.endswith("| direct |") for r in rows) == 1  # the LoS only
+    assert sum(r.endswith("| table |") for r in rows) == int(np.sum(
+        a.obstacle == a.obstacle_names.index("table")))

@@ -309,7 +309,8 @@ class Panels:
         a = pv.arrivals
         idx = np.flatnonzero(mask)
         self.g_arrivals.content = state.arrival_table(
-            a.distance_m[idx], a.amplitude[idx], a.order[idx], a.wall_counts[idx], limit=12)
+            a.distance_m[idx], a.amplitude[idx], a.order[idx], a.wall_counts[idx], limit=12,
+            labels=[a.obstacle_names[o] if o >= 0 else "" for o in a.obstacle[idx]])
 
     def show_capture(self, cv: CaptureView, match_map: np.ndarray | None, legend: str) -> None:
         res = cv.result

@@ -502,8 +502,13 @@ def quat_from_vectors(a: ArrayLike, b: ArrayLike) -> np.ndarray:
 
 def arrival_table(distance_m: ArrayLike, amplitude: ArrayLike, order: ArrayLike,
                   wall_counts: ArrayLike, *, limit: int = 10,
-                  surfaces: Sequence[str] = ("x0", "x1", "y0", "y1", "z0", "z1")) -> str:
-    """A markdown table of the first ``limit`` arrivals (in the order given)."""
+                  surfaces: Sequence[str] = ("x0", "x1", "y0", "y1", "z0", "z1"),
+                  labels: Sequence[str] | None = None) -> str:
+    """A markdown table of the first ``limit`` arrivals (in the order given).
+
+    ``labels``: per arrival, a name for the walls column where not empty (an
+    obstacle reflection has no wall counts, and is not the direct path).
+    """
     d = np.asarray(distance_m, dtype=float)
     a = np.asarray(amplitude, dtype=float)
     o = np.asarray(order, dtype=int)
@@ -515,6 +520,8 @@ def arrival_table(distance_m: ArrayLike, amplitude: ArrayLike, order: ArrayLike,
     for i in range(min(limit, d.size)):
         walls = " ".join(f"{s}x{n}" if n > 1 else s
                          for s, n in zip(surfaces, w[i], strict=True) if n) or "direct"
+        if labels is not None and labels[i]:
+            walls = labels[i]
         lines.append(f"| {i} | {d[i]:.3f} | {a[i]:.3g} | {o[i]} | {walls} |")
     if d.size > limit:
         lines.append(f"\n{d.size - limit} more")
