@@ -196,6 +196,35 @@ def test_dragging_the_table_moves_it_and_the_prediction_follows(page: Page,
     assert wait_for(lambda: layer.picked is None and not layer.h_gizmo.visible, 10)
 
 
+def test_a_click_on_an_obstacle_picks_it(page: Page, viewer: Viewer) -> None:
+    layer = viewer.obstacle_layer
+    assert layer is not None and viewer.server is not None
+    cam = list(viewer.server.get_clients().values())[0].camera
+    box = page.locator(CANVAS).first.bounding_box()
+    assert box is not None
+    ob = layer.obstacles["cabinet"]
+    # low on its face towards the camera (x = max x): off its label (at the top) and off the
+    # receiver gizmo's x arrow (which crosses the cabinet's upper half on screen)
+    at = np.array([ob.max_m[0], 0.5 * (ob.min_m[1] + ob.max_m[1]), 0.15 * ob.max_m[2]])
+    px = project(cam, at[None, :], box["width"], box["height"])[0]
+    rx = np.asarray(viewer.h_receiver.position, float).copy()
+    # the LoS sphere is clickable too (it moves the receiver) and lies in front of every
+    # obstacle from the default camera: out of the way for this click
+    viewer.h_sphere.visible = False
+    try:
+        time.sleep(1.0)
+        page.mouse.click(box["x"] + px[0], box["y"] + px[1])
+        assert wait_for(lambda: layer.picked == "cabinet" and layer.h_gizmo.visible, 10)
+    finally:
+        viewer.h_sphere.visible = True
+    assert layer.g_pick.value == "cabinet"
+    np.testing.assert_allclose(viewer.h_receiver.position, rx)
+    np.testing.assert_allclose(layer.h_gizmo.position,
+                               layer.center0["cabinet"] + layer.offset["cabinet"])
+    pick_in_page(page, NO_SELECTION)
+    assert wait_for(lambda: layer.picked is None, 10)
+
+
 def test_a_drag_cannot_push_the_table_out_of_the_room(page: Page, viewer: Viewer,
                                                       tmp_path: Path) -> None:
     layer = viewer.obstacle_layer

@@ -225,6 +225,8 @@ class ObstacleLayer:
                 "**teal**: a reflection off an obstacle face; **grey dashes**: a path an "
                 "obstacle blocks (one of the strongest were nothing in the way)")
             self.g_status = gui.add_markdown(self._status())
+        for name, h in self.h_meshes.items():  # a click on an obstacle picks it, too
+            h.on_click(lambda _e, name=name: self._clicked(name))
 
     @classmethod
     def create(cls, server: viser.ViserServer, scene: Scene, **kwargs: object
@@ -256,6 +258,10 @@ class ObstacleLayer:
             return
         self.h_gizmo.position = tuple(self.center0[self.picked] + self.offset[self.picked])
         self.h_gizmo.visible = True
+
+    def _clicked(self, name: str) -> None:
+        self.g_pick.value = name  # its callback picks it (the dropdown shows it)
+        self.pick(name)
 
     def _on_drag(self, _event: viser.TransformControlsEvent) -> None:
         if self.picked is None:
