@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import viser
@@ -226,7 +227,7 @@ class ObstacleLayer:
                 "obstacle blocks (one of the strongest were nothing in the way)")
             self.g_status = gui.add_markdown(self._status())
         for name, h in self.h_meshes.items():  # a click on an obstacle picks it, too
-            h.on_click(lambda _e, name=name: self._clicked(name))
+            h.on_click(self._click_handler(name))
 
     @classmethod
     def create(cls, server: viser.ViserServer, scene: Scene, **kwargs: object
@@ -259,9 +260,12 @@ class ObstacleLayer:
         self.h_gizmo.position = tuple(self.center0[self.picked] + self.offset[self.picked])
         self.h_gizmo.visible = True
 
-    def _clicked(self, name: str) -> None:
-        self.g_pick.value = name  # its callback picks it (the dropdown shows it)
-        self.pick(name)
+    def _click_handler(self, name: str) -> Callable[[viser.SceneNodePointerEvent[Any]], None]:
+        def clicked(_event: viser.SceneNodePointerEvent[Any]) -> None:
+            self.g_pick.value = name  # type: ignore[misc]  # (a settable property in viser)
+            self.pick(name)
+
+        return clicked
 
     def _on_drag(self, _event: viser.TransformControlsEvent) -> None:
         if self.picked is None:
