@@ -172,8 +172,8 @@ def add_person_argument(parser: argparse.ArgumentParser) -> None:
                              "X, Y on the floor: in the synthesised world only, not in the scene")
     parser.add_argument("--person-path", default=None, metavar="FILE.csv",
                         help="the same person walking along these floor waypoints (t_s,x,y or "
-                             "x,y; capture seq at seq / rate, 10 Hz unless --rate-hz; looping): "
-                             "in the synthesised world only (docs/obstacles.md)")
+                             "x,y, looping; capture seq is at seq / 10 Hz, in emulate at "
+                             "seq / --rate-hz): in the synthesised world only (docs/obstacles.md)")
 
 
 def person_walk(args: argparse.Namespace, scene: Scene, *,
