@@ -75,7 +75,8 @@ class Panels:
     """The GUI of one viewer."""
 
     def __init__(self, server: viser.ViserServer, session: Session, controls: Controls, *,
-                 source_kind: str, emulator_temperature_c: float = 20.0) -> None:
+                 source_kind: str, emulator_temperature_c: float = 20.0,
+                 model_extra: Callable[[Any], None] | None = None) -> None:
         self.controls = controls
         self.session = session
         gui = server.gui
@@ -137,6 +138,8 @@ class Panels:
             self.g_window = gui.add_multi_slider("window (m)", min=0.0, max=15.0, step=0.1,
                                                  initial_value=(float(win[0]), float(win[1])))
             self.g_model_status = gui.add_markdown("")
+            if model_extra is not None:  # e.g. the room refinement (app/calibration.py)
+                model_extra(gui)
 
             self.g_temp.on_update(lambda _e: self._field_changed("temperature", self.g_temp))
             self.g_hum.on_update(lambda _e: self._field_changed("humidity", self.g_hum))

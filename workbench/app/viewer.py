@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import viser
@@ -38,6 +38,10 @@ from . import figures, state
 from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .worker import LatestWins
+
+if TYPE_CHECKING:
+    from ..study.online import OnlineOptions
+    from .calibration import RoomRefinement
 
 __all__ = ["Viewer", "SourceKind", "GIZMO_SCALE_PX"]
 
@@ -80,8 +84,11 @@ class Viewer:
                  receiver_m: tuple[float, float, float] | None = None,
                  options: LocateOptions | None = None, verbose: bool = False,
                  rotatable_receiver: bool = False, require_client: bool = True,
-                 export_dir: str | Path | None = None) -> None:
+                 export_dir: str | Path | None = None,
+                 refine_room: OnlineOptions | None = None) -> None:
         self.scene = scene
+        self.refine_room = refine_room  # online refinement of the room (app/calibration.py)
+        self.refinement: RoomRefinement | None = None
         self.source = source
         self.source_kind: SourceKind = source_kind if source is not None else "none"
         self.host = host
@@ -160,8 +167,14 @@ class Viewer:
         self.server.on_client_disconnect(self._client_disconnected)
         self._build_scene()
         emu_t = self.scene.air.temperature_c
+        if self.refine_room is not None:
+            from .calibration import RoomRefinement
+
+            self.refinement = RoomRefinement(self, self.refine_room)
         self.panels = Panels(self.server, self.session, self, source_kind=self.source_kind,
-                             emulator_temperature_c=emu_t)
+                             emulator_temperature_c=emu_t,
+                             model_extra=None if self.refinement is None
+                             else self.refinement.build_gui)
         self.request_pose()
         self.submit("sphere", self._predicted_sphere)
         if self.source is not None:
@@ -553,6 +566,8 @@ class Viewer:
         """Locate a capture and show it (a slow job)."""
         assert self.session is not None
         cv = self.session.locate(frame, annotation)
+        if self.refinement is not None:
+            self.refinement.on_located(frame, cv)
         self._show_capture(cv)
         self.request_pose()
 

@@ -24,7 +24,7 @@ from ..capture import (
 from ..errors import WorkbenchError
 from ..match import METRICS, LocateOptions, LocateResult, Locator
 from ..scene import Scene
-from . import _tracking
+from . import _refine, _tracking
 from ._common import (
     UsageError,
     add_scene_argument,
@@ -69,6 +69,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="write per capture DIR/seq-N.npz (match map, measured and predicted "
                         "signatures) and CSVs, and DIR/locate.jsonl (docs/commands.md)")
     _tracking.add_arguments(p)
+    _refine.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -161,6 +162,7 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError(f"--connect-timeout must be zero or more seconds, got "
                          f"{args.connect_timeout}")
     _tracking.check_arguments(args)
+    _refine.check_arguments(args)
 
 
 def _row(locator: Locator, cap: CaptureFrame, res: LocateResult, truth: list[float] | None,
@@ -229,6 +231,8 @@ def run(args: argparse.Namespace) -> int:
         recorded, file_stats = open_recording(args.capture)  # NoCaptureError: nothing to locate
         frames = iter(recorded)
     export_error: str | None = None
+    refiner = _refine.Refiner(args, scene, json_rows=args.json) if args.refine_room else None
+    interrupted = False
     jsonl = None if export is None else _open_jsonl(export / "locate.jsonl")
     if not args.json:
         out.write(f"{'seq':>5} {'status':<11} {'x':>7} {'y':>7} {'z':>7} {'d_los':>7} "
@@ -247,21 +251,27 @@ def run(args: argparse.Namespace) -> int:
                 if truth is not None:
                     truths[fr.seq] = truth
                 continue
+            if refiner is not None:  # a newer accepted fit locates from here on
+                locator = refiner.locator(locator, by_air)
             t_start = time.perf_counter()
             res = frame_locator(locator, fr, by_air).locate(
                 fr.samples, t0_s=fr.t0_ns * 1e-9, sample_rate_hz=fr.sample_rate_hz,
                 adc_bits=fr.adc_bits, orientation=fr.orientation)
             row = _row(locator, fr, res, truths.pop(fr.seq, None), time.perf_counter() - t_start)
             row.update(_axis_fields(res))
+            if refiner is not None:
+                row["scene_revision"] = refiner.revision
             rows.append(row)
             out.write((json.dumps(row) if args.json else _table_line(row)) + "\n")
             out.flush()
             if export is not None and export_error is None:
                 export_error = _export(export, jsonl, locator, fr, res, row)
+            if refiner is not None:
+                refiner.add(fr, res)
             if args.frames is not None and len(rows) >= args.frames:
                 break
     except KeyboardInterrupt:
-        pass
+        interrupted = True
     finally:
         if source is not None:
             source.stop()
@@ -276,6 +286,10 @@ def run(args: argparse.Namespace) -> int:
             "p90_error_m": round(float(np.percentile(errs, 90)), 4) if errs.size else None,
             "skipped_bytes": dstats.bytes_skipped, "bad_frames": dstats.errors,
             "lost_captures": dstats.seq_gaps, "dropped_captures": dropped}
+    refine_error = None
+    if refiner is not None:
+        summ.update(refiner.finish(interrupted=interrupted))
+        refine_error = refiner.write()
     out.write((json.dumps({"summary": summ}) if args.json else _summary_text(summ)) + "\n")
     out.flush()
     if jsonl is not None and export_error is None:
@@ -289,6 +303,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"no capture located from {args.serial or args.capture} ({reason})")
     if export_error is not None:
         raise UsageError(f"export stopped: {export_error} (the results above are complete)")
+    if refine_error is not None:
+        raise UsageError(f"{refine_error} (the results above are complete)")
     return 0
 
 

@@ -9,6 +9,7 @@ import threading
 from typing import TYPE_CHECKING, Any
 
 from ..errors import WorkbenchError
+from . import _refine
 from ._common import UsageError, add_scene_argument, receiver_pose, scene_from
 
 if TYPE_CHECKING:  # the viewer (viser, matplotlib) is imported when `view` runs
@@ -48,6 +49,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--export-dir", metavar="DIR", default="figures",
                    help="folder the GUI's 'export figures' button writes PNGs to "
                         "(default ./figures)")
+    _refine.add_arguments(p, viewer=True)
     p.set_defaults(func=run)
 
 
@@ -82,6 +84,8 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     from ..capture import CaptureSource, ReplaySource, SerialSource
     from ..device.emulator import EmulatorSource
 
+    _refine.check_arguments(args)
+    refine = _refine.options_from(args) if args.refine_room else None
     scene = scene_from(args)
     rx_arg = args.rx if args.rx is not None else (2.6, 1.7, 1.27)
     rx, _ = receiver_pose(scene, rx_arg, None)
@@ -107,7 +111,7 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
         kind = "emulator"
     return Viewer(scene, source=source, source_kind=kind, host=host, port=args.port,
                   receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])),
-                  export_dir=args.export_dir)
+                  export_dir=args.export_dir, refine_room=refine)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,169 @@
+"""Online calibration (issue 10, item 2): a stream of located captures refines the room.
+
+The stream is a walk through issue 10's mismatched office, synthesised by the foreign
+simulator (``workbench.testing.foreign``: pyroomacoustics' image sources, its own
+acoustics), located by the locator with the stated scene as a live run would. Seeds:
+the walk 31 and the other room 32 were not looked at before these tests were written
+(development used walks of seed 2024 and 7).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tracemalloc
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from workbench.errors import ParameterError
+from workbench.match import Locator
+from workbench.scene import load_scene
+from workbench.study.calibrate import CalibrationError
+from workbench.study.objective import CalCapture
+from workbench.study.online import OnlineCalibrator, OnlineOptions, fit_lines
+from workbench.testing import World, mismatched_office, tilted, walk
+
+N_WALK = 36
+TRUE_T = 21.5
+
+
+@pytest.fixture(scope="module")
+def stated():
+    return load_scene("dijk2003-office")
+
+
+@pytest.fixture(scope="module")
+def stream(stated):
+    """(capture, locate result) of a 36-capture walk at 10 Hz, located with the stated scene."""
+    world = mismatched_office(stated)
+    rng = np.random.default_rng(31)
+    loc = Locator(stated)
+    out = []
+    for i, p in enumerate(walk(world, N_WALK, 10.0, 0.8, rng)):
+        c = world.capture(p, axis=tilted(stated.receiver_axis, 6.0, rng), snr_db=24.0, seed=rng,
+                          t0_s=(0.0, 200e-6))
+        out.append((CalCapture(samples=c.samples, t0_s=c.t0_s, seq=i),
+                    loc.locate(c.samples, t0_s=c.t0_s)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def refined(stated, stream):
+    cal = OnlineCalibrator(stated, OnlineOptions(every=15, window=24, min_captures=10))
+    fits = []
+    for cap, res in stream:
+        cal.add(cap, res)
+        if cal.due():
+            fits.append(cal.refit())
+    return cal, fits
+
+
+def test_temperature_moves_toward_the_truth_and_chi2_improves(stated, refined):
+    cal, fits = refined
+    assert len(fits) >= 2 and cal.refits == len(fits)
+    assert cal.current is not None and cal.revision >= 1, [f.reason for f in fits]
+    cur = cal.current
+    t = cur.values["temperature_c"]
+    assert "temperature_c" not in cur.undetermined
+    assert abs(t - TRUE_T) < abs(stated.air.temperature_c - TRUE_T) - 0.3, t
+    assert 0 < cur.sigma["temperature_c"] < 0.5
+    assert cur.chi2_after < cur.chi2_stated
+    assert cur.chi2_after <= cur.chi2_previous
+    # the fitted scene carries the determined values, the others as stated
+    assert cal.scene_now.air.temperature_c == pytest.approx(t)
+    for n in cur.undetermined:
+        assert cur.values[n] == cur.stated_values[n]
+    assert len(cur.used) <= 24 and cal.seen == N_WALK
+    lines = fit_lines(cur)
+    assert any(line.startswith("temperature_c: stated 20, fitted") for line in lines)
+
+
+def test_captures_from_another_room_do_not_drag_the_fit(stated, stream):
+    """Two captures from a larger, colder room that the locator took for good ones (status
+    ok, chi^2 1) enter the window: they are rejected and the fit stays where it was.
+    (Development: one such capture of seed 32 passed the locator as ok with chi^2 1.09
+    and, before the screen at the fit's start, pulled the ceiling 1 cm down.)"""
+    good = [(c, r) for c, r in stream if r.status == "ok"][-20:]
+    other = World.from_scene(stated).replace(room_m=(5.0, 9.0, 3.4), temperature_c=12.0)
+    rng = np.random.default_rng(33)
+    loc = Locator(stated)
+    wrong = []
+    for k, p in enumerate(([2.0, 4.0, 1.2], [3.1, 2.5, 1.4])):
+        c = other.capture(p, snr_db=24.0, seed=rng)
+        res = loc.locate(c.samples, t0_s=c.t0_s)
+        pos = res.position_m if res.position_m is not None else np.array(p)
+        wrong.append((CalCapture(samples=c.samples, t0_s=c.t0_s, seq=900 + k),
+                      SimpleNamespace(status="ok", position_m=pos, chi2=1.0,
+                                      speed_m_s=res.speed_m_s)))
+
+    def fit(extra):
+        oc = OnlineCalibrator(stated, OnlineOptions(every=100, window=24, min_captures=10))
+        for cap, r in good[:8] + (wrong if extra else []) + good[8:]:
+            assert oc.add(cap, r)
+        f = oc.refit()
+        assert f is not None
+        return f
+
+    clean, dragged = fit(False), fit(True)
+    assert {900, 901} <= set(dragged.rejected), dragged.rejected
+    assert not {900, 901} & set(dragged.used)
+    assert dragged.values["temperature_c"] == pytest.approx(clean.values["temperature_c"], abs=0.2)
+    for a in "xyz":
+        n = f"room.size_m.{a}"
+        assert dragged.values[n] == pytest.approx(clean.values[n], abs=0.003), n
+
+
+def test_memory_is_bounded_by_the_window(stated, stream):
+    cal = OnlineCalibrator(stated, OnlineOptions(every=10_000, window=12, min_captures=10))
+    cap, res = next((c, r) for c, r in stream if r.status == "ok")
+
+    def feed(n, start):
+        for k in range(n):
+            assert cal.add(dataclasses.replace(cap, seq=start + k), res)
+
+    feed(50, 0)
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    feed(300, 50)
+    grown = tracemalloc.get_traced_memory()[0] - base
+    tracemalloc.stop()
+    assert len(cal) == 12 and cal.added == 350 and cal.seen == 350
+    assert grown < cap.samples.nbytes * 4, grown  # 300 captures more: about nothing more
+    assert [e.cap.seq for e in cal._window] == list(range(338, 350))
+
+
+def test_bad_captures_do_not_enter_and_nothing_is_written_before_a_fit(stated, stream, tmp_path):
+    cal = OnlineCalibrator(stated)
+    cap, res = stream[0]
+    assert not cal.add(cap, SimpleNamespace(status="ambiguous", position_m=res.position_m,
+                                            chi2=0.5, speed_m_s=343.2))
+    assert not cal.add(cap, SimpleNamespace(status="ok", position_m=res.position_m, chi2=50.0,
+                                            speed_m_s=343.2))
+    assert len(cal) == 0 and cal.seen == 2 and cal.refit() is None and not cal.due()
+    with pytest.raises(CalibrationError, match="no fit yet"):
+        cal.write(tmp_path / "x.toml")
+    assert not (tmp_path / "x.toml").exists()
+
+
+def test_the_fitted_scene_is_written_and_loads(stated, refined, tmp_path):
+    cal, _ = refined
+    out = cal.write(tmp_path / "fitted.toml")
+    s = load_scene(out)
+    cur = cal.current
+    assert cur is not None
+    assert s.air.temperature_c == pytest.approx(cur.values["temperature_c"])
+    text = out.read_text()
+    assert text.startswith(f"# Calibrated online (revision {cur.revision})")
+    assert "+-" in text
+    for n in cur.undetermined:  # never written: as stated
+        assert f"{n} = " in text and "as stated" in text
+    with pytest.raises(ParameterError, match="cannot write"):
+        cal.write(tmp_path / "missing" / "fitted.toml")
+
+
+def test_options_are_checked(stated):
+    for bad in ({"every": 0}, {"window": 5, "min_captures": 10}, {"max_chi2": -1.0},
+                {"fit": ("room.colour",)}):
+        with pytest.raises(ParameterError):
+            OnlineCalibrator(stated, OnlineOptions(**bad))  # type: ignore[arg-type]

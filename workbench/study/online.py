@@ -1,0 +1,543 @@
+"""Online calibration: the room-wide parameters refined from a stream of located captures.
+
+Issue 10, item 2. The live locator (``workbench locate --refine-room``) and the
+viewer hand every located capture to an :class:`OnlineCalibrator`
+(:meth:`~OnlineCalibrator.add`). It keeps a bounded window of the most recent
+captures whose fit was good (status ``ok``, chi^2 per sample below
+:attr:`OnlineOptions.max_chi2`): their raw samples, the located position and the
+sound speed the locator fitted. Every :attr:`OnlineOptions.every` new captures
+(:meth:`~OnlineCalibrator.due`) the caller runs :meth:`~OnlineCalibrator.refit`,
+off the capture path if it likes (the object is thread-safe: ``add`` copies
+into the window under a lock, ``refit`` works on a snapshot).
+
+A refit is a self-mode calibration (:mod:`workbench.study.calibrate`) of the
+window, with its building blocks: the weighted residuals of
+:mod:`workbench.study.objective` over the room-wide parameters and every
+capture's position and tilt (bundle adjustment, sparse Jacobian), grid scans
+of the parameters whose objective ripples, robust weights (a capture whose
+chi^2 is more than 3 times the median is down-weighted, beyond 10 times
+rejected), and the uncertainty from the curvature at the solution. It differs in
+three ways that make it cheap enough for a stream:
+
+* the captures are not located again: the live locator already did, and the
+  positions enter the fit scaled about the base station by the ratio of the
+  sound speeds (the fitted one over the one the locator used), as in self mode;
+* the first refit scans the full ranges, later ones only a narrow range about
+  the last accepted values (the window moves slowly);
+* by default only the parameters a walk determines well are fitted
+  (:data:`DEFAULT_ONLINE_FIT`: temperature, room size, floor and ceiling
+  reflection); ``fit`` takes the names of ``workbench calibrate --fit``.
+
+A refit is *accepted* (a new revision of the scene) when it improves the
+window's chi^2 on both the stated scene and the current revision; parameters
+whose 1-sigma uncertainty exceeds their resolution
+(:data:`~workbench.study.fitparams.FIT_PARAMETERS`) are left as stated, as
+``calibrate`` does, and never written (:meth:`~OnlineCalibrator.write`).
+
+Memory: at most ``window`` captures (each its raw samples, ~25 kB for 50 ms at
+250 kHz) and the current fit; nothing grows with the length of the stream.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..scene import Scene
+from .calibrate import (
+    CalibrationError,
+    _chi2,
+    _fit,
+    _Problem,
+    _pulse_width,
+    _ranges,
+    _robust,
+    _scan,
+    _sigma,
+    _temperature_of,
+    _variables,
+    capture_speed,
+)
+from .fitparams import FIT_PARAMETERS, apply_offsets, expand_fit, scene_is_physical, stated_value
+from .objective import CalCapture, Measured, Predictor, measure, stated_chain
+
+__all__ = ["DEFAULT_ONLINE_FIT", "OnlineOptions", "OnlineFit", "OnlineCalibrator", "RefitThread",
+           "fit_lines"]
+
+#: What a walk determines well: the air (through the sound speed), the room's size and
+#: the two large horizontal surfaces (the floor and ceiling echoes every capture has).
+DEFAULT_ONLINE_FIT: tuple[str, ...] = ("temperature_c", "room.size_m", "room.reflection.z0",
+                                       "room.reflection.z1")
+
+
+@dataclass(frozen=True)
+class OnlineOptions:
+    """How the online calibrator chooses captures and when it refits.
+
+    fit : parameter names or groups as ``workbench calibrate --fit`` takes them.
+    every : refit after this many new captures entered the window.
+    window : at most this many (the most recent good) captures are kept and fitted.
+    min_captures : no refit with fewer captures in the window.
+    max_chi2 : a located capture enters only with status ``ok`` and a chi^2 per sample
+        (``LocateResult.chi2``) at most this.
+    max_nfev : least-squares evaluations per fit (each one predicts every capture).
+    """
+
+    fit: tuple[str, ...] = DEFAULT_ONLINE_FIT
+    every: int = 10
+    window: int = 24
+    min_captures: int = 10
+    max_chi2: float = 3.0
+    max_nfev: int = 8
+
+    def validated(self) -> OnlineOptions:
+        for name in ("every", "window", "min_captures", "max_nfev"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ParameterError(f"online calibration: {name} must be a positive integer, "
+                                     f"got {v!r}")
+        if self.min_captures > self.window:
+            raise ParameterError(f"online calibration: min_captures {self.min_captures} exceeds "
+                                 f"the window of {self.window}")
+        if not (np.isfinite(self.max_chi2) and self.max_chi2 > 0):
+            raise ParameterError(f"online calibration: max_chi2 must be positive, got "
+                                 f"{self.max_chi2!r}")
+        expand_fit(list(self.fit))  # unknown names: ParameterError
+        return self
+
+
+@dataclass(frozen=True)
+class _Entry:
+    cap: CalCapture
+    position_m: np.ndarray  # located
+    speed_m_s: float  # the sound speed the locator used for it
+
+
+@dataclass(frozen=True)
+class OnlineFit:
+    """One refit of the window.
+
+    values, sigma : fitted value and 1-sigma uncertainty per parameter (natural units;
+        an undetermined one has its stated value and its sigma, possibly inf).
+    chi2_stated, chi2_previous, chi2_after : weighted chi^2 per sample of the window's
+        used captures with the stated scene, the revision in force before, and this fit.
+    accepted : whether it became the current revision (``revision`` is then its number).
+    """
+
+    revision: int
+    accepted: bool
+    scene: Scene
+    values: dict[str, float]
+    sigma: dict[str, float]
+    stated_values: dict[str, float]
+    undetermined: dict[str, str]
+    tied: list[list[str]]
+    chi2_stated: float
+    chi2_previous: float
+    chi2_after: float
+    used: list[int]
+    rejected: dict[int, str]
+    seen: int
+    elapsed_s: float
+    reason: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    def report(self) -> dict[str, Any]:
+        """JSON-serialisable (an infinite sigma is null)."""
+        def fin(v: float | None) -> float | None:
+            return v if v is not None and np.isfinite(v) else None
+
+        return {"revision": self.revision, "accepted": self.accepted, "reason": self.reason,
+                "parameters": {n: {"stated": self.stated_values[n], "fitted": self.values[n],
+                                   "sigma": fin(self.sigma.get(n)),
+                                   "unit": FIT_PARAMETERS[n].unit,
+                                   "determined": n not in self.undetermined}
+                               for n in self.stated_values},
+                "tied": self.tied, "chi2_per_sample_stated": self.chi2_stated,
+                "chi2_per_sample_previous": self.chi2_previous,
+                "chi2_per_sample_after": self.chi2_after, "captures_used": self.used,
+                "captures_rejected": {str(k): v for k, v in self.rejected.items()},
+                "captures_seen": self.seen, "elapsed_s": round(self.elapsed_s, 2),
+                "warnings": self.warnings}
+
+    def header(self, stated_name: str) -> list[str]:
+        """Comment lines for the fitted scene file (as ``workbench calibrate`` writes)."""
+        lines = [f"Calibrated online (revision {self.revision}) from {len(self.used)} captures "
+                 f"of scene {stated_name!r} ({self.seen} captures seen).",
+                 f"Fit quality (weighted chi^2 per sample): before {self.chi2_stated:.3f}, "
+                 f"after {self.chi2_after:.3f}."]
+        for n, v0 in self.stated_values.items():
+            unit = FIT_PARAMETERS[n].unit
+            if n in self.undetermined:
+                lines.append(f"  {n} = {v0:g} {unit} (as stated: {self.undetermined[n]})")
+            else:
+                lines.append(f"  {n} = {self.values[n]:.6g} +- {self.sigma[n]:.2g} {unit} "
+                             f"(stated {v0:g})")
+        for group in self.tied:
+            lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
+        lines.append("Captures used (seq): " + _ranges(self.used))
+        if self.rejected:
+            lines.append("Captures rejected (seq): " + _ranges(sorted(self.rejected)))
+        lines += ["warning: " + w for w in self.warnings]
+        return lines
+
+
+class OnlineCalibrator:
+    """A bounded window of good located captures and the room's fit to it (module docstring).
+
+    ``scene`` is the stated scene (what the user gave); :attr:`scene_now` the current
+    revision's (the stated one until a refit is accepted).
+    """
+
+    def __init__(self, scene: Scene, options: OnlineOptions | None = None) -> None:
+        self.stated = scene
+        self.options = (options or OnlineOptions()).validated()
+        names = expand_fit(list(self.options.fit))
+        self.warnings: list[str] = []
+        for which in ("transmitter", "receiver"):
+            if getattr(scene, which).kind != "resonator":
+                dropped = [n for n in names if n.startswith(f"transducers.{which}.")]
+                if dropped:
+                    names = [n for n in names if n not in dropped]
+                    self.warnings.append(f"the {which} is a measured response: its center_hz "
+                                         "and q are not fitted")
+        if not names:
+            raise ParameterError("online calibration: nothing to fit")
+        self.names = names
+        self._window: deque[_Entry] = deque(maxlen=self.options.window)
+        self._lock = threading.Lock()
+        self._since = 0  # captures added since the last refit began
+        self.seen = 0  #: located captures offered to add()
+        self.added = 0  #: captures that entered the window
+        self.refits = 0  #: refits run
+        self.current: OnlineFit | None = None  #: the accepted fit in force
+        self.last: OnlineFit | None = None  #: the last refit, accepted or not
+        self._chain = stated_chain(scene)
+        self._width = _pulse_width(self._chain)
+
+    # ------------------------------------------------------------------ the stream
+
+    @property
+    def revision(self) -> int:
+        """0 for the stated scene, then 1, 2, ... per accepted refit."""
+        cur = self.current
+        return 0 if cur is None else cur.revision
+
+    @property
+    def scene_now(self) -> Scene:
+        cur = self.current
+        return self.stated if cur is None else cur.scene
+
+    def __len__(self) -> int:
+        return len(self._window)
+
+    def add(self, capture: CalCapture, result: Any) -> bool:
+        """Offer a located capture (``result``: its :class:`~workbench.match.LocateResult`).
+
+        Returns whether it entered the window (status ``ok``, a position, chi^2 at most
+        ``max_chi2``). The samples are copied: the caller may reuse its buffers.
+        """
+        self.seen += 1
+        pos = getattr(result, "position_m", None)
+        chi2 = getattr(result, "chi2", None)
+        if (getattr(result, "status", None) != "ok" or pos is None
+                or chi2 is None or not chi2 <= self.options.max_chi2):
+            return False
+        speed = getattr(result, "speed_m_s", None)
+        if speed is None or not np.isfinite(speed) or speed <= 0:
+            speed = capture_speed(self.scene_now, capture)
+        cap = replace(capture, samples=np.array(capture.samples, copy=True), truth_m=None)
+        with self._lock:
+            self._window.append(_Entry(cap, np.array(pos, dtype=float), float(speed)))
+            self._since += 1
+            self.added += 1
+        return True
+
+    @property
+    def pending(self) -> int:
+        """Captures that entered the window since the last refit began."""
+        return self._since
+
+    def due(self) -> bool:
+        """Whether a refit should run now (``every`` new captures, enough in the window)."""
+        with self._lock:
+            return (self._since >= self.options.every
+                    and len(self._window) >= self.options.min_captures)
+
+    # ------------------------------------------------------------------ the fit
+
+    def refit(self, *, progress: Callable[[], None] | None = None) -> OnlineFit | None:
+        """Fit the window now; the fit (accepted or not), or None with too few captures.
+
+        Safe to call from another thread than :meth:`add`'s.
+        """
+        with self._lock:
+            entries = list(self._window)
+            self._since = 0
+            seen = self.seen
+        if len(entries) < self.options.min_captures:
+            return None
+        t_start = time.perf_counter()
+        fit = self._fit(entries, seen, progress)
+        fit = replace(fit, elapsed_s=time.perf_counter() - t_start)
+        with self._lock:
+            self.refits += 1
+            if fit.accepted:
+                self.current = fit
+            self.last = fit
+        return fit
+
+    def _fit(self, entries: list[_Entry], seen: int, progress: Callable[[], None] | None
+             ) -> OnlineFit:
+        stated = self.stated
+        caps = [e.cap for e in entries]
+        names = list(self.names)
+        warnings = list(self.warnings)
+        if "temperature_c" in names and all(c.temperature_c is not None for c in caps):
+            names.remove("temperature_c")
+            warnings.append("temperature_c is not fitted: every frame carries its measured "
+                            "temperature")
+        stated_values = {n: stated_value(stated, n) for n in names}
+        bs = np.asarray(stated.base_position_m, dtype=float)
+        chain = self._chain
+        c0 = chain.speed_m_s
+        # positions as if located at the stated scene's speed (the problem scales them
+        # by c(theta) / c(stated) about the base station)
+        pos0 = np.array([bs + (e.position_m - bs) * capture_speed(stated, e.cap) / e.speed_m_s
+                         for e in entries])
+        meas: list[Measured] = []
+        keep: list[int] = []
+        rejected: dict[int, str] = {}
+        for i, (cap, p) in enumerate(zip(caps, pos0, strict=True)):
+            d = float(np.linalg.norm(p - bs)) * c0 / capture_speed(stated, cap)
+            try:
+                meas.append(measure(cap, d, chain=chain))
+                keep.append(i)
+            except ParameterError as exc:
+                rejected[cap.seq] = str(exc)
+        caps = [caps[i] for i in keep]
+        pos0 = pos0[keep]
+        pulse_m = chain.template.size / chain.adc_rate_hz * c0
+        reach = max(float(np.max([(m.k1 + 1) * chain.decimation / chain.adc_rate_hz * c0
+                                  + c0 * m.t0_s for m in meas])) + pulse_m, 1.0) if meas else 1.0
+        predictor = Predictor(chain, max_distance_m=reach)
+        variables, tied = _variables(names, warnings)
+        prob = _Problem(stated, caps, meas, pos0, variables, True, predictor,
+                        progress if progress is not None else None)
+        prob.located_at = stated
+        n_x = prob.n_global + len(caps) * prob.per
+        x_stated = np.zeros(n_x)
+        chi2_stated_caps = _chi2(prob, x_stated)
+        # start: the current revision's values; before any, the located captures' speeds
+        prev = self.current
+        x = np.zeros(n_x)
+        narrow: tuple[str, ...] = ()
+        for i, vs in enumerate(variables):
+            n = vs[0]
+            if prev is not None and n in prev.values and n not in prev.undetermined:
+                x[i] = (prev.values[n] - stated_values[n]) / FIT_PARAMETERS[n].scale
+                narrow += (n,)
+        if prev is None and "temperature_c" in names:
+            speeds = [e.speed_m_s for e in entries if e.cap.temperature_c is None]
+            if speeds:
+                t_start = _temperature_of(float(np.median(speeds)))
+                i_t = variables.index(["temperature_c"])
+                x[i_t] = (t_start - stated_values["temperature_c"]) / FIT_PARAMETERS[
+                    "temperature_c"].scale
+        chi2_start = _chi2(prob, x)
+        chi2_prev_caps = chi2_start if prev is not None else chi2_stated_caps
+        screened = _screen(prob, chi2_start, rejected)
+
+        def robust() -> None:  # calibrate's weights; the screened captures stay out
+            _robust(prob, _chi2(prob, x), rejected)
+            for i, why in screened.items():
+                prob.weights[i] = 0.0
+                rejected[prob.caps[i].seq] = why
+
+        x = _scan(prob, x, narrow=prev is not None, narrow_names=narrow)
+        x = _fit(prob, x, max_nfev=self.options.max_nfev)
+        robust()
+        if np.any(prob.weights[[i for i in range(len(caps)) if i not in screened]] < 1):
+            x = _fit(prob, x, max_nfev=self.options.max_nfev)
+            robust()
+        sig = _sigma(prob, x, self._width)
+        values = prob.values(x[:prob.n_global])
+        sigma: dict[str, float] = {}
+        undetermined: dict[str, str] = {}
+        for i, vs in enumerate(variables):
+            for n in vs:
+                sigma[n] = float(sig[i] * FIT_PARAMETERS[n].scale)
+                if not sigma[n] <= FIT_PARAMETERS[n].resolution:
+                    undetermined[n] = (f"not determined by the window: uncertainty "
+                                       f"{sigma[n]:.3g} {FIT_PARAMETERS[n].unit} > "
+                                       f"{FIT_PARAMETERS[n].resolution:g}")
+        chi2_after_caps = _chi2(prob, x)
+        w = prob.weights > 0
+        sizes = np.array([m.size for m in meas], dtype=float)
+
+        def total(c: np.ndarray) -> float:
+            return float(np.sum(c[w] * sizes[w]) / np.sum(sizes[w])) if w.any() else np.inf
+
+        before, previous, after = total(chi2_stated_caps), total(chi2_prev_caps), total(
+            chi2_after_caps)
+        determined = {n: v for n, v in values.items() if n not in undetermined}
+        out_scene = apply_offsets(stated, determined)
+        reason = ""
+        if not w.any():
+            reason = "every capture of the window was rejected"
+        elif scene_is_physical(out_scene):
+            reason = f"an impossible scene ({scene_is_physical(out_scene)})"
+        elif not determined:
+            reason = "no parameter determined by the window"
+        elif not after < before:
+            reason = f"no improvement on the stated scene (chi^2 {before:.3f} -> {after:.3f})"
+        elif not after <= previous:
+            reason = (f"no improvement on revision {self.revision} (chi^2 {previous:.3f} -> "
+                      f"{after:.3f})")
+        accepted = not reason
+        for n, why in undetermined.items():
+            warnings.append(f"{n}: {why}; left as stated")
+        return OnlineFit(
+            revision=self.revision + 1 if accepted else self.revision, accepted=accepted,
+            scene=out_scene if accepted else self.scene_now,
+            values={n: (values[n] if n not in undetermined else stated_values[n]) for n in names},
+            sigma=sigma, stated_values=stated_values, undetermined=undetermined, tied=tied,
+            chi2_stated=before, chi2_previous=previous, chi2_after=after,
+            used=[c.seq for c, wi in zip(caps, prob.weights, strict=True) if wi > 0],
+            rejected=rejected, seen=seen, elapsed_s=0.0, reason=reason, warnings=warnings)
+
+    # ------------------------------------------------------------------ output
+
+    def fitted_scene(self) -> Scene:
+        """The current revision's scene; :class:`CalibrationError` before any accepted fit."""
+        cur = self.current
+        if cur is None:
+            raise CalibrationError(self._why_none())
+        return cur.scene
+
+    def _why_none(self) -> str:
+        if self.last is not None:
+            return f"no fit accepted yet (the last refit: {self.last.reason})"
+        return (f"no fit yet: {len(self)} good captures in the window of "
+                f"{self.options.window}, a refit needs {self.options.min_captures} "
+                f"({self.seen} captures seen)")
+
+    def write(self, path: str | Path, *, name: str | None = None) -> Path:
+        """Write the current revision's scene (scene_io), with a header of the fitted values.
+
+        Only determined parameters differ from the stated scene. Raises
+        :class:`CalibrationError` before any accepted fit and
+        :class:`~workbench.errors.ParameterError` when the file cannot be written.
+        """
+        from ..scene_io import write_scene
+
+        cur = self.current
+        if cur is None:
+            raise CalibrationError(self._why_none() + "; nothing written")
+        scene = cur.scene.replace(name=name or f"{self.stated.name}-calibrated")
+        return write_scene(scene, path, header=cur.header(self.stated.name))
+
+
+#: At the fit's start (the revision in force), a capture whose chi^2 per sample exceeds
+#: this many times the window's median is rejected before the fit: it does not fit the
+#: room the others agree on (a capture from elsewhere that the locator took for a good
+#: one; after the fit its position and tilt would have absorbed part of it).
+SCREEN_RATIO = 3.0
+
+
+def _screen(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> dict[int, str]:
+    """Reject (weight 0) the captures beyond :data:`SCREEN_RATIO`; their reasons by index."""
+    med = float(np.median(chi2))
+    out: dict[int, str] = {}
+    for i, q in enumerate(chi2):
+        if med > 0 and q > SCREEN_RATIO * med:
+            prob.weights[i] = 0.0
+            out[i] = rejected[prob.caps[i].seq] = (
+                f"chi2 {q / med:.1f} x the median at the start: does not fit the room the "
+                "others agree on")
+    return out
+
+
+def fit_lines(fit: OnlineFit | None) -> list[str]:
+    """One line per parameter: stated, fitted +- sigma (or 'not determined'), for displays."""
+    if fit is None:
+        return []
+    out = []
+    for n in fit.stated_values:
+        unit = FIT_PARAMETERS[n].unit
+        v0 = fit.stated_values[n]
+        if n in fit.undetermined:
+            out.append(f"{n}: stated {v0:g} {unit}, not determined (left as stated)")
+        else:
+            out.append(f"{n}: stated {v0:g}, fitted {fit.values[n]:.6g} +- "
+                       f"{fit.sigma[n]:.2g} {unit}")
+    return out
+
+
+class RefitThread:
+    """Runs :meth:`OnlineCalibrator.refit` on a thread of its own, off the capture path.
+
+    :meth:`poke` after each :meth:`~OnlineCalibrator.add`: it starts a refit when one is
+    due and none is running (at most one at a time; nothing queues up: a refit that
+    became due meanwhile runs when the running one ends). ``on_fit`` is
+    called on that thread with each fit; an exception of a refit goes to ``on_error``
+    (or is kept in :attr:`error`) and does not stop later ones.
+    """
+
+    def __init__(self, calibrator: OnlineCalibrator, *,
+                 on_fit: Callable[[OnlineFit], None] | None = None,
+                 on_error: Callable[[BaseException], None] | None = None) -> None:
+        self.calibrator = calibrator
+        self.on_fit = on_fit
+        self.on_error = on_error
+        self.error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def busy(self) -> bool:
+        t = self._thread
+        return t is not None and t.is_alive()
+
+    def poke(self, *, force: bool = False) -> bool:
+        """Start a refit if one is due (or ``force``: whenever the window is big enough)
+        and none is running; whether one was started."""
+        with self._lock:
+            if self.busy:
+                return False
+            cal = self.calibrator
+            if not (cal.due() or (force and len(cal) >= cal.options.min_captures)):
+                return False
+            self._thread = threading.Thread(target=self._run, name="workbench-refit",
+                                            daemon=True)
+            self._thread.start()
+            return True
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for the running refit; False if it is still running after ``timeout``."""
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
+        return not self.busy
+
+    def _run(self) -> None:
+        first = True
+        while first or self.calibrator.due():  # what came while it fitted: again
+            first = False
+            try:
+                fit = self.calibrator.refit()
+                if fit is not None and self.on_fit is not None:
+                    self.on_fit(fit)
+            except Exception as exc:  # reported, never kills the stream
+                self.error = exc
+                if self.on_error is not None:
+                    self.on_error(exc)
+                return
