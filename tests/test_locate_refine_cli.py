@@ -109,3 +109,32 @@ def test_refine_options_are_checked(tmp_path, args, message):
     r = wb("locate", "dijk2003-office", str(tmp_path / "none.usig"), *args)
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1
+
+
+def test_live_refine_room_on_the_emulators_pty():
+    """--serial: the refits run on their own thread while captures keep coming; the rows
+    carry scene_revision and the summary counts the refits. (The emulator writes the
+    scene's air into every frame, so the temperature is not fitted: a warning says so.)"""
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    dev = subprocess.Popen(
+        [sys.executable, "-m", "workbench", "emulate", "dijk2003-office", "--pty", "--rx", "2.6",
+         "1.7", "1.27", "--rate-hz", "2", "--seed", "5", "--frames", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root)
+    try:
+        assert dev.stdout is not None
+        m = re.fullmatch(r"device: (\S+)\n", dev.stdout.readline())
+        assert m
+        r = wb("locate", "dijk2003-office", "--serial", m.group(1), "--frames", "12", "--json",
+               "--refine-room", "--refine-every", "10", "--refine-window", "10")
+    finally:
+        dev.terminate()
+        dev.communicate(timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = [json.loads(line) for line in r.stdout.splitlines()]
+    rows = [x for x in lines if "seq" in x]
+    assert len(rows) == 12 and all(x["scene_revision"] >= 0 for x in rows)
+    summary = lines[-1]["summary"]
+    assert summary["refits"] >= 1 and summary["refits"] == sum("refit" in x for x in lines)
+    assert "temperature_c is not fitted" in r.stderr

@@ -53,6 +53,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..scene import Scene
 from .calibrate import (
+    _SCANS,
     CalibrationError,
     _chi2,
     _fit,
@@ -379,6 +380,12 @@ class OnlineCalibrator:
                     undetermined[n] = (f"not determined by the window: uncertainty "
                                        f"{sigma[n]:.3g} {FIT_PARAMETERS[n].unit} > "
                                        f"{FIT_PARAMETERS[n].resolution:g}")
+                elif n in _SCANS:  # the minimum was not bracketed by the plausible range
+                    (half, step), _ = _SCANS[n]
+                    if abs(values[n] - stated_values[n]) >= half - step:
+                        undetermined[n] = (f"not determined by the window: at the edge of "
+                                           f"the range scanned (stated +- {half:g} "
+                                           f"{FIT_PARAMETERS[n].unit})")
         chi2_after_caps = _chi2(prob, x)
         w = prob.weights > 0
         sizes = np.array([m.size for m in meas], dtype=float)
