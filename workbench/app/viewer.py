@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import viser
@@ -41,6 +41,10 @@ from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .tracking import TrackingLayer
 from .worker import LatestWins
+
+if TYPE_CHECKING:
+    from ..study.online import OnlineOptions
+    from .calibration import RoomRefinement
 
 __all__ = ["Viewer", "SourceKind", "GIZMO_SCALE_PX"]
 
@@ -83,10 +87,13 @@ class Viewer:
                  receiver_m: tuple[float, float, float] | None = None,
                  options: LocateOptions | None = None, verbose: bool = False,
                  rotatable_receiver: bool = False, require_client: bool = True,
-                 export_dir: str | Path | None = None, track: bool = True) -> None:
+                 export_dir: str | Path | None = None, track: bool = True,
+                 refine_room: OnlineOptions | None = None) -> None:
         self.scene = scene
         self.track = track  # captures go through the tracker (the GUI's toggle: tracking)
         self.tracking: TrackingLayer | None = None
+        self.refine_room = refine_room  # online refinement of the room (app/calibration.py)
+        self.refinement: RoomRefinement | None = None
         self.source = source
         self.source_kind: SourceKind = source_kind if source is not None else "none"
         self.host = host
@@ -167,8 +174,14 @@ class Viewer:
         self.server.on_client_disconnect(self._client_disconnected)
         self._build_scene()
         emu_t = self.scene.air.temperature_c
+        if self.refine_room is not None:
+            from .calibration import RoomRefinement
+
+            self.refinement = RoomRefinement(self, self.refine_room)
         self.panels = Panels(self.server, self.session, self, source_kind=self.source_kind,
-                             emulator_temperature_c=emu_t)
+                             emulator_temperature_c=emu_t,
+                             model_extra=None if self.refinement is None
+                             else self.refinement.build_gui)
         self.tracking = TrackingLayer(self.server, self.session, enabled=self.track,
                                       device=self._follow_device)
         self.orientation = OrientationLayer(self)
@@ -580,6 +593,8 @@ class Viewer:
         assert self.session is not None
         cv = (self.tracking.locate(frame, annotation) if self.tracking is not None
               else self.session.locate(frame, annotation))
+        if self.refinement is not None:
+            self.refinement.on_located(frame, cv)
         self._show_capture(cv)
         if self.tracking is not None:
             self.tracking.show()

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import WorkbenchError
+from . import _refine
 from ._common import UsageError, add_scene_argument, receiver_pose, scene_from
 from ._orientation import (
     add_axis_spread_argument,
@@ -78,6 +79,7 @@ def register(subparsers: Any) -> None:
                    help="the built-in emulator's seed (noise, --axis-spread axes, --imu)")
     add_axis_spread_argument(p)  # also tells the locator the spread (as evaluate does)
     add_imu_arguments(p)
+    _refine.add_arguments(p, viewer=True)
     p.set_defaults(func=run)
 
 
@@ -125,6 +127,8 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     from ..capture import CaptureSource, ReplaySource, SerialSource
     from ..device.emulator import EmulatorSource
 
+    _refine.check_arguments(args)
+    refine = _refine.options_from(args) if args.refine_room else None
     scene = scene_from(args)
     rx_arg = args.rx if args.rx is not None else (2.6, 1.7, 1.27)
     rx, _ = receiver_pose(scene, rx_arg, None)
@@ -170,7 +174,8 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     rotatable = scene.receiver_axis_spread_deg > 0 or imu is not None
     return Viewer(scene, source=source, source_kind=kind, host=host, port=args.port,
                   receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])),
-                  export_dir=args.export_dir, track=args.track, rotatable_receiver=rotatable)
+                  export_dir=args.export_dir, track=args.track, rotatable_receiver=rotatable,
+                  refine_room=refine)
 
 
 def run(args: argparse.Namespace) -> int:
