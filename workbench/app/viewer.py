@@ -35,8 +35,8 @@ from ..match import LocateOptions
 from ..physics.images import reflection_paths
 from ..scene import Scene
 from . import figures, state
-from .orientation import OrientationLayer
 from .obstacles import ObstacleLayer
+from .orientation import OrientationLayer
 from .panels import Panels, match_map_image
 from .session import CaptureView, PoseView, Session
 from .tracking import TrackingLayer
