@@ -11,8 +11,12 @@ about 4 deg, SNR 24 dB, sampling 0-200 us after emission, and a walk at about
 0.8 m/s sampled at 10 Hz (200 captures). Located untracked (each capture on its
 own) and tracked, in the same run, on the same captures; then tracked with
 --smooth. Every capture that is not ``ok`` counts as a miss in the p90 (as
-issue 12 asks). Seeds: 12 was used while developing the tracker; 1201-1203 are
-held out (run once, for this table).
+issue 12 asks). Seeds: 12 and 1201-1203 were looked at while developing the
+tracker (round 1: 12; round 2: all four); 1301-1303 were held out, run once for
+the table. Wall-clock times on a shared machine are inflated by its load
+(printed per seed); the CPU time of the process (``time.process_time``, with
+NUMBA_NUM_THREADS=1) is what the capture costs, and both ratios are measured
+interleaved, capture by capture, in the same run.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ from workbench.track import Tracker, TrackOptions, smooth  # noqa: E402
 from workbench.track.measure import LocatorMeasurer  # noqa: E402
 
 
-def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray) -> str:
+def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray,
+          cpu: np.ndarray | None = None) -> str:
     ok = np.array([s == "ok" for s in status])
     e_miss = np.where(ok, err, np.inf)  # every capture not ok is a miss (inf: p90 inf when
     # more than a tenth are misses; "higher" keeps inf - inf out of the interpolation)
@@ -44,7 +49,8 @@ def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray) -> str:
             f"p90 {np.percentile(e_miss, 90, method='higher') * 100:7.2f} cm  max ok "
             f"{(e_ok.max() if e_ok.size else float('nan')) * 100:6.1f} cm  ok>30cm "
             f"{int(np.sum(e_ok > 0.30)):>2}  ms p50 {np.median(ms):6.1f} p90 "
-            f"{np.percentile(ms, 90):6.1f} max {ms.max():6.1f}")
+            f"{np.percentile(ms, 90):6.1f} max {ms.max():6.1f} mean {ms.mean():6.1f}"
+            + ("" if cpu is None else f"  cpu ms p50 {np.median(cpu):5.1f} mean {cpu.mean():5.1f}"))
 
 
 def run(seed: int, n: int) -> None:
@@ -61,15 +67,19 @@ def run(seed: int, n: int) -> None:
     # untracked and tracked alternate capture by capture, so both see the same machine
     tracker = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
     un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
+    un_cpu, tr_cpu = [], []
+    load0 = os.getloadavg()[0]
     for k, (c, x) in enumerate(zip(caps, path, strict=True)):
-        t = time.perf_counter()
+        t, tc = time.perf_counter(), time.process_time()
         r = loc.locate(c.samples, t0_s=c.t0_s)
         un_ms.append((time.perf_counter() - t) * 1e3)
+        un_cpu.append((time.process_time() - tc) * 1e3)
         un_st.append(r.status)
         un_err.append(np.nan if r.position_m is None else np.linalg.norm(r.position_m - x))
-        t = time.perf_counter()
+        t, tc = time.perf_counter(), time.process_time()
         u = tracker.update(c, seq=k)
         tr_ms.append((time.perf_counter() - t) * 1e3)
+        tr_cpu.append((time.process_time() - tc) * 1e3)
         tr_st.append(u.status)
         tr_err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
     sm = smooth(tracker)
@@ -77,13 +87,17 @@ def run(seed: int, n: int) -> None:
                        for u, x in zip(sm, path, strict=True)])
     un_err_a, tr_err_a = np.array(un_err), np.array(tr_err)
     walked = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
-    print(f"# walk seed {seed}: {n} captures at 10 Hz, {walked:.1f} m")
-    print(stats("untracked", un_err_a, un_st, np.array(un_ms)))
-    print(stats("tracked", tr_err_a, tr_st, np.array(tr_ms)))
+    print(f"# walk seed {seed}: {n} captures at 10 Hz, {walked:.1f} m; load average "
+          f"{load0:.1f} -> {os.getloadavg()[0]:.1f}")
+    print(stats("untracked", un_err_a, un_st, np.array(un_ms), np.array(un_cpu)))
+    print(stats("tracked", tr_err_a, tr_st, np.array(tr_ms), np.array(tr_cpu)))
     print(stats("tracked + smoothed", sm_err, [u.status for u in sm], np.array(tr_ms)))
     ratio = np.median(un_ms) / np.median(tr_ms)
+    ratio_cpu = np.median(un_cpu) / np.median(tr_cpu)
     print(f"time per capture, median: untracked {np.median(un_ms):.1f} ms, tracked "
-          f"{np.median(tr_ms):.1f} ms: {ratio:.1f}x faster; full searches "
+          f"{np.median(tr_ms):.1f} ms: {ratio:.1f}x faster (CPU {np.median(un_cpu):.1f} / "
+          f"{np.median(tr_cpu):.1f} ms: {ratio_cpu:.1f}x; mean CPU {np.mean(un_cpu):.1f} / "
+          f"{np.mean(tr_cpu):.1f} ms: {np.mean(un_cpu) / np.mean(tr_cpu):.1f}x); full searches "
           f"{sum(u.searched == 'full' for u in tracker.updates)} of {n}", flush=True)
 
 
@@ -93,7 +107,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, action="append")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
-    print(f"# tracking benchmark ({os.cpu_count()} cores); foreign simulator, mismatched office")
+    print(f"# tracking benchmark ({os.cpu_count()} cores, NUMBA_NUM_THREADS="
+          f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
         run(s, 60 if a.quick else 200)
 

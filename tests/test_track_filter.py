@@ -47,7 +47,8 @@ class Scripted:
             best = min(best, c + (np.linalg.norm(x - dec) / 0.05) ** 2)
         return float(best)
 
-    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float, *,
+              prior_cov: np.ndarray | None = None) -> Fix:
         self.local_calls += 1
         cap = ev.handle
         targets = [cap["truth"]] + [d for d, _ in cap.get("decoys", [])]
@@ -88,7 +89,10 @@ def test_constant_velocity_walk_is_followed_and_velocity_estimated():
     err = [np.linalg.norm(u.position_m - x) for u, x in zip(ups, truth, strict=True)]
     assert all(u.status == "ok" for u in ups)
     assert np.median(err[10:]) < 0.01
-    assert np.allclose(ups[-1].velocity_mps, [0.8, 0, 0], atol=0.1)
+    # one capture's velocity is uncertain by about 0.1 m/s (5 mm fixes 0.1 s apart, a
+    # walking hand's 2 m/s^2): the mean over the last 3 s is the walk's
+    assert np.allclose(np.mean([u.velocity_mps for u in ups[30:]], axis=0), [0.8, 0, 0],
+                       atol=0.05)
     # after the first, the captures are measured locally; full searches only now and then
     assert m.full_calls <= 1 + 60 // TrackOptions().full_every
     assert ups[-1].accuracy_m is not None and 0 < ups[-1].accuracy_m < 0.03
@@ -103,7 +107,11 @@ def test_receiver_standing_still_for_a_minute_does_not_drift():
     # wanders further than the fixes' own noise (1 cm per axis) explains
     assert np.linalg.norm(pos[-100:].mean(axis=0) - x0) < 0.005
     assert err[50:].max() < 0.05
-    assert np.linalg.norm(ups[-1].velocity_mps) < 0.3
+    # and it is not thought to move: the velocity averages to nothing (one capture's is
+    # uncertain by 0.1-0.2 m/s per axis with 1 cm fixes)
+    vel = np.array([u.velocity_mps for u in ups[-100:]])
+    assert np.linalg.norm(vel.mean(axis=0)) < 0.03
+    assert np.median(np.linalg.norm(vel, axis=1)) < 0.3
 
 
 def test_jump_of_two_metres_is_reacquired_within_three_captures():
@@ -207,3 +215,40 @@ def test_bad_options_are_refused(kw):
         TrackOptions(**kw).validated()
     with pytest.raises(ParameterError):
         MotionModel(accel_std_mps2=0)
+
+
+def test_wrong_lock_ends_when_the_full_search_finds_a_better_fit_seed_1203():
+    """Seed 1203's wrong lock (1.7 s, up to 1.2 m off): the track followed a place that fit
+    nearly as well; the full search found the truth, but the birth there (velocity unknown,
+    too uncertain for a local search) was never measured again: it coasted and fell behind
+    the track, which its own worse fits did not make look lost. Now a birth that may take
+    over is measured by the full search until the data decide."""
+    truth = walk(40)
+    decoy = truth + np.array([0.0, 0.6, 0.0])  # a parallel place, 60 cm away
+    caps = []
+    for k, (x, d) in enumerate(zip(truth, decoy, strict=True)):
+        if k < 15:  # the decoy fits better: the track locks onto it
+            caps.append({"truth": x, "misfit": 2.0, "decoys": [(d, 0.9)]})
+        else:  # now the truth fits far better, the decoy only somewhat worse than before
+            caps.append({"truth": x, "decoys": [(d, 1.6)]})
+    ups = run(Tracker(Scripted(), TrackOptions(full_every=5)), caps)
+    assert np.linalg.norm(ups[10].position_m - decoy[10]) < 0.05  # locked on the decoy
+    first = next(k for k in range(15, 40) if ups[k].searched == "full")
+    assert first < 20
+    # within two captures of the full search that found it, the track is on the truth
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 and u.status == "ok"
+               for u, x in zip(ups[first + 2:], truth[first + 2:], strict=True))
+
+
+def test_motion_model_is_filterpys_and_takes_a_vertical_noise():
+    from filterpy.common import Q_discrete_white_noise
+
+    q = Q_discrete_white_noise(dim=2, dt=0.1, var=4.0, block_size=3, order_by_dim=False)
+    assert np.allclose(MotionModel().process_noise(0.1), q)
+    mv = MotionModel(vertical_accel_std_mps2=1.0, max_vertical_speed_mps=0.5)
+    qv = mv.process_noise(0.1)
+    assert np.allclose(qv[[0, 1, 3, 4]][:, [0, 1, 3, 4]], q[[0, 1, 3, 4]][:, [0, 1, 3, 4]])
+    assert np.isclose(qv[5, 5], 1.0 * 0.1**2) and np.isclose(qv[2, 5], 0.5 * 0.1**3)
+    assert np.isclose(mv.initial_covariance(np.eye(3))[5, 5], 0.25**2)
+    with pytest.raises(ParameterError):
+        MotionModel(vertical_accel_std_mps2=-1.0)

@@ -101,3 +101,27 @@ def test_locate_track_cli_rows_and_smoothing(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
                           str(rec2), "--smooth"], capture_output=True, text=True)
     assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_fix_on_a_ridge_is_uncertain_along_the_ridge(setup):
+    """The local fix's covariance from the region's landscape (seed 12's ridge: fits equal
+    to a few hundredths of chi^2 along the azimuth, sharp across it)."""
+    scene, _, loc = setup
+    m = LocatorMeasurer(loc)
+    base = np.asarray(scene.base_position_m, float)
+    x = np.array([2.0, 3.0, 1.2])
+    u = (x - base) / np.linalg.norm(x - base)
+    e1 = np.cross(u, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    a, b = (g.ravel() for g in np.meshgrid(np.arange(-0.3, 0.301, 0.006),
+                                           np.arange(-0.3, 0.301, 0.006), indexing="ij"))
+    pts = x + a[:, None] * e1 + b[:, None] * e2
+    k_eff = 60.0
+    # a likelihood exp(-(a / 5 cm)^2 / 2 - (b / 5 mm)^2 / 2): a ridge along e1
+    vals = -0.5 - ((a / 0.05) ** 2 + (b / 0.005) ** 2) / k_eff
+    c = m._fix_cov(x, pts, vals, k_eff)
+    sd = lambda v: float(np.sqrt(v @ c @ v))  # noqa: E731
+    assert 0.045 < sd(e1) < 0.055
+    assert 0.009 < sd(e2) < 0.013  # at least min_tangential_std_m (1 cm)
+    assert abs(sd(u) - m.radial_std_m) < 1e-6

@@ -89,10 +89,26 @@ class LocatorMeasurer:
     """
 
     def __init__(self, locator: Locator, *, region_half_m: float = 0.4,
-                 n_refined: int = 2) -> None:
+                 n_refined: int = 1, disc_spacing_m: float | None = 0.006,
+                 fit_cov: bool = True, radial_std_m: float = 0.004,
+                 min_tangential_std_m: float = 0.01, fine_span_spacings: float = 3.0,
+                 fixed_point_rounds: int = 1, polish_min_step_m: float = 5e-4) -> None:
         self.locator = locator
         self.region_half_m = region_half_m
         self.n_refined = n_refined
+        self.disc_spacing_m = disc_spacing_m
+        self.fit_cov = fit_cov
+        sch = locator.options.schedule
+        #: The local searches' refinement: the locator's, with the fine scans sized for
+        #: the region scan's spacing (+- 1.5 of its spacings, where the locator's cover
+        #: +- 5 of its 3 mm first-scan spacing) and one fixed-point round (the
+        #: prediction already puts the fix near the LoS bias' fixed point), and a polish
+        #: that stops at 0.5 mm (the fixes' errors are centimetres).
+        self._schedule = dataclasses.replace(
+            sch, fine_span_spacings=fine_span_spacings, fixed_point_rounds=fixed_point_rounds,
+            polish_min_step_m=polish_min_step_m).validated()
+        self.radial_std_m = radial_std_m
+        self.min_tangential_std_m = min_tangential_std_m
         self._region: tuple[np.ndarray, np.ndarray, float, RayModel] | None = None
         self._base = np.asarray(locator.scene.base_position_m, dtype=float)
         self._room = np.asarray(locator.scene.room.size_m, dtype=float)
@@ -141,23 +157,46 @@ class LocatorMeasurer:
         return Evidence(status="ok", k_eff=ctx.s.size / loc.pulses.pulse_width,
                         d_los_m=hyp.distance_m, handle=prep)
 
-    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float, *,
+              prior_cov: np.ndarray | None = None) -> Fix:
+        """The best position within radius_m of centre_m on the capture's LoS sphere.
+
+        With ``prior_cov`` (3, 3: the prediction's covariance, measurement noise
+        included) "best" is the posterior mode: the fit's log likelihood,
+        -(k_eff / 2) chi^2, plus the prediction's log density, -m^2 / 2 (m the
+        Mahalanobis distance from ``centre_m``). Under model mismatch the
+        landscape has ridges whose fit equals the truth's to a few hundredths of
+        chi^2 per sample (seed 12, captures 119-125: a ridge 15-40 cm off); the
+        plain best fit in the region picks one by noise, and the track then walks
+        along it. The prediction decides between near-equal fits; a clearly
+        better fit still wins.
+        """
         prep: Prepared = ev.handle
-        problem = self._problem(prep, np.asarray(centre_m, float), radius_m)
+        centre = np.asarray(centre_m, float)
+        problem = self._problem(prep, centre, radius_m)
         sch = problem.schedule
         c0 = problem.model.speed_m_s
-        x0 = self._on_sphere(problem, np.asarray(centre_m, float))
+        x0 = self._on_sphere(problem, centre)
         # The whole region at the refinement's scan spacing (3 mm, below the ripple
         # period: coarser scans alias the ripples and rank the wrong places first).
-        pts = self._disc(x0, radius_m, sch.scan_spacing_m)
+        pts = self._disc(x0, radius_m, self.disc_spacing_m or sch.scan_spacing_m)
         if len(pts) == 0:
             return Fix(x0, float("inf"), edge=True)
         vals = self._values(problem, prep.ctx_coarse, pts, c0)
+        prior_w = None if prior_cov is None else np.linalg.inv(np.asarray(prior_cov, float))
+
+        def log_prior(x: np.ndarray) -> np.ndarray:
+            if prior_w is None:
+                return np.zeros(len(x))
+            d = x - centre
+            return -0.5 * np.einsum("ij,jk,ik->i", d, prior_w, d)
+
+        post = 0.5 * ev.k_eff * vals + log_prior(pts)  # wls: vals = -chi^2 per sample
         # the best few, a narrow scan's span apart, each refined like a mode: fine
         # scans with the LoS-bias correction, the polish, the full-rate fit
         span = sch.narrow_span_steps * problem.step_rad * problem.r_los
         tops: list[int] = []
-        for j in np.argsort(-vals):
+        for j in np.argsort(-post):
             if all(np.linalg.norm(pts[j] - pts[t]) > span for t in tops):
                 tops.append(int(j))
             if len(tops) >= self.n_refined:
@@ -167,9 +206,37 @@ class LocatorMeasurer:
             scanned = fine_scans(problem, prep.ctx_coarse, pts[t], c0)
             fits.append(polish(problem, prep.ctx_coarse, scanned, step_m=sch.polish_step_m,
                                reach_m=sch.polish_reach_m))
-        fit = min(with_chi2(problem, prep.ctx, fits), key=lambda f: f.chi2)
+        fits = with_chi2(problem, prep.ctx, fits)
+        xs = np.array([f.position_m for f in fits])
+        k = int(np.argmax(-0.5 * ev.k_eff * np.array([f.chi2 for f in fits]) + log_prior(xs)))
+        fit = fits[k]
         edge = float(np.linalg.norm(fit.position_m - x0)) > radius_m - 2 * sch.scan_spacing_m
-        return Fix(np.asarray(fit.position_m, float), float(fit.chi2), edge=edge)
+        x = np.asarray(fit.position_m, float)
+        cov = self._fix_cov(x, pts, vals, ev.k_eff) if self.fit_cov else None
+        return Fix(x, float(fit.chi2), edge=edge, cov=cov)
+
+    def _fix_cov(self, x: np.ndarray, pts: np.ndarray, vals: np.ndarray, k_eff: float
+                 ) -> np.ndarray:
+        """(3, 3) covariance of a local fix from the region's landscape.
+
+        Across the line of sight: the spread about the fix of the scanned points,
+        each weighed by its likelihood exp((k_eff / 2) value / dispersion) (value:
+        -chi^2 per sample on the coarse signature). A fix on a ridge of near-equal
+        fits (the azimuth about the base station, set only by the side walls'
+        reflections, is such a ridge) is uncertain along it, and the filter then
+        leans on the motion model there; a sharp optimum is followed. Along the
+        line of sight: ``radial_std_m`` (the LoS edge fixes the radius). The
+        tangential standard deviations are at least ``min_tangential_std_m``.
+        """
+        disp = max(1.0, -float(vals.max()))
+        w = np.exp(0.5 * k_eff * (vals - vals.max()) / disp)
+        d = pts - x
+        c = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0) / w.sum()
+        u = x - self._base
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        proj = np.eye(3) - np.outer(u, u)
+        c = proj @ c @ proj + self.min_tangential_std_m**2 * proj
+        return c + self.radial_std_m**2 * np.outer(u, u)
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         prep: Prepared = ev.handle
@@ -216,7 +283,7 @@ class LocatorMeasurer:
                        metric=METRICS[opt.metric], base_m=self._base, room_m=self._room,
                        r_los=prep.hyp.distance_m, step_rad=float(step),
                        speed_rel_unc=loc.uncertainty.speed_rel, estimate_speed=opt.estimate_speed,
-                       false_alarm=opt.false_alarm, schedule=opt.schedule)
+                       false_alarm=opt.false_alarm, schedule=self._schedule)
 
     def _on_sphere(self, problem: Problem, x: np.ndarray) -> np.ndarray:
         """x moved radially onto the LoS sphere (its radius corrected for the LoS bias there)."""

@@ -28,19 +28,32 @@ H = np.hstack([np.eye(3), np.zeros((3, 3))])
 class MotionModel:
     """Constant velocity with white acceleration noise.
 
-    accel_std_mps2 : standard deviation of the acceleration per axis, m/s^2.
+    accel_std_mps2 : standard deviation of the horizontal acceleration per axis, m/s^2.
+    vertical_accel_std_mps2 : the same, vertically. A hand-held device bobs with
+        the walker's step (a few centimetres at about 1 Hz: about 1 m/s^2) but does
+        not climb or sink at walking speed; None: as horizontally.
     max_speed_mps : speeds above this are implausible for a hand-held device;
-        the initial velocity uncertainty is set from it.
+        the initial horizontal velocity uncertainty is set from it (one standard
+        deviation of half of it).
+    max_vertical_speed_mps : the same vertically (None: as horizontally).
     """
 
     accel_std_mps2: float = 2.0
     max_speed_mps: float = 2.5
+    vertical_accel_std_mps2: float | None = None
+    max_vertical_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.accel_std_mps2) and self.accel_std_mps2 > 0):
-            raise ParameterError(f"accel_std_mps2 must be positive, got {self.accel_std_mps2}")
-        if not (np.isfinite(self.max_speed_mps) and self.max_speed_mps > 0):
-            raise ParameterError(f"max_speed_mps must be positive, got {self.max_speed_mps}")
+        for name in ("accel_std_mps2", "max_speed_mps", "vertical_accel_std_mps2",
+                     "max_vertical_speed_mps"):
+            v = getattr(self, name)
+            if name.startswith(("vertical", "max_vertical")) and v is None:
+                continue
+            if not (v is not None and np.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} must be positive, got {v}")
+
+    def _per_axis(self, horizontal: float, vertical: float | None) -> np.ndarray:
+        return np.array([horizontal, horizontal, horizontal if vertical is None else vertical])
 
     def transition(self, dt_s: float) -> np.ndarray:
         """F (6, 6): the state after dt_s seconds of constant velocity."""
@@ -49,15 +62,21 @@ class MotionModel:
         return f
 
     def process_noise(self, dt_s: float) -> np.ndarray:
-        """Q (6, 6) of white acceleration over dt_s, ordered (positions, velocities)."""
-        q = Q_discrete_white_noise(dim=2, dt=dt_s, var=self.accel_std_mps2**2, block_size=3,
-                                   order_by_dim=False)
-        return np.asarray(q, dtype=float)
+        """Q (6, 6) of white acceleration over dt_s, ordered (positions, velocities): per
+        axis filterpy's ``Q_discrete_white_noise`` (order 2) with that axis' variance."""
+        var = self._per_axis(self.accel_std_mps2, self.vertical_accel_std_mps2) ** 2
+        q1 = np.asarray(Q_discrete_white_noise(dim=2, dt=dt_s, var=1.0), dtype=float)
+        q = np.zeros((6, 6))
+        for i in range(3):
+            q[i, i], q[i, 3 + i] = var[i] * q1[0, 0], var[i] * q1[0, 1]
+            q[3 + i, i], q[3 + i, 3 + i] = var[i] * q1[1, 0], var[i] * q1[1, 1]
+        return q
 
     def initial_covariance(self, position_cov: np.ndarray) -> np.ndarray:
         """P0 (6, 6) of a new track: the measurement's position covariance, and a velocity
-        anywhere up to ``max_speed_mps`` (one standard deviation of half of it)."""
+        anywhere up to the maximum speeds (one standard deviation of half of them)."""
         p = np.zeros((6, 6))
         p[:3, :3] = position_cov
-        p[3:, 3:] = (0.5 * self.max_speed_mps) ** 2 * np.eye(3)
+        sd = 0.5 * self._per_axis(self.max_speed_mps, self.max_vertical_speed_mps)
+        p[3:, 3:] = np.diag(sd**2)
         return p

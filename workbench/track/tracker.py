@@ -83,7 +83,7 @@ class TrackOptions:
     birth_evidence: float = 1e3
     ambiguity_evidence: float = 100.0
     merge_m: float = 0.05
-    full_every: int = 20
+    full_every: int = 5
     lost_chi2_ratio: float = 2.0
     max_coast: int = 20
 
@@ -116,6 +116,7 @@ class Fix:
     position_m: np.ndarray
     chi2: float
     edge: bool = False
+    cov: np.ndarray | None = None  # (3, 3) the fix's covariance, when the measurer knows it
 
 
 @dataclass(frozen=True)
@@ -136,8 +137,10 @@ class Measurer(Protocol):
     def prepare(self, capture: Any) -> Evidence:
         """Signature, noise, LoS and window of one capture (status not "ok": unusable)."""
 
-    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
-        """The best position within radius_m of centre_m on the capture's LoS sphere."""
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float, *,
+              prior_cov: np.ndarray | None = None) -> Fix:
+        """The best position within radius_m of centre_m on the capture's LoS sphere
+        (with prior_cov, the prediction's covariance (3, 3): the posterior mode)."""
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         """The whole grid search: the estimate and its alternatives as fixes."""
@@ -219,12 +222,26 @@ class Tracker:
         return (o.tangential_std_m**2) * np.eye(3) + (o.radial_std_m**2 - o.tangential_std_m**2) \
             * np.outer(u, u)
 
+    def _innovation_cov(self, h: Hypothesis) -> np.ndarray:
+        """S (3, 3): the predicted position's covariance plus the fix's."""
+        return h.position_cov + self._fix_cov(h.position_m)
+
     def _search_radius(self, h: Hypothesis) -> float:
         o = self.options
-        s = h.position_cov + self._fix_cov(h.position_m)
+        s = self._innovation_cov(h)
         return float(max(o.min_search_m, o.gate_sigma * np.sqrt(np.max(np.linalg.eigvalsh(s)))))
 
     def _births(self, fixes: list[Fix], ev: Evidence, seq: int, chi2_min: float) -> None:
+        """New hypotheses at the full search's fixes that no hypothesis explains.
+
+        A birth starts ``birth_evidence`` behind the best hypothesis after this
+        capture's update, less its own misfit: a birth never leads at its first
+        capture (one capture whose best fit lies elsewhere does not overturn a
+        track). Whether it takes over is decided by the next captures, which
+        must therefore measure it: a birth is too uncertain for a local search
+        (its velocity is unknown), so a full search runs while one is a rival
+        (:meth:`update`).
+        """
         o = self.options
         disp = max(1.0, chi2_min)
         top = max((h.log_w for h in self.hypotheses), default=0.0)
@@ -277,13 +294,23 @@ class Tracker:
                 h.coast(seq)
         else:
             fixes: list[tuple[Hypothesis, Fix]] = []
+            unsearched: list[Hypothesis] = []
             for h in self.hypotheses:
                 r = self._search_radius(h)
                 if r > o.max_search_m:
-                    continue  # too uncertain for a local search: the full search decides
-                fixes.append((h, self.measurer.local(ev, h.position_m, r)))
+                    unsearched.append(h)  # too uncertain for a local search: the full search
+                    continue
+                fixes.append((h, self.measurer.local(ev, h.position_m, r,
+                                                     prior_cov=self._innovation_cov(h))))
             searched = "local" if fixes else "none"
             need_full = not fixes or self._since_full >= o.full_every > 0
+            # A rival that may take over (a birth not yet decided: its velocity is unknown, so
+            # its region is too wide for a local search) is measured by the full search: left
+            # unmeasured it would coast, and the data could not decide (seed 1203's wrong lock).
+            top = max(h.log_w for h in self.hypotheses) if self.hypotheses else 0.0
+            reach = np.log(o.birth_evidence) + np.log(o.ambiguity_evidence)
+            if any(h.log_w > top - reach for h in unsearched):
+                need_full = True
             if fixes:
                 h0, f0 = max(fixes, key=lambda t: t[0].log_w)
                 ref = float(np.median(h0.chi2_recent)) if h0.chi2_recent else f0.chi2
@@ -324,13 +351,17 @@ class Tracker:
                         measured.add(id(h))
                 full_fixes = free
                 for h, f in fixes:  # 4. update and weigh
-                    r_cov = self._fix_cov(f.position_m)
-                    _, log_n = h.innovation(f.position_m, r_cov)
-                    h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp + log_n
+                    r_cov = self._fix_cov(f.position_m) if f.cov is None else f.cov
+                    m2, _ = h.innovation(f.position_m, r_cov)
+                    h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp - 0.5 * m2
                     h.update(f.position_m, r_cov, seq)
                     h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
                 for h in self.hypotheses:
                     if id(h) not in measured:
+                        # a measured capture that has no fix for it: missed, as unlikely as
+                        # a birth (left unpenalised, an unmeasured rival would gain on every
+                        # hypothesis the capture measured)
+                        h.log_w -= np.log(o.birth_evidence)
                         h.coast(seq)
                 self._births(full_fixes, ev, seq, chi2_min)
             else:
