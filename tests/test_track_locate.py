@@ -125,3 +125,40 @@ def test_a_fix_on_a_ridge_is_uncertain_along_the_ridge(setup):
     assert 0.045 < sd(e1) < 0.055
     assert 0.009 < sd(e2) < 0.013  # at least min_tangential_std_m (1 cm)
     assert abs(sd(u) - m.radial_std_m) < 1e-6
+
+
+def test_the_frames_measured_air_sets_the_sound_speed(setup):
+    """A frame's measured temperature and humidity override the scene's (as untracked
+    `workbench locate` does): a room 1.5 C warmer than stated no longer puts every fix
+    short along the line of sight."""
+    from types import SimpleNamespace
+
+    scene, _, loc = setup
+    warm = foreign.World.from_scene(scene, temperature_c=21.5, humidity_pct=35.0)
+    rng = np.random.default_rng(8)
+    path = foreign.walk(warm, 12, 10.0, 0.8, rng)
+    caps = [warm.capture(x, snr_db=27.0, seed=rng) for x in path]
+    base = np.asarray(scene.base_position_m, float)
+
+    def radial_bias(with_air: bool) -> float:
+        m = LocatorMeasurer(loc)
+        tr = Tracker(m, TrackOptions(rate_hz=10.0))
+        rad = []
+        for k, (c, x) in enumerate(zip(caps, path, strict=True)):
+            frame = SimpleNamespace(samples=c.samples, sample_rate_hz=c.sample_rate_hz,
+                                    t0_s=c.t0_s, temperature_c=21.5 if with_air else None,
+                                    humidity_pct=35.0 if with_air else None)
+            u = tr.update(frame, seq=k)
+            v = (x - base) / np.linalg.norm(x - base)
+            rad.append(float((u.position_m - x) @ v))
+        if with_air:
+            ev = m.prepare(frame)
+            assert ev.handle.locator.scene.air.temperature_c == 21.5
+            assert m.air_locator(frame) is ev.handle.locator  # one locator per air state
+        else:
+            assert m.prepare(frame).handle.locator is loc
+        return float(np.mean(rad))
+
+    stated, measured = radial_bias(False), radial_bias(True)
+    assert stated < -0.004  # the stated 20 C: every fix short
+    assert abs(measured) < abs(stated) - 0.003, (stated, measured)

@@ -5,17 +5,20 @@ hypothesis is predicted with the motion model, measured by a local search about
 its own prediction (:mod:`workbench.track.measure`), and updated; its log weight
 gains the capture's evidence for it:
 
-    log w += -(k_eff / 2) (chi2_h - chi2_min) / dispersion + log N(z_h; H x_h, S_h)
+    log w += -(k_eff / 2) (chi2_h - chi2_min) / dispersion - m_h^2 / 2
 
 the first term the likelihood ratio of the capture's signature at the
 hypothesis' fix against the capture's best fit (chi^2 per sample over the
 matching window, ``k_eff`` independent samples, quasi-likelihood ``dispersion``
-as in the locator's ambiguity test), the second the motion model's probability
-of that fix. A new hypothesis (a birth, from the full search) starts with the
-penalty ``log p_birth``: a single capture whose best fit lies elsewhere does not
-overturn a track that explains the captures before it, but a real jump, whose
-every later capture fits the new place far better, takes over within a capture
-or two.
+as in the locator's ambiguity test), the second the fix's Mahalanobis distance
+from the hypothesis' prediction (dimensionless; the Gaussian's log density
+would add -log det(2 pi S), which favours a tight hypothesis over a broad one by
+a constant of the units, not of the data). A hypothesis that a measured capture
+has no fix for pays a miss, ``log birth_evidence``. A new hypothesis (a birth,
+from the full search) starts with the penalty ``log birth_evidence``: a single
+capture whose best fit lies elsewhere does not overturn a track that explains
+the captures before it, but a real jump, whose every later capture fits the new
+place far better, takes over within a capture or two.
 
 The filter arithmetic is filterpy's :class:`~filterpy.kalman.KalmanFilter`.
 """

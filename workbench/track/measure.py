@@ -9,12 +9,16 @@
   contexts (:func:`~workbench.match.measure.match_context`).
 * :meth:`~LocatorMeasurer.local`: a search about a prediction, over only the
   region it allows: a scan of the LoS sphere within ``radius_m`` of the
-  prediction every 3 mm (the refinement's spacing), then, for its best two
-  points, the refinement's fine scans with the LoS-bias correction and its polish
-  (:func:`~workbench.match.refine.fine_scans`,
+  prediction every 6 mm (``disc_spacing_m``), its best point by the posterior
+  (the fit and the prediction's density together) refined like a mode: the
+  refinement's fine scans with the LoS-bias correction (+-9 mm every 1.5 mm, one
+  fixed-point round) and its polish (:func:`~workbench.match.refine.fine_scans`,
   :func:`~workbench.match.polish.polish`), and the fit's chi^2 at full rate
-  (:func:`~workbench.match.refine.with_chi2`). A few hundred poses instead of
-  the grid's 13,000 and the refinement of six modes.
+  (:func:`~workbench.match.refine.with_chi2`). The fix's covariance across the
+  line of sight comes from the scan's landscape (:meth:`LocatorMeasurer._fix_cov`).
+  About 1,000-3,000 poses instead of the grid's 13,000 and the refinement of
+  six modes: 15 ms of CPU against the full search's 80 (measured with cProfile,
+  NUMBA_NUM_THREADS=1).
 * :meth:`~LocatorMeasurer.full`: the locator itself, whose estimate and
   alternatives become fixes.
 
@@ -65,6 +69,7 @@ class Prepared:
     t0_s: float
     sample_rate_hz: float | None
     adc_bits: int
+    locator: Locator  # the scene's, or one with the capture's measured air
 
 
 def _capture_fields(capture: Any) -> tuple[np.ndarray, float, float | None, int]:
@@ -85,7 +90,19 @@ class LocatorMeasurer:
         metric, uncertainties, schedule).
     region_half_m : half-size of the box the local searches' ray model covers.
     n_refined : the best this many points of the region's scan (a narrow scan's
-        span apart) are refined like modes; the best fit is the fix.
+        span apart) are refined like modes; the best posterior is the fix. One,
+        with the 6 mm scan below (against two and 3 mm: seed 1203's walk 3.28
+        against 3.33 cm median, p90 5.9 against 6.2 cm, in about a third of the
+        time; one development walk, so "no worse", not "better").
+    disc_spacing_m : the region scan's spacing (None: the refinement's 3 mm). 6 mm:
+        a quarter of the poses; the fine scans (+- ``fine_span_spacings`` scan
+        spacings, 9 mm) cover the cell of the best point.
+    fit_cov : the fix carries its covariance from the region's landscape
+        (False: the tracker's stated accuracy).
+    radial_std_m, min_tangential_std_m : that covariance's standard deviation
+        along the line of sight, and its least one across it.
+    fine_span_spacings, fixed_point_rounds, polish_min_step_m : the local
+        refinement's schedule (:class:`~workbench.match.RefineSchedule`).
     """
 
     def __init__(self, locator: Locator, *, region_half_m: float = 0.4,
@@ -109,7 +126,8 @@ class LocatorMeasurer:
             polish_min_step_m=polish_min_step_m).validated()
         self.radial_std_m = radial_std_m
         self.min_tangential_std_m = min_tangential_std_m
-        self._region: tuple[np.ndarray, np.ndarray, float, RayModel] | None = None
+        self._region: tuple[np.ndarray, np.ndarray, float, RayModel, int] | None = None
+        self._by_air: dict[tuple[float, float], Locator] = {}
         self._base = np.asarray(locator.scene.base_position_m, dtype=float)
         self._room = np.asarray(locator.scene.room.size_m, dtype=float)
 
@@ -126,8 +144,30 @@ class LocatorMeasurer:
 
     # -- the three questions ------------------------------------------------------------
 
+    def air_locator(self, capture: Any) -> Locator:
+        """The locator for one capture: a frame's measured temperature and humidity, when
+        it has them (``temperature_c``, ``humidity_pct``; None: not measured), override
+        the scene's, rounded to 0.1 C and 1 %RH, one locator kept per air state (as
+        ``workbench locate`` does untracked). The sound speed then follows the air
+        the device measured instead of the scene's stated temperature."""
+        t_c = getattr(capture, "temperature_c", None)
+        h_pct = getattr(capture, "humidity_pct", None)
+        if t_c is None and h_pct is None:
+            return self.locator
+        air = self.locator.scene.air
+        t = air.temperature_c if t_c is None else min(max(round(float(t_c), 1), -50.0), 60.0)
+        h = air.humidity_pct if h_pct is None else min(max(float(round(float(h_pct))), 0.0), 100.0)
+        if (t, h) == (air.temperature_c, air.humidity_pct):
+            return self.locator
+        if (t, h) not in self._by_air:
+            self._by_air[(t, h)] = Locator(
+                self.locator.scene.with_air(temperature_c=t, humidity_pct=h),
+                self.locator.options)
+        return self._by_air[(t, h)]
+
     def prepare(self, capture: Any) -> Evidence:
-        loc, opt = self.locator, self.locator.options
+        loc = self.air_locator(capture)
+        opt = loc.options
         y, t0, fs, bits = _capture_fields(capture)
         try:
             y = check_capture(y, adc_rate_hz=loc.scene.signal.adc_rate_hz,
@@ -153,7 +193,7 @@ class LocatorMeasurer:
         except BadCapture as exc:
             return Evidence(status="bad_capture", message=str(exc))
         prep = Prepared(meas=meas, hyp=hyp, window=window, ctx_coarse=ctx_c, ctx=ctx, samples=y,
-                        t0_s=t0, sample_rate_hz=fs, adc_bits=bits)
+                        t0_s=t0, sample_rate_hz=fs, adc_bits=bits, locator=loc)
         return Evidence(status="ok", k_eff=ctx.s.size / loc.pulses.pulse_width,
                         d_los_m=hyp.distance_m, handle=prep)
 
@@ -240,7 +280,7 @@ class LocatorMeasurer:
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         prep: Prepared = ev.handle
-        res = self.locator.locate(prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
+        res = prep.locator.locate(prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
                                   adc_bits=prep.adc_bits)
         ev = dataclasses.replace(ev, result=res)
         if res.position_m is None or res.chi2 is None:
@@ -264,12 +304,13 @@ class LocatorMeasurer:
         return float(with_chi2(problem, prep.ctx, [fit])[0].chi2)
 
     def _problem(self, prep: Prepared, centre: np.ndarray, radius: float) -> Problem:
-        loc, opt = self.locator, self.locator.options
+        loc = prep.locator
+        opt = loc.options
         reach = radius + opt.schedule.polish_reach_m + 0.05
         win_end = prep.window[1]
         r = self._region
         if r is None or np.any(centre - reach < r[0]) or np.any(centre + reach > r[1]) \
-                or win_end > r[2]:
+                or win_end > r[2] or r[4] != id(loc):
             half = max(self.region_half_m, reach + 0.1)
             lo = np.maximum(centre - half, 0.0)
             hi = np.minimum(centre + half, self._room)
@@ -277,7 +318,7 @@ class LocatorMeasurer:
                         opt.max_distance_m)
             model = RayModel.build(loc.scene, max_distance=max_d, region=(lo, hi))
             self._region = r = (lo, hi, max_d - loc.pulses.pulse_m - opt.schedule.region_margin_m,
-                                model)
+                                model, id(loc))
         step = opt.grid_step_rad if opt.grid_step_rad else 0.017
         return Problem(model=r[3], los_model=loc.model, axis=loc.receiver_axis, pulses=loc.pulses,
                        metric=METRICS[opt.metric], base_m=self._base, room_m=self._room,

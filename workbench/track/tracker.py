@@ -10,15 +10,20 @@ be. One capture, as a list of named stages:
 2. **Measure** (:mod:`workbench.track.measure`): the capture's signature, noise,
    LoS and matching window once; then, per hypothesis, a local search on the
    LoS sphere seeded by its prediction, over only the region its predicted
-   covariance allows (a few hundred candidates instead of 13,000). A capture
-   without a credible LoS (or a bad one) is not measured: every hypothesis
-   coasts.
+   covariance allows (about a thousand candidates instead of 13,000); the fix is
+   the posterior mode (fit and prediction together) and carries a covariance
+   from the region's landscape. A capture without a credible LoS (or a bad one)
+   is not measured: every hypothesis coasts.
 3. **Full search** when there is no track yet, when the best hypothesis' local
-   fit is clearly worse than its recent fits (a jump, or a lost track), and
-   every ``full_every`` captures: the locator's whole grid search, whose modes
-   become new hypotheses (births) with a penalty.
+   fit is clearly worse than its recent fits or ends on its region's edge (a
+   jump, or a lost track), when a hypothesis that may take over is too
+   uncertain for a local search (a birth: its velocity is unknown), and every
+   ``full_every`` captures: the locator's whole grid search, whose modes
+   update the hypotheses whose gates they fall in, and become new hypotheses
+   (births) with a penalty otherwise.
 4. **Update and weigh** (:mod:`workbench.track.hypotheses`): Kalman update with
-   the fix, and the log weight gains the capture's evidence for the hypothesis.
+   the fix, and the log weight gains the capture's evidence for the hypothesis
+   (a hypothesis without a fix in a measured capture pays a miss).
 5. **Prune**: hypotheses that converged on one another are merged, those far
    less likely than the best are dropped, at most ``max_hypotheses`` are kept;
    a hypothesis that coasted for ``max_coast`` captures in a row is lost.
@@ -66,7 +71,11 @@ class TrackOptions:
         behind; a second hypothesis within this ratio makes "ambiguous";
         hypotheses closer than merge_m are one.
     full_every : a full search at least every this many captures (new
-        hypotheses can appear; 0: never unless needed).
+        hypotheses can appear; 0: never unless needed). Five (0.5 s): a wrong lock
+        onto a place that fits nearly as well (a ridge of the landscape, a
+        mirror of the wall-ceiling edge the base station sits on) is found within
+        half a second; every fifth capture costs a full search, the median
+        capture does not.
     lost_chi2_ratio : a local fit this many times worse (chi^2 per sample) than
         the hypothesis' recent median triggers a full search.
     max_coast : captures in a row without a measurement before a track is lost.
