@@ -9,12 +9,16 @@
   contexts (:func:`~workbench.match.measure.match_context`).
 * :meth:`~LocatorMeasurer.local`: a search about a prediction, over only the
   region it allows: a scan of the LoS sphere within ``radius_m`` of the
-  prediction every 3 mm (the refinement's spacing), then, for its best two
-  points, the refinement's fine scans with the LoS-bias correction and its polish
-  (:func:`~workbench.match.refine.fine_scans`,
+  prediction every 6 mm (``disc_spacing_m``), its best point by the posterior
+  (the fit and the prediction's density together) refined like a mode: the
+  refinement's fine scans with the LoS-bias correction (+-9 mm every 1.5 mm, one
+  fixed-point round) and its polish (:func:`~workbench.match.refine.fine_scans`,
   :func:`~workbench.match.polish.polish`), and the fit's chi^2 at full rate
-  (:func:`~workbench.match.refine.with_chi2`). A few hundred poses instead of
-  the grid's 13,000 and the refinement of six modes.
+  (:func:`~workbench.match.refine.with_chi2`). The fix's covariance across the
+  line of sight comes from the scan's landscape (:meth:`LocatorMeasurer._fix_cov`).
+  About 1,000-3,000 poses instead of the grid's 13,000 and the refinement of
+  six modes: 15 ms of CPU against the full search's 80 (measured with cProfile,
+  NUMBA_NUM_THREADS=1).
 * :meth:`~LocatorMeasurer.full`: the locator itself, whose estimate and
   alternatives become fixes.
 
@@ -65,6 +69,7 @@ class Prepared:
     t0_s: float
     sample_rate_hz: float | None
     adc_bits: int
+    locator: Locator  # the scene's, or one with the capture's measured air
 
 
 def _capture_fields(capture: Any) -> tuple[np.ndarray, float, float | None, int]:
@@ -85,15 +90,44 @@ class LocatorMeasurer:
         metric, uncertainties, schedule).
     region_half_m : half-size of the box the local searches' ray model covers.
     n_refined : the best this many points of the region's scan (a narrow scan's
-        span apart) are refined like modes; the best fit is the fix.
+        span apart) are refined like modes; the best posterior is the fix. One,
+        with the 6 mm scan below (against two and 3 mm: seed 1203's walk 3.28
+        against 3.33 cm median, p90 5.9 against 6.2 cm, in about a third of the
+        time; one development walk, so "no worse", not "better").
+    disc_spacing_m : the region scan's spacing (None: the refinement's 3 mm). 6 mm:
+        a quarter of the poses; the fine scans (+- ``fine_span_spacings`` scan
+        spacings, 9 mm) cover the cell of the best point.
+    fit_cov : the fix carries its covariance from the region's landscape
+        (False: the tracker's stated accuracy).
+    radial_std_m, min_tangential_std_m : that covariance's standard deviation
+        along the line of sight, and its least one across it.
+    fine_span_spacings, fixed_point_rounds, polish_min_step_m : the local
+        refinement's schedule (:class:`~workbench.match.RefineSchedule`).
     """
 
     def __init__(self, locator: Locator, *, region_half_m: float = 0.4,
-                 n_refined: int = 2) -> None:
+                 n_refined: int = 1, disc_spacing_m: float | None = 0.006,
+                 fit_cov: bool = True, radial_std_m: float = 0.004,
+                 min_tangential_std_m: float = 0.01, fine_span_spacings: float = 3.0,
+                 fixed_point_rounds: int = 1, polish_min_step_m: float = 5e-4) -> None:
         self.locator = locator
         self.region_half_m = region_half_m
         self.n_refined = n_refined
-        self._region: tuple[np.ndarray, np.ndarray, float, RayModel] | None = None
+        self.disc_spacing_m = disc_spacing_m
+        self.fit_cov = fit_cov
+        sch = locator.options.schedule
+        #: The local searches' refinement: the locator's, with the fine scans sized for
+        #: the region scan's spacing (+- 1.5 of its spacings, where the locator's cover
+        #: +- 5 of its 3 mm first-scan spacing) and one fixed-point round (the
+        #: prediction already puts the fix near the LoS bias' fixed point), and a polish
+        #: that stops at 0.5 mm (the fixes' errors are centimetres).
+        self._schedule = dataclasses.replace(
+            sch, fine_span_spacings=fine_span_spacings, fixed_point_rounds=fixed_point_rounds,
+            polish_min_step_m=polish_min_step_m).validated()
+        self.radial_std_m = radial_std_m
+        self.min_tangential_std_m = min_tangential_std_m
+        self._region: tuple[np.ndarray, np.ndarray, float, RayModel, int] | None = None
+        self._by_air: dict[tuple[float, float], Locator] = {}
         self._base = np.asarray(locator.scene.base_position_m, dtype=float)
         self._room = np.asarray(locator.scene.room.size_m, dtype=float)
 
@@ -110,8 +144,30 @@ class LocatorMeasurer:
 
     # -- the three questions ------------------------------------------------------------
 
+    def air_locator(self, capture: Any) -> Locator:
+        """The locator for one capture: a frame's measured temperature and humidity, when
+        it has them (``temperature_c``, ``humidity_pct``; None: not measured), override
+        the scene's, rounded to 0.1 C and 1 %RH, one locator kept per air state (as
+        ``workbench locate`` does untracked). The sound speed then follows the air
+        the device measured instead of the scene's stated temperature."""
+        t_c = getattr(capture, "temperature_c", None)
+        h_pct = getattr(capture, "humidity_pct", None)
+        if t_c is None and h_pct is None:
+            return self.locator
+        air = self.locator.scene.air
+        t = air.temperature_c if t_c is None else min(max(round(float(t_c), 1), -50.0), 60.0)
+        h = air.humidity_pct if h_pct is None else min(max(float(round(float(h_pct))), 0.0), 100.0)
+        if (t, h) == (air.temperature_c, air.humidity_pct):
+            return self.locator
+        if (t, h) not in self._by_air:
+            self._by_air[(t, h)] = Locator(
+                self.locator.scene.with_air(temperature_c=t, humidity_pct=h),
+                self.locator.options)
+        return self._by_air[(t, h)]
+
     def prepare(self, capture: Any) -> Evidence:
-        loc, opt = self.locator, self.locator.options
+        loc = self.air_locator(capture)
+        opt = loc.options
         y, t0, fs, bits = _capture_fields(capture)
         try:
             y = check_capture(y, adc_rate_hz=loc.scene.signal.adc_rate_hz,
@@ -137,27 +193,50 @@ class LocatorMeasurer:
         except BadCapture as exc:
             return Evidence(status="bad_capture", message=str(exc))
         prep = Prepared(meas=meas, hyp=hyp, window=window, ctx_coarse=ctx_c, ctx=ctx, samples=y,
-                        t0_s=t0, sample_rate_hz=fs, adc_bits=bits)
+                        t0_s=t0, sample_rate_hz=fs, adc_bits=bits, locator=loc)
         return Evidence(status="ok", k_eff=ctx.s.size / loc.pulses.pulse_width,
                         d_los_m=hyp.distance_m, handle=prep)
 
-    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float) -> Fix:
+    def local(self, ev: Evidence, centre_m: np.ndarray, radius_m: float, *,
+              prior_cov: np.ndarray | None = None) -> Fix:
+        """The best position within radius_m of centre_m on the capture's LoS sphere.
+
+        With ``prior_cov`` (3, 3: the prediction's covariance, measurement noise
+        included) "best" is the posterior mode: the fit's log likelihood,
+        -(k_eff / 2) chi^2, plus the prediction's log density, -m^2 / 2 (m the
+        Mahalanobis distance from ``centre_m``). Under model mismatch the
+        landscape has ridges whose fit equals the truth's to a few hundredths of
+        chi^2 per sample (seed 12, captures 119-125: a ridge 15-40 cm off); the
+        plain best fit in the region picks one by noise, and the track then walks
+        along it. The prediction decides between near-equal fits; a clearly
+        better fit still wins.
+        """
         prep: Prepared = ev.handle
-        problem = self._problem(prep, np.asarray(centre_m, float), radius_m)
+        centre = np.asarray(centre_m, float)
+        problem = self._problem(prep, centre, radius_m)
         sch = problem.schedule
         c0 = problem.model.speed_m_s
-        x0 = self._on_sphere(problem, np.asarray(centre_m, float))
+        x0 = self._on_sphere(problem, centre)
         # The whole region at the refinement's scan spacing (3 mm, below the ripple
         # period: coarser scans alias the ripples and rank the wrong places first).
-        pts = self._disc(x0, radius_m, sch.scan_spacing_m)
+        pts = self._disc(x0, radius_m, self.disc_spacing_m or sch.scan_spacing_m)
         if len(pts) == 0:
             return Fix(x0, float("inf"), edge=True)
         vals = self._values(problem, prep.ctx_coarse, pts, c0)
+        prior_w = None if prior_cov is None else np.linalg.inv(np.asarray(prior_cov, float))
+
+        def log_prior(x: np.ndarray) -> np.ndarray:
+            if prior_w is None:
+                return np.zeros(len(x))
+            d = x - centre
+            return -0.5 * np.einsum("ij,jk,ik->i", d, prior_w, d)
+
+        post = 0.5 * ev.k_eff * vals + log_prior(pts)  # wls: vals = -chi^2 per sample
         # the best few, a narrow scan's span apart, each refined like a mode: fine
         # scans with the LoS-bias correction, the polish, the full-rate fit
         span = sch.narrow_span_steps * problem.step_rad * problem.r_los
         tops: list[int] = []
-        for j in np.argsort(-vals):
+        for j in np.argsort(-post):
             if all(np.linalg.norm(pts[j] - pts[t]) > span for t in tops):
                 tops.append(int(j))
             if len(tops) >= self.n_refined:
@@ -167,13 +246,41 @@ class LocatorMeasurer:
             scanned = fine_scans(problem, prep.ctx_coarse, pts[t], c0)
             fits.append(polish(problem, prep.ctx_coarse, scanned, step_m=sch.polish_step_m,
                                reach_m=sch.polish_reach_m))
-        fit = min(with_chi2(problem, prep.ctx, fits), key=lambda f: f.chi2)
+        fits = with_chi2(problem, prep.ctx, fits)
+        xs = np.array([f.position_m for f in fits])
+        k = int(np.argmax(-0.5 * ev.k_eff * np.array([f.chi2 for f in fits]) + log_prior(xs)))
+        fit = fits[k]
         edge = float(np.linalg.norm(fit.position_m - x0)) > radius_m - 2 * sch.scan_spacing_m
-        return Fix(np.asarray(fit.position_m, float), float(fit.chi2), edge=edge)
+        x = np.asarray(fit.position_m, float)
+        cov = self._fix_cov(x, pts, vals, ev.k_eff) if self.fit_cov else None
+        return Fix(x, float(fit.chi2), edge=edge, cov=cov)
+
+    def _fix_cov(self, x: np.ndarray, pts: np.ndarray, vals: np.ndarray, k_eff: float
+                 ) -> np.ndarray:
+        """(3, 3) covariance of a local fix from the region's landscape.
+
+        Across the line of sight: the spread about the fix of the scanned points,
+        each weighed by its likelihood exp((k_eff / 2) value / dispersion) (value:
+        -chi^2 per sample on the coarse signature). A fix on a ridge of near-equal
+        fits (the azimuth about the base station, set only by the side walls'
+        reflections, is such a ridge) is uncertain along it, and the filter then
+        leans on the motion model there; a sharp optimum is followed. Along the
+        line of sight: ``radial_std_m`` (the LoS edge fixes the radius). The
+        tangential standard deviations are at least ``min_tangential_std_m``.
+        """
+        disp = max(1.0, -float(vals.max()))
+        w = np.exp(0.5 * k_eff * (vals - vals.max()) / disp)
+        d = pts - x
+        c = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0) / w.sum()
+        u = x - self._base
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        proj = np.eye(3) - np.outer(u, u)
+        c = proj @ c @ proj + self.min_tangential_std_m**2 * proj
+        return c + self.radial_std_m**2 * np.outer(u, u)
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         prep: Prepared = ev.handle
-        res = self.locator.locate(prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
+        res = prep.locator.locate(prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
                                   adc_bits=prep.adc_bits)
         ev = dataclasses.replace(ev, result=res)
         if res.position_m is None or res.chi2 is None:
@@ -197,12 +304,13 @@ class LocatorMeasurer:
         return float(with_chi2(problem, prep.ctx, [fit])[0].chi2)
 
     def _problem(self, prep: Prepared, centre: np.ndarray, radius: float) -> Problem:
-        loc, opt = self.locator, self.locator.options
+        loc = prep.locator
+        opt = loc.options
         reach = radius + opt.schedule.polish_reach_m + 0.05
         win_end = prep.window[1]
         r = self._region
         if r is None or np.any(centre - reach < r[0]) or np.any(centre + reach > r[1]) \
-                or win_end > r[2]:
+                or win_end > r[2] or r[4] != id(loc):
             half = max(self.region_half_m, reach + 0.1)
             lo = np.maximum(centre - half, 0.0)
             hi = np.minimum(centre + half, self._room)
@@ -210,13 +318,13 @@ class LocatorMeasurer:
                         opt.max_distance_m)
             model = RayModel.build(loc.scene, max_distance=max_d, region=(lo, hi))
             self._region = r = (lo, hi, max_d - loc.pulses.pulse_m - opt.schedule.region_margin_m,
-                                model)
+                                model, id(loc))
         step = opt.grid_step_rad if opt.grid_step_rad else 0.017
         return Problem(model=r[3], los_model=loc.model, axis=loc.receiver_axis, pulses=loc.pulses,
                        metric=METRICS[opt.metric], base_m=self._base, room_m=self._room,
                        r_los=prep.hyp.distance_m, step_rad=float(step),
                        speed_rel_unc=loc.uncertainty.speed_rel, estimate_speed=opt.estimate_speed,
-                       false_alarm=opt.false_alarm, schedule=opt.schedule)
+                       false_alarm=opt.false_alarm, schedule=self._schedule)
 
     def _on_sphere(self, problem: Problem, x: np.ndarray) -> np.ndarray:
         """x moved radially onto the LoS sphere (its radius corrected for the LoS bias there)."""
