@@ -200,3 +200,17 @@ def test_refit_thread_fits_off_the_capture_path(stated, stream):
     assert rt.wait(900) and rt.error is None
     assert len(fits) == 2 and set(threads) == {"workbench-refit"}, [f.reason for f in fits]
     assert cal.refits == 2 and fits[1].seen == 20
+
+
+def test_a_window_of_unmeasurable_captures_is_not_a_fit(stated):
+    """Captures that are silent over their window cannot be measured: no fit, a reason."""
+    cal = OnlineCalibrator(stated, OnlineOptions(every=10, window=12, min_captures=10))
+    located = SimpleNamespace(status="ok", position_m=np.array([2.0, 3.0, 1.2]), chi2=1.0,
+                              speed_m_s=343.2)
+    for i in range(10):
+        assert cal.add(CalCapture(samples=np.zeros(12500, np.int16), seq=i), located)
+    assert cal.due()
+    f = cal.refit()
+    assert f is not None and not f.accepted and cal.current is None and cal.revision == 0
+    assert "0 captures of the window could be measured" in f.reason
+    assert len(f.rejected) == 10 and "zero over its window" in f.rejected[0]

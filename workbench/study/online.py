@@ -326,6 +326,17 @@ class OnlineCalibrator:
                 rejected[cap.seq] = str(exc)
         caps = [caps[i] for i in keep]
         pos0 = pos0[keep]
+        if len(caps) < self.options.min_captures:
+            cur = self.current
+            return OnlineFit(
+                revision=self.revision, accepted=False, scene=self.scene_now,
+                values={n: cur.values[n] if cur is not None and n in cur.values else v
+                        for n, v in stated_values.items()},
+                sigma={n: np.inf for n in names}, stated_values=stated_values,
+                undetermined={}, tied=[], chi2_stated=np.inf, chi2_previous=np.inf,
+                chi2_after=np.inf, used=[], rejected=rejected, seen=seen, elapsed_s=0.0,
+                reason=f"{len(caps)} captures of the window could be measured, a refit needs "
+                       f"{self.options.min_captures}", warnings=warnings)
         pulse_m = chain.template.size / chain.adc_rate_hz * c0
         reach = max(float(np.max([(m.k1 + 1) * chain.decimation / chain.adc_rate_hz * c0
                                   + c0 * m.t0_s for m in meas])) + pulse_m, 1.0) if meas else 1.0
