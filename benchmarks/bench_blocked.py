@@ -20,7 +20,10 @@ and 2002 (blocked 2001, 2002; clear 2501, 2502); seed 2003 (2003 / 2503) was kep
 unseen until the end and run once.
 
 Columns: counts per status; median and p90 error (cm) of the reported positions; the
-largest error among ``ok``; ``ok`` answers more than 30 cm off; median locate time.
+largest error among ``ok``; ``ok`` answers more than 30 cm off; ``los_blocked`` answers
+with a position (located off the LoS sphere from the reflections,
+:mod:`workbench.match.offsphere`) within and beyond 30 cm; median locate time; median
+and largest time of the off-sphere stage where it ran (ms).
 """
 
 from __future__ import annotations
@@ -36,9 +39,10 @@ from workbench.match import Locator
 from workbench.scene import load_scene
 from workbench.testing import World, holder_capture
 
+Res = list[tuple[str, float, float, float]]
 
-def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail: bool
-        ) -> list[tuple[str, float, float | None]]:
+
+def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail: bool) -> Res:
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
@@ -48,7 +52,7 @@ def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail:
         dt = time.perf_counter() - t
         err = (float(np.linalg.norm(r.position_m - cap.position_m)) if r.position_m is not None
                else float("nan"))
-        out.append((r.status, err, dt))
+        out.append((r.status, err, dt, r.timings_s.get("off_sphere", np.nan)))
         if detail:
             k_eff = r.context.s.size / loc.pulses.pulse_width if r.context is not None else np.nan
             print(f"    #{i:<2} {r.status:<10} err {err * 100:7.1f} cm  chi2 {r.chi2 or np.nan:7.3f} "
@@ -60,19 +64,25 @@ def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail:
     return out
 
 
-def row(name: str, seed: int, res: list[tuple[str, float, float | None]]) -> str:
-    st = Counter(s for s, _, _ in res)
-    err = np.array([e for _, e, _ in res])
+def row(name: str, seed: int, res: Res) -> str:
+    st = Counter(s for s, _, _, _ in res)
+    err = np.array([e for _, e, _, _ in res])
     have = np.isfinite(err)
-    ok = np.array([s == "ok" for s, _, _ in res])
+    ok = np.array([s == "ok" for s, _, _, _ in res])
+    located = np.array([s == "los_blocked" for s, _, _, _ in res]) & have
     med = np.median(err[have]) * 100 if have.any() else np.nan
     p90 = np.percentile(err[have], 90) * 100 if have.any() else np.nan
     mx = np.max(err[ok]) * 100 if ok.any() else np.nan
     over = int(np.sum(ok & (err > 0.30)))
-    ms = np.median([t for _, _, t in res]) * 1000
+    ms = np.median([t for _, _, t, _ in res]) * 1000
+    off = np.array([o for _, _, _, o in res]) * 1000
+    ran = np.isfinite(off)
+    off_med = np.median(off[ran]) if ran.any() else np.nan
+    off_max = np.max(off[ran]) if ran.any() else np.nan
     counts = " ".join(f"{k}={v}" for k, v in sorted(st.items()))
     return (f"{name:<8} {seed:>5} {len(res):>3}  {counts:<44} {med:9.1f} {p90:8.1f} {mx:9.1f} "
-            f"{over:>7} {ms:7.0f}")
+            f"{over:>7} {int(np.sum(located & (err <= 0.30))):>7} "
+            f"{int(np.sum(located & (err > 0.30))):>7} {ms:7.0f} {off_med:7.0f} {off_max:7.0f}")
 
 
 def main() -> None:
@@ -87,7 +97,8 @@ def main() -> None:
     print(f"# blocked LoS: locator on foreign captures, {n} per set, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f} at the start")
     print(f"{'set':<8} {'seed':>5} {'n':>3}  {'statuses':<44} {'median_cm':>9} {'p90_cm':>8} "
-          f"{'max_ok_cm':>9} {'ok>30cm':>7} {'ms':>7}", flush=True)
+          f"{'max_ok_cm':>9} {'ok>30cm':>7} {'loc<=30':>7} {'loc>30':>7} {'ms':>7} "
+          f"{'off_ms':>7} {'off_max':>7}", flush=True)
     for seed in seeds:
         for name, towards, s in (("blocked", True, seed), ("clear", False, seed + 500)):
             res = run(loc, world, s, n, towards=towards, detail=detail)

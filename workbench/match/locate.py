@@ -112,6 +112,8 @@ from .measure import (
     measure,
 )
 from .modes import Mirror, mirror_images, mirror_planes, pick_modes
+from .offsphere import OffSphereSchedule, judge
+from .offsphere import search as off_sphere_search
 from .orientation import AxisPrior, ImuLike, axis_uncertainty
 from .polish import model_error_scales, polish
 from .pulse import build_pulse_tables
@@ -177,6 +179,8 @@ class LocateOptions:
     schedule: RefineSchedule = RefineSchedule()
     axis_spread_deg: float | None = None
     axis_schedule: AxisSchedule = AxisSchedule()
+    off_sphere: bool = True
+    off_sphere_schedule: OffSphereSchedule = OffSphereSchedule()
 
     def validated(self) -> LocateOptions:
         """Raise :class:`ParameterError` for options that make no sense."""
@@ -454,9 +458,44 @@ class Locator:
                      near_m=problem.near_m)
         if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
             dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
+        located = None
+        if problem.metric == K.WLS and opt.off_sphere:  # stage 9: off the sphere (offsphere.py)
+            t = time.perf_counter()
+            dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis)
+            timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
         return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
-                       axis=problem.axis, axis_error_deg=0.0)
+                       axis=problem.axis, axis_error_deg=0.0, located=located)
+
+    def _off_sphere(self, meas: Measurement, hyp: LosHypothesis, window: tuple[float, float],
+                    dec: Decision, axis: np.ndarray) -> tuple[Decision, np.ndarray | None]:
+        """Stage 9: where the sphere's answer is in doubt, the blocked-LoS hypothesis searched
+        inside the sphere and judged against it (:mod:`workbench.match.offsphere`); the
+        decision, and the position located from the reflections (or None)."""
+        opt, sch = self.options, self.options.off_sphere_schedule
+        if not (dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2):
+            return dec, None
+        ext = (max(0.1, window[0] - sch.early_m), window[1])
+        ctx_c = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=self.coarse,
+                              window=ext, lag=0, uncertainty=self.uncertainty)
+        ctx_f = match_context(meas.sig, meas.sigma_z, chain=self.chain, window=ext, lag=0,
+                              uncertainty=self.uncertainty)
+        k_eff = ctx_f.s.size / self.pulses.pulse_width
+        h0 = -float(scores(self.model, dec.best.position_m[None], np.array([dec.best.speed_m_s]),
+                           ctx_f, self.table, K.WLS, axis=axis)[0])
+        fits = off_sphere_search(
+            self.model, base_m=np.asarray(self.scene.base_position_m, dtype=float),
+            room_m=np.asarray(self.scene.room.size_m, dtype=float), d_first=hyp.distance_m,
+            speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c, ctx=ctx_f,
+            table_coarse=self.table_coarse, table=self.table, axis=axis, sch=sch,
+            min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
+        v = judge(h0, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
+                  fit_false_alarm=opt.false_alarm, near_m=opt.separation_m)
+        if not v.blocked:
+            return dec, None
+        return (dataclasses.replace(dec, status="los_blocked", alternatives=[],
+                                    likelihood_ratios=[], message=v.message),
+                None if v.located is None else v.located.position_m.copy())
 
     def _search_axis(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
                      timings: dict[str, float], prior: AxisPrior, problem: Problem,
@@ -630,12 +669,13 @@ def _result(dec: Decision, best: ModeFit, *, grid: SphereGrid, first_mode: int,
             match: np.ndarray, meas: Measurement, hyp: LosHypothesis,
             hyps: list[LosHypothesis], ctx: MatchContext,
             model_error: tuple[float, float] | None, metric: str, axis: np.ndarray,
-            axis_error_deg: float, axis_prior: str = "fixed") -> LocateResult:
+            axis_error_deg: float, axis_prior: str = "fixed",
+            located: np.ndarray | None = None) -> LocateResult:
     """The result of one LoS hypothesis' search: the decision, its best fit (``best``, the
     fit itself where the decision judged a posterior), the grid and the measurement."""
     return LocateResult(
         status=dec.status, message=dec.message,
-        position_m=None if dec.status == "los_blocked" else best.position_m,
+        position_m=located if dec.status == "los_blocked" else best.position_m,
         grid_position_m=grid.positions[first_mode],
         alternatives_m=[a.position_m for a in dec.alternatives],
         alternatives_chi2=[a.chi2 for a in dec.alternatives],

@@ -1,0 +1,369 @@
+"""A blocked line of sight, part 2: the search off the LoS sphere (paper section 4.1; issue 13).
+
+Where the holder's body blocks the LoS, the first arrival at d_first is a *reflection*
+and the receiver lies inside the sphere of radius d_first about the base station. This
+stage tests that hypothesis (H1) against the locator's answer on the sphere (H0), and
+where H1 explains the capture, locates the receiver from its reflections.
+
+The H1 model. The receiver at x, and an unknown body near it that blocks the LoS: a
+standing person, as the issue defines one (a box ``body_size_m``, 0.45 x 0.30 x 1.80 m),
+on the floor, its centre ``gap`` in plan view from the receiver towards the base
+station, facing it (the box's long side across the dominant horizontal axis of that
+direction; boxes are axis-aligned here, like every box obstacle of the scene format).
+Every ray whose last leg (from the image source's direction to x) crosses the body or
+its mirror image in the floor is removed; everything else is the scene's model. The
+gap is fitted from ``gaps_m``; a capture says which reflections pass the body's edges
+(measured on development captures: with the true body, chi^2 at the truth is 0.4-0.8;
+with the gap 0.1 m off it can be 3-4).
+
+Candidates. Under H1 the first arrival is the shortest unblocked path: a wall image
+s_i at distance d_first from x. So the candidates lie on the spheres of radius d_first
+about the images (order 1 to ``max_order``, the base station's own near-duplicates
+within ``min_image_sep_m`` left out: an image that close arrives with the LoS and the
+same body blocks both), inside the room and strictly inside the LoS sphere
+(|x - x_T| < d_first - ``inside_m``). The same (theta, phi) grid as the LoS sphere
+(:func:`~workbench.match.candidates.sphere_grid`), at ``step_rad``.
+
+The window. H1 candidates may predict rays before d_first (a floor echo the body does
+not cover); the capture has none there (that is what "first arrival" means). So H1 and
+H0 are both scored on one window that starts ``early_m`` before d_first, with the
+stated weights: a candidate predicting an arrival the capture lacks pays for it.
+
+Search: the coarse grid over candidates x ``coarse_gaps_m`` (coarse signature, nearest
+pulse phase), the best ``n_modes`` candidates at least ``separation_m`` apart, then per
+mode: the gap from ``gaps_m``, a local lattice over position (coarse signature), the gap
+again, and two shrinking lattices at full rate with the pulse interpolated
+(``lattices``).
+
+Decision (:func:`judge`). H1 wins when its best fit beats H0's on the common window by
+more than the ambiguity test's likelihood ratio (the same quasi-likelihood: chi^2
+difference over k_eff, divided by the dispersion max(1, chi^2)). Then the status is
+``los_blocked``; the position is reported if the H1 fit passes the goodness-of-fit
+test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
+``false_alarm`` (1e-3, stricter than stage 8's 1e-6: H1 has more freedom, a gap and a
+third dimension, and its body is an assumption; measured on development seed 2001, an
+H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
+H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
+The search runs only where H0 is in doubt (``los_blocked``, or a best fit with chi^2
+above ``trigger_chi2`` per sample): a clear-LoS capture that fits is never touched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .._jit import kernel
+from ..physics.rays import RayModel
+from . import _kernels as K
+from .blocked import fit_p_value
+from .candidates import sphere_grid
+from .measure import MatchContext
+from .pulse import PulseTable
+
+__all__ = ["OffSphereFit", "OffSphereSchedule", "body_boxes", "blocked_by_body",
+           "Verdict", "h1_scores", "image_candidates", "judge", "search"]
+
+
+@dataclass(frozen=True)
+class OffSphereSchedule:
+    """The constants of the off-sphere search (one line each)."""
+
+    #: H0 fits worse than this (chi^2 per sample, stated weights) trigger the search.
+    trigger_chi2: float = 1.0
+    #: The body's size (across, along the base-station direction, height), m.
+    body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
+    #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
+    gaps_m: tuple[float, ...] = (0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7)
+    #: Gaps of the coarse grid (a subset; every gap is tried about each mode).
+    coarse_gaps_m: tuple[float, ...] = (0.3, 0.45, 0.6)
+    #: The body's mirror copies tested: those within this many reflections of the room.
+    copy_order: int = 2
+    #: Highest image order whose sphere holds candidates.
+    max_order: int = 2
+    #: Images closer than this to the base station (or to a kept image) are left out, m.
+    min_image_sep_m: float = 0.3
+    #: Candidates must be this much inside the LoS sphere, m.
+    inside_m: float = 0.05
+    #: Angular step of the candidate grid on each image sphere, rad.
+    step_rad: float = 0.025
+    #: The common window starts this much before d_first, m.
+    early_m: float = 1.5
+    #: Modes refined, and their separation, m.
+    n_modes: int = 4
+    separation_m: float = 0.5
+    #: Local lattices about each mode: (half-width m, step m, full rate?) in turn.
+    lattices: tuple[tuple[float, float, bool], ...] = ((0.06, 0.02, False),
+                                                       (0.01, 0.005, True),
+                                                       (0.0025, 0.00125, True))
+
+
+@dataclass(frozen=True)
+class OffSphereFit:
+    """One H1 mode: position, fitted gap, chi^2 per sample on the common window."""
+
+    position_m: np.ndarray
+    gap_m: float
+    chi2: float
+
+
+def image_candidates(model: RayModel, base_m: np.ndarray, room_m: np.ndarray, d_first: float,
+                     sch: OffSphereSchedule, *, min_height_m: float | None = None,
+                     max_height_m: float | None = None) -> np.ndarray:
+    """(N, 3) candidates: on the spheres of radius d_first about the images (module docstring)."""
+    im = model.images
+    order = im.order
+    kept: list[np.ndarray] = []
+    for i in np.argsort(order, kind="stable"):
+        if not 1 <= order[i] <= sch.max_order:
+            continue
+        p = im.positions[i]
+        if np.linalg.norm(p - base_m) < sch.min_image_sep_m:
+            continue
+        if any(np.linalg.norm(p - q) < sch.min_image_sep_m for q in kept):
+            continue
+        # the sphere must reach the room: nearest room point within d_first
+        near = np.clip(p, 0.0, room_m)
+        if np.linalg.norm(near - p) >= d_first:
+            continue
+        kept.append(p)
+    out = [np.zeros((0, 3))]
+    for p in kept:
+        g = sphere_grid(p, d_first, room_m, step_rad=sch.step_rad, min_height_m=min_height_m,
+                        max_height_m=max_height_m)
+        x = g.positions
+        out.append(x[np.linalg.norm(x - base_m, axis=1) < d_first - sch.inside_m])
+    return np.vstack(out)
+
+
+def body_boxes(x: np.ndarray, base_m: np.ndarray, gap: np.ndarray | float,
+               size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (N, 3): the body box of each receiver x (N, 3), standing on the floor,
+    centred ``gap`` towards the base station in plan."""
+    u = base_m[None, :2] - x[:, :2]
+    n = np.linalg.norm(u, axis=1, keepdims=True)
+    u = u / np.where(n > 1e-9, n, 1.0)
+    c = x[:, :2] + np.asarray(gap, dtype=float).reshape(-1, 1) * u
+    across, along, h = size_m
+    faces_y = np.abs(u[:, 1]) >= np.abs(u[:, 0])  # long side across y-facing direction
+    half = np.where(faces_y[:, None], [across / 2, along / 2], [along / 2, across / 2])
+    lo = np.column_stack([c - half, np.zeros(len(x))])
+    hi = np.column_stack([c + half, np.full(len(x), h)])
+    return lo, hi
+
+
+def _copies(max_order: int) -> np.ndarray:
+    """(C, 3) cell indices (kx, ky, kz) of the mirror copies of the room, |k| summed <= max_order."""
+    r = np.arange(-max_order, max_order + 1)
+    k = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    return k[np.abs(k).sum(axis=1) <= max_order]
+
+
+def blocked_by_body(x: np.ndarray, sources: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    room_m: np.ndarray, *, copy_order: int = 2) -> np.ndarray:
+    """(N, M) whether the path from image source[m] to receiver x[n] crosses the box
+    lo[n]..hi[n] (room coordinates, (N, 3) each).
+
+    The path folded through its wall reflections is the straight segment from the
+    image to x unfolded through the mirrored rooms; in each the box appears mirrored,
+    and a box mirrored in axis-aligned walls is a box again (cell k of an axis maps an
+    interval [a, b] to [kL + a, kL + b] for even k, [(k+1)L - b, (k+1)L - a] for odd k).
+    So the segment is slab-tested against the box's copies in the cells within
+    ``copy_order`` reflections of the room (paths of higher order are tested only
+    against those copies).
+    """
+    k = _copies(copy_order)  # (C, 3)
+    even = (k % 2 == 0)[None]  # (1, C, 3)
+    kl = (k * room_m[None, :])[None]  # (1, C, 3)
+    k1l = ((k + 1) * room_m[None, :])[None]
+    clo = np.where(even, kl + lo[:, None, :], k1l - hi[:, None, :])  # (N, C, 3)
+    chi = np.where(even, kl + hi[:, None, :], k1l - lo[:, None, :])
+    # a segment from the room (cell 0) to an image in cell kc crosses only the cells
+    # between the two on every axis: test each copy against those images only
+    kc = np.floor(sources / room_m[None, :]).astype(int)  # (M, 3)
+    out = np.zeros((x.shape[0], sources.shape[0]), dtype=bool)
+    for c in range(k.shape[0]):
+        cols = np.flatnonzero(np.all((k[c] >= np.minimum(kc, 0)) & (k[c] <= np.maximum(kc, 0)),
+                                     axis=1))
+        if cols.size == 0:
+            continue
+        v = sources[None, cols, :] - x[:, None, :]  # (N, m, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / v
+            t1 = (clo[:, c, None, :] - x[:, None, :]) * inv
+            t2 = (chi[:, c, None, :] - x[:, None, :]) * inv
+        # a component the segment is parallel to gives +-inf or nan: nan -> outside
+        tmin = np.nan_to_num(np.minimum(t1, t2), nan=np.inf)
+        tmax = np.nan_to_num(np.maximum(t1, t2), nan=-np.inf)
+        t_in = np.max(tmin, axis=2)
+        t_out = np.min(tmax, axis=2)
+        out[:, cols] |= (t_in < t_out) & (t_out > 0.0) & (t_in < 1.0)
+    return out
+
+
+@kernel(parallel=True, error_model="numpy")
+def _remove_blocked(x: np.ndarray, src: np.ndarray, cell: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray, room: np.ndarray, copies: np.ndarray,
+                    amp: np.ndarray) -> None:
+    """Zero amp[n, m] where the path from src[m] (in mirror cell cell[m]) to x[n] crosses
+    a copy of box lo[n]..hi[n]: the compiled form of :func:`blocked_by_body`."""
+    n_x, n_m = amp.shape
+    for n in numba.prange(n_x):
+        for m in range(n_m):
+            if amp[n, m] == 0.0:
+                continue
+            for c in range(copies.shape[0]):
+                inside = True
+                for a in range(3):
+                    k = copies[c, a]
+                    if k < min(cell[m, a], 0) or k > max(cell[m, a], 0):
+                        inside = False
+                if not inside:
+                    continue
+                t_in, t_out = -np.inf, np.inf
+                for a in range(3):
+                    k = copies[c, a]
+                    if k % 2 == 0:
+                        b0 = k * room[a] + lo[n, a]
+                        b1 = k * room[a] + hi[n, a]
+                    else:
+                        b0 = (k + 1) * room[a] - hi[n, a]
+                        b1 = (k + 1) * room[a] - lo[n, a]
+                    v = src[m, a] - x[n, a]
+                    if abs(v) < 1e-12:
+                        if x[n, a] < b0 or x[n, a] > b1:
+                            t_in, t_out = np.inf, -np.inf
+                        continue
+                    t1 = (b0 - x[n, a]) / v
+                    t2 = (b1 - x[n, a]) / v
+                    t_in = max(t_in, min(t1, t2))
+                    t_out = min(t_out, max(t1, t2))
+                if t_in < t_out and t_out > 0.0 and t_in < 1.0:
+                    amp[n, m] = 0.0
+                    break
+
+
+def h1_scores(model: RayModel, x: np.ndarray, gaps: np.ndarray, speed_m_s: float,
+              ctx: MatchContext, table: PulseTable, *, axis: np.ndarray, base_m: np.ndarray,
+              size_m: tuple[float, float, float], room_m: np.ndarray, copy_order: int,
+              interp: bool, chunk: int = 512
+              ) -> np.ndarray:
+    """(N,) wls match values (-chi^2 per sample) of receivers x (N, 3), each with its body at
+    gap ``gaps`` (N,): the scene's rays minus those the body blocks (module docstring)."""
+    out = np.empty(x.shape[0])
+    src = np.ascontiguousarray(model.source_positions(), dtype=float)
+    room = np.ascontiguousarray(room_m, dtype=float)
+    cell = np.floor(src / room[None, :]).astype(np.int64)
+    copies = _copies(copy_order).astype(np.int64)
+    for i in range(0, x.shape[0], chunk):
+        xs = np.ascontiguousarray(x[i:i + chunk])
+        rays = model.rays(xs, receiver_axis=axis)
+        lo, hi = body_boxes(xs, base_m, gaps[i:i + chunk], size_m)
+        amp = np.ascontiguousarray(rays.amplitude.copy())
+        _remove_blocked(xs.astype(float), src, cell, lo, hi, room, copies, amp)
+        K.scores(rays.distance, amp,
+                 np.full(xs.shape[0], 1.0 / speed_m_s), ctx.t_origin_s, ctx.sample_period_s,
+                 table.re, table.im, table.center, table.phases, table.carrier_hz,
+                 table.cis_re, table.cis_im, ctx.comp, ctx.s, ctx.w, K.WLS, ctx.lag, interp,
+                 out[i:i + chunk])
+    return out
+
+
+def _lattice(center: np.ndarray, half: float, step: float) -> np.ndarray:
+    o = np.arange(-half, half + 1e-12, step)
+    g = np.stack(np.meshgrid(o, o, o, indexing="ij"), axis=-1).reshape(-1, 3)
+    return center[None, :] + g
+
+
+def search(model: RayModel, *, base_m: np.ndarray, room_m: np.ndarray, d_first: float,
+           speed_m_s: float, ctx_coarse: MatchContext, ctx: MatchContext,
+           table_coarse: PulseTable, table: PulseTable, axis: np.ndarray,
+           sch: OffSphereSchedule, min_height_m: float | None = None,
+           max_height_m: float | None = None) -> list[OffSphereFit]:
+    """The H1 modes, best first, each refined (chi^2 on ``ctx``, stated weights); [] if the
+    LoS sphere holds no candidate of H1."""
+    cand = image_candidates(model, base_m, room_m, d_first, sch, min_height_m=min_height_m,
+                            max_height_m=max_height_m)
+    if len(cand) == 0:
+        return []
+    cg = np.asarray(sch.coarse_gaps_m, dtype=float)
+    xs = np.repeat(cand, cg.size, axis=0)
+    gs = np.tile(cg, len(cand))
+    def h(x: np.ndarray, g: np.ndarray, c: MatchContext, t: PulseTable, interp: bool
+          ) -> np.ndarray:
+        return h1_scores(model, x, g, speed_m_s, c, t, axis=axis, base_m=base_m,
+                         size_m=sch.body_size_m, room_m=room_m, copy_order=sch.copy_order,
+                         interp=interp)
+
+    val = h(xs, gs, ctx_coarse, table_coarse, False)
+    order = np.argsort(-val)
+    modes: list[int] = []
+    for j in order[:4000]:
+        if all(np.linalg.norm(xs[j] - xs[k]) >= sch.separation_m for k in modes):
+            modes.append(int(j))
+            if len(modes) >= sch.n_modes:
+                break
+    all_gaps = np.asarray(sch.gaps_m, dtype=float)
+    lo_room, hi_room = np.full(3, 0.01), room_m - 0.01
+
+    def best_gap(x: np.ndarray) -> float:
+        v = h(np.repeat(x[None], all_gaps.size, axis=0), all_gaps, ctx_coarse, table_coarse,
+              False)
+        return float(all_gaps[int(np.argmax(v))])
+
+    fits = []
+    for j in modes:
+        x0 = xs[j]
+        g0 = best_gap(x0)
+        for n, (half, step, full) in enumerate(sch.lattices):
+            pts = _lattice(x0, half, step)
+            pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)]
+            c, t = (ctx, table) if full else (ctx_coarse, table_coarse)
+            v = h(pts, np.full(len(pts), g0), c, t, full)
+            x0 = pts[int(np.argmax(v))]
+            if n == 0:
+                g0 = best_gap(x0)  # the gap again where the position moved to
+        chi2 = -float(h(x0[None], np.array([g0]), ctx, table, True)[0])
+        fits.append(OffSphereFit(position_m=x0, gap_m=g0, chi2=chi2))
+    fits.sort(key=lambda f: f.chi2)
+    return fits
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The outcome of :func:`judge`: whether H1 wins, and its located fit (or None)."""
+
+    blocked: bool
+    located: OffSphereFit | None
+    message: str
+
+
+def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: float,
+          fit_false_alarm: float, near_m: float) -> Verdict:
+    """H1 against H0 on the common window (module docstring). ``fit_false_alarm``: the
+    level of the goodness-of-fit test a located H1 fit must pass."""
+    if not fits or not np.isfinite(h0_chi2):
+        return Verdict(False, None, "")
+    best = fits[0]
+    thr = 2.0 * np.log(evidence)
+    delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
+    if delta <= thr:
+        return Verdict(False, None, "")
+    head = (f"the line of sight is blocked: a position inside the first arrival's sphere, "
+            f"behind a body {best.gap_m:.2f} m from it, fits better than any on the sphere "
+            f"(chi^2 {best.chi2:.2f} against {h0_chi2:.2f} per sample over {k_eff:.0f} "
+            f"independent samples, likelihood ratio e^{delta / 2:.0f})")
+    p = fit_p_value(best.chi2, k_eff)
+    if p < fit_false_alarm:
+        return Verdict(True, None, f"{head}; but that fit fails the goodness-of-fit test "
+                                   f"(p = {p:.1e}): no position")
+    disp = max(1.0, best.chi2)
+    rivals = [f for f in fits[1:] if np.linalg.norm(f.position_m - best.position_m) > near_m
+              and (f.chi2 - best.chi2) * k_eff / disp < thr]
+    if rivals:
+        return Verdict(True, None, f"{head}; {len(rivals)} other position(s) behind a body "
+                                   "fit as well: no position")
+    return Verdict(True, best, f"{head}; located from its reflections")
+
