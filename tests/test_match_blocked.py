@@ -1,5 +1,6 @@
 """A blocked line of sight (issue 13 deliverable 3; paper section 4.1): the goodness-of-fit
-test of :mod:`workbench.match.blocked`.
+test of :mod:`workbench.match.blocked` and the search off the sphere of
+:mod:`workbench.match.offsphere`.
 
 Captures come from the foreign simulator (pyroomacoustics image sources), with a person
 the locator's scene does not know of standing between the receiver and the base station
@@ -63,25 +64,49 @@ def test_fit_false_alarm_is_validated(office: Scene) -> None:
             LocateOptions(fit_false_alarm=bad).validated()
 
 
-def test_blocked_los_is_not_reported_ok_far_off(world: World, locator: Locator) -> None:
-    """Seed 2001 captures 1 and 2: before this test existed, 1 was ``ok`` 1.57 m off and
-    2 ``ambiguous`` 1.29 m off (both with chi^2 >= 5 per sample)."""
+def test_blocked_los_is_located_off_the_sphere(world: World, locator: Locator) -> None:
+    """Seed 2001 captures 1 and 2: before the goodness-of-fit test, 1 was ``ok`` 1.57 m off
+    and 2 ``ambiguous`` 1.29 m off (both with chi^2 >= 5 per sample); with it, both were
+    ``los_blocked`` without a position. The off-sphere search (offsphere.py) finds them
+    inside the first arrival's sphere, behind a body, within 1.4 and 7 cm."""
     caps = _set(world, 2001, 3, towards=True)[1:]
     for cap in caps:
         assert cap.los_blocked
         r = locator.locate(cap.samples, t0_s=cap.t0_s)
         assert r.status == "los_blocked", (r.status, r.chi2)
-        assert r.position_m is None and r.chi2 is not None and "blocked" in r.message
+        assert r.position_m is not None and "blocked" in r.message, r.message
+        assert np.linalg.norm(r.position_m - cap.position_m) < 0.15
+        assert r.timings_s["off_sphere"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="known miss: chi^2 1.54 per sample (p = 1.6e-3) is "
-                   "within what a model mismatch gives; docs/blocked-los.md")
+def test_blocked_los_without_the_search_gives_no_position(world: World, locator: Locator) -> None:
+    """With the off-sphere stage switched off, stage 8 alone: ``los_blocked``, no position."""
+    cap = _set(world, 2001, 2, towards=True)[1]
+    r = locator.with_options(off_sphere=False).locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "los_blocked" and r.position_m is None and r.chi2 is not None
+
+
 def test_blocked_los_with_a_moderate_misfit_is_not_ok_far_off(world: World,
                                                               locator: Locator) -> None:
+    """Regression: seed 2001 capture 0 was ``ok`` 2.03 m off (chi^2 1.54 per sample, p =
+    1.6e-3: within what a model mismatch gives, so stage 8 let it through; a strict xfail
+    until the off-sphere search). A position inside the sphere behind a body fits with
+    chi^2 0.40: ``los_blocked``, located within 30 cm."""
     cap = _set(world, 2001, 1, towards=True)[0]
     r = locator.locate(cap.samples, t0_s=cap.t0_s)
-    assert not (r.status == "ok" and r.position_m is not None
-                and np.linalg.norm(r.position_m - cap.position_m) > 0.30)
+    assert r.status == "los_blocked", (r.status, r.chi2)
+    assert r.position_m is not None
+    assert np.linalg.norm(r.position_m - cap.position_m) < 0.30
+
+
+def test_no_candidate_on_the_sphere_is_located_from_the_reflections(world: World,
+                                                                    locator: Locator) -> None:
+    """Seed 2001 capture 6: the first arrival is 8.77 m away, a sphere with no point in the
+    room (``no_los`` before); inside it, behind a body, a position fits (3 cm off)."""
+    cap = _set(world, 2001, 7, towards=True)[6]
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "los_blocked" and r.position_m is not None, (r.status, r.message)
+    assert np.linalg.norm(r.position_m - cap.position_m) < 0.30
 
 
 def test_clear_los_with_a_person_behind_stays_ok(world: World, locator: Locator) -> None:

@@ -98,7 +98,11 @@ def test_judge_by_hand() -> None:
     # ... but a near one is the same position
     v = judge(1.6, [_fit(1.0, 0.5), _fit(1.2, 0.52)], **kw)
     assert v.located is not None
-    assert not judge(np.inf, [_fit(1.0, 0.5)], **kw).blocked
+    assert not judge(np.nan, [_fit(1.0, 0.5)], **kw).blocked
+    # no candidate on the LoS sphere (H0 impossible): H1 judged on its own fit
+    v = judge(np.inf, [_fit(1.0, 0.5)], **kw)
+    assert v.blocked and v.located is not None and "holds no point" in v.message
+    assert judge(np.inf, [_fit(1.0, 2.0)], **kw).located is None
     assert not judge(1.0, [], **kw).blocked
 
 

@@ -112,7 +112,7 @@ from .measure import (
     measure,
 )
 from .modes import Mirror, mirror_images, mirror_planes, pick_modes
-from .offsphere import OffSphereSchedule, judge
+from .offsphere import OffSphereFit, OffSphereSchedule, Verdict, judge
 from .offsphere import search as off_sphere_search
 from .orientation import AxisPrior, ImuLike, axis_uncertainty
 from .polish import model_error_scales, polish
@@ -433,6 +433,13 @@ class Locator:
         window, ctx_coarse, ctx = self._contexts(meas, hyp.distance_m)
         grid = self._candidates(hyp.distance_m)
         if len(grid) == 0:
+            if opt.metric == "wls" and opt.off_sphere:  # stage 9 alone (offsphere.py)
+                t = time.perf_counter()
+                found = self._off_sphere_only(meas, hyp, window)
+                timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
+                if found is not None:
+                    return dataclasses.replace(found, d_los_m=hyp.distance_m, signature=meas.sig,
+                                               los=hyps, metric=opt.metric)
             return LocateResult(status="no_los", message=f"the sphere of radius "
                                 f"{hyp.distance_m:.3f} m about the base station has no candidate "
                                 "inside the room", d_los_m=hyp.distance_m, signature=meas.sig,
@@ -467,22 +474,53 @@ class Locator:
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
                        axis=problem.axis, axis_error_deg=0.0, located=located)
 
+    def _off_sphere_only(self, meas: Measurement, hyp: LosHypothesis,
+                         window: tuple[float, float]) -> LocateResult | None:
+        """Stage 9 where the LoS sphere holds no candidate: a result located from the
+        reflections, ``los_blocked``, or None (:mod:`workbench.match.offsphere`)."""
+        found = self._off_sphere_fits(meas, hyp, window, None, self.receiver_axis)
+        if found is None:
+            return None
+        v, fit, ctx_f = found
+        if v.located is None or fit is None:
+            return None
+        return LocateResult(status="los_blocked", message=v.message,
+                            position_m=v.located.position_m.copy(), chi2=fit.chi2,
+                            speed_m_s=self.model.speed_m_s, context=ctx_f,
+                            noise_std=meas.sigma_raw,
+                            axis=np.asarray(self.receiver_axis, dtype=float).copy())
+
     def _off_sphere(self, meas: Measurement, hyp: LosHypothesis, window: tuple[float, float],
                     dec: Decision, axis: np.ndarray) -> tuple[Decision, np.ndarray | None]:
         """Stage 9: where the sphere's answer is in doubt, the blocked-LoS hypothesis searched
         inside the sphere and judged against it (:mod:`workbench.match.offsphere`); the
         decision, and the position located from the reflections (or None)."""
-        opt, sch = self.options, self.options.off_sphere_schedule
+        sch = self.options.off_sphere_schedule
         if not (dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2):
             return dec, None
+        found = self._off_sphere_fits(meas, hyp, window, dec, axis)
+        if found is None or not found[0].blocked:
+            return dec, None
+        v = found[0]
+        return (dataclasses.replace(dec, status="los_blocked", alternatives=[],
+                                    likelihood_ratios=[], message=v.message),
+                None if v.located is None else v.located.position_m.copy())
+
+    def _off_sphere_fits(self, meas: Measurement, hyp: LosHypothesis,
+                         window: tuple[float, float], dec: Decision | None, axis: np.ndarray
+                         ) -> tuple[Verdict, OffSphereFit | None, MatchContext] | None:
+        """The off-sphere search on the common window and its verdict against ``dec``'s
+        best fit (None: the sphere holds no candidate), with the best H1 fit and the window."""
+        opt, sch = self.options, self.options.off_sphere_schedule
         ext = (max(0.1, window[0] - sch.early_m), window[1])
         ctx_c = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=self.coarse,
                               window=ext, lag=0, uncertainty=self.uncertainty)
         ctx_f = match_context(meas.sig, meas.sigma_z, chain=self.chain, window=ext, lag=0,
                               uncertainty=self.uncertainty)
         k_eff = ctx_f.s.size / self.pulses.pulse_width
-        h0 = -float(scores(self.model, dec.best.position_m[None], np.array([dec.best.speed_m_s]),
-                           ctx_f, self.table, K.WLS, axis=axis)[0])
+        h0 = np.inf if dec is None else -float(scores(
+            self.model, dec.best.position_m[None], np.array([dec.best.speed_m_s]), ctx_f,
+            self.table, K.WLS, axis=axis)[0])
         fits = off_sphere_search(
             self.model, base_m=np.asarray(self.scene.base_position_m, dtype=float),
             room_m=np.asarray(self.scene.room.size_m, dtype=float), d_first=hyp.distance_m,
@@ -491,11 +529,7 @@ class Locator:
             min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
         v = judge(h0, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
                   fit_false_alarm=opt.false_alarm, near_m=opt.separation_m)
-        if not v.blocked:
-            return dec, None
-        return (dataclasses.replace(dec, status="los_blocked", alternatives=[],
-                                    likelihood_ratios=[], message=v.message),
-                None if v.located is None else v.located.position_m.copy())
+        return v, (fits[0] if fits else None), ctx_f
 
     def _search_axis(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
                      timings: dict[str, float], prior: AxisPrior, problem: Problem,

@@ -46,6 +46,9 @@ H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
 The search runs only where H0 is in doubt (``los_blocked``, or a best fit with chi^2
 above ``trigger_chi2`` per sample): a clear-LoS capture that fits is never touched.
+Where the LoS sphere holds no point of the room (the first arrival is longer than the
+room allows: status ``no_los`` before), H0 is impossible and H1 is judged on its own:
+located if its fit passes the test and is unambiguous, ``no_los`` as before otherwise.
 """
 
 from __future__ import annotations
@@ -343,18 +346,25 @@ class Verdict:
 def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: float,
           fit_false_alarm: float, near_m: float) -> Verdict:
     """H1 against H0 on the common window (module docstring). ``fit_false_alarm``: the
-    level of the goodness-of-fit test a located H1 fit must pass."""
-    if not fits or not np.isfinite(h0_chi2):
+    level of the goodness-of-fit test a located H1 fit must pass. ``h0_chi2`` inf: the
+    LoS sphere holds no candidate (H0 is impossible), H1 is judged on its own fit."""
+    if not fits or np.isnan(h0_chi2):
         return Verdict(False, None, "")
     best = fits[0]
     thr = 2.0 * np.log(evidence)
-    delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
-    if delta <= thr:
-        return Verdict(False, None, "")
-    head = (f"the line of sight is blocked: a position inside the first arrival's sphere, "
-            f"behind a body {best.gap_m:.2f} m from it, fits better than any on the sphere "
-            f"(chi^2 {best.chi2:.2f} against {h0_chi2:.2f} per sample over {k_eff:.0f} "
-            f"independent samples, likelihood ratio e^{delta / 2:.0f})")
+    if np.isinf(h0_chi2):  # the LoS sphere holds no point of the room: H1 alone
+        head = (f"the first arrival's sphere holds no point of the room, so the line of "
+                f"sight is blocked: a position inside it, behind a body {best.gap_m:.2f} m "
+                f"from it, fits with chi^2 {best.chi2:.2f} per sample over {k_eff:.0f} "
+                "independent samples")
+    else:
+        delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
+        if delta <= thr:
+            return Verdict(False, None, "")
+        head = (f"the line of sight is blocked: a position inside the first arrival's sphere, "
+                f"behind a body {best.gap_m:.2f} m from it, fits better than any on the "
+                f"sphere (chi^2 {best.chi2:.2f} against {h0_chi2:.2f} per sample over "
+                f"{k_eff:.0f} independent samples, likelihood ratio e^{delta / 2:.0f})")
     p = fit_p_value(best.chi2, k_eff)
     if p < fit_false_alarm:
         return Verdict(True, None, f"{head}; but that fit fails the goodness-of-fit test "
