@@ -44,8 +44,11 @@ test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 third dimension, and its body is an assumption; measured on development seed 2001, an
 H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
-The search runs only where H0 is in doubt (``los_blocked``, or a best fit with chi^2
-above ``trigger_chi2`` per sample): a clear-LoS capture that fits is never touched.
+The search runs where H0 is in doubt (``los_blocked``, or a best fit with chi^2 above
+``trigger_chi2`` per sample). The default, 0, is every capture: blocked captures whose
+wrong fit on the sphere has chi^2 0.79 and 0.91 per sample (unseen seeds 2101 and 2102,
+87 cm and 141 cm off) are as good fits as clear ones (0.34-1.3), so no chi^2 level
+separates them; the H1-against-H0 test is the detection.
 Where the LoS sphere holds no point of the room (the first arrival is longer than the
 room allows: status ``no_los`` before), H0 is impossible and H1 is judged on its own:
 located if its fit passes the test and is unambiguous, ``no_los`` as before otherwise.
@@ -74,8 +77,9 @@ __all__ = ["OffSphereFit", "OffSphereSchedule", "body_boxes", "blocked_by_body",
 class OffSphereSchedule:
     """The constants of the off-sphere search (one line each)."""
 
-    #: H0 fits worse than this (chi^2 per sample, stated weights) trigger the search.
-    trigger_chi2: float = 1.0
+    #: H0 fits worse than this (chi^2 per sample, stated weights) trigger the search; 0:
+    #: every capture (measured: blocked captures fit the sphere with chi^2 down to 0.79).
+    trigger_chi2: float = 0.0
     #: The body's size (across, along the base-station direction, height), m.
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
