@@ -3,6 +3,7 @@ where a person the scene does not know of stands between the receiver and the ba
 station, and on a clear-LoS control set.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_blocked.py [--n 20] [--seeds 2001,2002] [--detail]
+        [--other-body 0.40,0.25,1.65 --other-seed 2201]
 
 Captures from :mod:`workbench.testing.foreign` in the exact world of the shipped scene
 ``dijk2003-office``, SNR 24-30 dB, positions uniform in the room (0.2 m from the walls,
@@ -15,9 +16,15 @@ heights 1.0-1.6 m).
 * **clear**: the same person placed 0.35-0.6 m from the receiver on the horizontal line
   *away* from the base station (behind the holder); the LoS stays clear (redrawn otherwise).
 
-Seeds: blocked set ``seed``, clear set ``seed + 500``. Development looked at seeds 2001
-and 2002 (blocked 2001, 2002; clear 2501, 2502); seed 2003 (2003 / 2503) was kept
-unseen until the end and run once.
+* **body-b** (``--other-body W,D,H``): as blocked, with a body box of another size than
+  the issue's person (the off-sphere search assumes 0.45 x 0.30 x 1.80 m), 0.3-0.6 m away.
+
+Seeds: blocked set ``seed``, clear set ``seed + 500``. Development looked at seeds
+2001-2003 / 2501-2503 (the goodness-of-fit test and the off-sphere search); the figures
+in ``benchmarks/results/blocked.txt`` are on seeds 2101-2103 / 2601-2603, not looked at
+before that run (one earlier run of the same seeds, with the off-sphere search
+triggered only above chi^2 1, showed two ``ok`` answers 87 and 141 cm off, which led to
+running it on every capture), and body-b seed 2201.
 
 Columns: counts per status; median and p90 error (cm) of the reported positions; the
 largest error among ``ok``; ``ok`` answers more than 30 cm off; ``los_blocked`` answers
@@ -37,16 +44,45 @@ import numpy as np
 
 from workbench.match import Locator
 from workbench.scene import load_scene
-from workbench.testing import World, holder_capture
+from workbench.testing import ForeignCapture, World, holder_capture, random_positions
+from workbench.testing.foreign import BoxObstacle
 
 Res = list[tuple[str, float, float, float]]
 
 
-def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail: bool) -> Res:
+def other_body_capture(world: World, rng: np.random.Generator,
+                       size_m: tuple[float, float, float]) -> ForeignCapture:
+    """As :func:`holder_capture` (towards the base station, LoS blocked), with a body box
+    of another size (across, along, height) than the issue's person, 0.3-0.6 m away."""
+    base = np.asarray(world.base_position_m)
+    size = np.asarray(world.room_m)
+    w, d, h = size_m
+    while True:
+        p = random_positions(world, 1, rng)[0]
+        hv = base[:2] - p[:2]
+        if np.linalg.norm(hv) < 0.8:
+            continue
+        u = hv / np.linalg.norm(hv)
+        c = p[:2] + float(rng.uniform(0.3, 0.6)) * u
+        ww, dd = (w, d) if abs(u[1]) >= abs(u[0]) else (d, w)
+        body = BoxObstacle((c[0] - ww / 2, c[1] - dd / 2, 0.0), (c[0] + ww / 2, c[1] + dd / 2, h),
+                           reflection=0.3, name="holder")
+        if not (np.all(c > 0.25) and np.all(c < size[:2] - 0.25)) or body.contains(base) \
+                or body.contains(p):
+            continue
+        cap = world.capture(p, snr_db=float(rng.uniform(24, 30)), seed=rng,
+                            extra_obstacles=(body,))
+        if cap.los_blocked:
+            return cap
+
+
+def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail: bool,
+        body_m: tuple[float, float, float] | None = None) -> Res:
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        cap = holder_capture(world, rng, towards=towards)
+        cap = (holder_capture(world, rng, towards=towards) if body_m is None
+               else other_body_capture(world, rng, body_m))
         t = time.perf_counter()
         r = loc.locate(cap.samples, t0_s=cap.t0_s)
         dt = time.perf_counter() - t
@@ -88,7 +124,7 @@ def row(name: str, seed: int, res: Res) -> str:
 def main() -> None:
     args = sys.argv[1:]
     n = int(args[args.index("--n") + 1]) if "--n" in args else 20
-    seeds = ([int(s) for s in args[args.index("--seeds") + 1].split(",")] if "--seeds" in args
+    seeds = ([int(s) for s in args[args.index("--seeds") + 1].split(",") if s] if "--seeds" in args
              else [2001, 2002, 2003])
     detail = "--detail" in args
     scene = load_scene("dijk2003-office")
@@ -103,6 +139,11 @@ def main() -> None:
         for name, towards, s in (("blocked", True, seed), ("clear", False, seed + 500)):
             res = run(loc, world, s, n, towards=towards, detail=detail)
             print(row(name, s, res), flush=True)
+    if "--other-body" in args:  # the body of another size than the locator's H1 assumes
+        w, d, h = (float(v) for v in args[args.index("--other-body") + 1].split(","))
+        s = int(args[args.index("--other-seed") + 1]) if "--other-seed" in args else 2201
+        res = run(loc, world, s, n, towards=True, detail=detail, body_m=(w, d, h))
+        print(row("body-b", s, res) + f"   (body {w} x {d} x {h} m)", flush=True)
 
 
 if __name__ == "__main__":
