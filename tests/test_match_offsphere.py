@@ -82,9 +82,16 @@ def _fit(x: float, chi2: float, gap: float = 0.4) -> OffSphereFit:
 
 def test_judge_by_hand() -> None:
     kw = dict(k_eff=60.0, evidence=100.0, fit_false_alarm=1e-3, near_m=0.5)
-    # H1 no better than H0 by the likelihood ratio: H0 stands
-    v = judge(0.8, [_fit(1.0, 0.75)], **kw)
-    assert not v.blocked and v.located is None
+    # H1 no better than H0 by the likelihood ratio, and H0 not clearly better either: the
+    # H1 position is a rival (ambiguous) unless it is H0's own position
+    v = judge(0.8, [_fit(1.0, 0.75)], **kw, h0_position_m=np.array([3.0, 1.0, 1.2]))
+    assert not v.blocked and v.located is None and v.rival is not None
+    assert v.rival_ratio == pytest.approx(np.exp(-0.05 * 60 / 2))
+    v = judge(0.8, [_fit(1.0, 0.75)], **kw, h0_position_m=np.array([1.1, 1.0, 1.2]))
+    assert not v.blocked and v.rival is None
+    # H0 clearly better: it stands, no rival
+    v = judge(0.5, [_fit(1.0, 0.9)], **kw, h0_position_m=np.array([3.0, 1.0, 1.2]))
+    assert not v.blocked and v.rival is None and v.message == ""
     # clearly better and a good fit: located
     v = judge(1.6, [_fit(1.0, 0.5), _fit(2.0, 1.4)], **kw)
     assert v.blocked and v.located is not None and v.located.position_m[0] == 1.0

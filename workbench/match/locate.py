@@ -499,9 +499,19 @@ class Locator:
         if not (dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2):
             return dec, None
         found = self._off_sphere_fits(meas, hyp, window, dec, axis)
-        if found is None or not found[0].blocked:
+        if found is None:
             return dec, None
         v = found[0]
+        if v.rival is not None and dec.status in ("ok", "ambiguous"):
+            alt = ModeFit(v.rival.position_m.copy(), self.model.speed_m_s, -v.rival.chi2,
+                          chi2=v.rival.chi2)
+            msg = f"{dec.message}; {v.message}" if dec.message else v.message
+            return (dataclasses.replace(dec, status="ambiguous", message=msg,
+                                        alternatives=[*dec.alternatives, alt],
+                                        likelihood_ratios=[*dec.likelihood_ratios,
+                                                           v.rival_ratio]), None)
+        if not v.blocked:
+            return dec, None
         return (dataclasses.replace(dec, status="los_blocked", alternatives=[],
                                     likelihood_ratios=[], message=v.message),
                 None if v.located is None else v.located.position_m.copy())
@@ -528,7 +538,8 @@ class Locator:
             table_coarse=self.table_coarse, table=self.table, axis=axis, sch=sch,
             min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
         v = judge(h0, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
-                  fit_false_alarm=opt.false_alarm, near_m=opt.separation_m)
+                  fit_false_alarm=opt.false_alarm, near_m=opt.separation_m,
+                  h0_position_m=None if dec is None else dec.best.position_m)
         return v, (fits[0] if fits else None), ctx_f
 
     def _search_axis(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],

@@ -37,7 +37,11 @@ again, and two shrinking lattices at full rate with the pulse interpolated
 
 Decision (:func:`judge`). H1 wins when its best fit beats H0's on the common window by
 more than the ambiguity test's likelihood ratio (the same quasi-likelihood: chi^2
-difference over k_eff, divided by the dispersion max(1, chi^2)). Then the status is
+difference over k_eff, divided by the dispersion max(1, chi^2)). Where neither is
+clearly better (the ratio below ``evidence`` both ways) and the two positions differ,
+the H1 position is an alternative like any other mode: the sphere's answer becomes
+``ambiguous`` (measured: foreign set e-b #8, ``ok`` 88 cm off, chi^2 0.83 on the sphere
+against 0.73 behind a body 6 cm from the truth, a ratio of e^4.4). Then the status is
 ``los_blocked``; the position is reported if the H1 fit passes the goodness-of-fit
 test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 ``false_alarm`` (1e-3, stricter than stage 8's 1e-6: H1 has more freedom, a gap and a
@@ -345,10 +349,15 @@ class Verdict:
     blocked: bool
     located: OffSphereFit | None
     message: str
+    #: H1 not clearly worse than H0 (and H0 not blocked): the H1 fit, an alternative that
+    #: makes the sphere's answer ambiguous; None otherwise.
+    rival: OffSphereFit | None = None
+    rival_ratio: float = float("nan")
 
 
 def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: float,
-          fit_false_alarm: float, near_m: float) -> Verdict:
+          fit_false_alarm: float, near_m: float,
+          h0_position_m: np.ndarray | None = None) -> Verdict:
     """H1 against H0 on the common window (module docstring). ``fit_false_alarm``: the
     level of the goodness-of-fit test a located H1 fit must pass. ``h0_chi2`` inf: the
     LoS sphere holds no candidate (H0 is impossible), H1 is judged on its own fit."""
@@ -364,6 +373,14 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
     else:
         delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
         if delta <= thr:
+            far = (h0_position_m is None
+                   or np.linalg.norm(best.position_m - h0_position_m) > near_m)
+            if delta > -thr and far:  # H0 not clearly better either: ambiguous
+                return Verdict(False, None, (
+                    f"a position inside the first arrival's sphere, behind a body "
+                    f"{best.gap_m:.2f} m from it, fits nearly as well (chi^2 {best.chi2:.2f} "
+                    f"against {h0_chi2:.2f}, likelihood ratio < {evidence:g}): the line of "
+                    "sight may be blocked"), rival=best, rival_ratio=float(np.exp(-delta / 2)))
             return Verdict(False, None, "")
         head = (f"the line of sight is blocked: a position inside the first arrival's sphere, "
                 f"behind a body {best.gap_m:.2f} m from it, fits better than any on the "
