@@ -39,7 +39,8 @@ hand-held receiver; an obstacle or a model error far beyond the stated uncertain
 gives the same verdict. The estimate is then not reported (``position_m`` None): it
 lies on a sphere whose radius is a reflection's path length, metres from the truth
 (measured: 1-4 m, ``benchmarks/results/blocked.txt``); the best fit stays available as
-``grid_position_m`` and through ``chi2``.
+``grid_position_m`` and through ``chi2``. The next stage, the search off the sphere
+(:mod:`~workbench.match.offsphere`), may still locate the receiver from its reflections.
 """
 
 from __future__ import annotations

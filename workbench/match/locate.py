@@ -40,6 +40,11 @@ module with small frozen dataclasses in and out:
    fit far worse than the noise and the stated model errors explain (chi^2
    test, p below ``fit_false_alarm``) means no position on the first arrival's
    sphere explains the capture: status ``los_blocked``, no position.
+9. **Off the sphere** (section 4.1; :mod:`~workbench.match.offsphere`): the
+   hypothesis that a body near the receiver blocks the LoS, the receiver inside
+   the first arrival's sphere, searched and judged against the sphere's fit by
+   the same likelihood ratio: ``los_blocked`` with the position found from the
+   reflections (or without one), ``ambiguous`` where neither is clearly better.
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
