@@ -3,7 +3,7 @@ where a person the scene does not know of stands between the receiver and the ba
 station, and on a clear-LoS control set.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_blocked.py [--n 20] [--seeds 2001,2002] [--detail]
-        [--other-body 0.40,0.25,1.65 --other-seed 2201]
+        [--other-body 0.40,0.25,1.65 --other-seed 2201] [--timing 8]
 
 Captures from :mod:`workbench.testing.foreign` in the exact world of the shipped scene
 ``dijk2003-office``, SNR 24-30 dB, positions uniform in the room (0.2 m from the walls,
@@ -139,6 +139,20 @@ def main() -> None:
         for name, towards, s in (("blocked", True, seed), ("clear", False, seed + 500)):
             res = run(loc, world, s, n, towards=towards, detail=detail)
             print(row(name, s, res), flush=True)
+    if "--timing" in args:  # stage 9's cost: the same captures located with it and without
+        k = int(args[args.index("--timing") + 1])
+        rng = np.random.default_rng(2601)
+        caps = [holder_capture(world, rng, towards=False) for _ in range(k)]
+        off = loc.with_options(off_sphere=False)
+        t_on, t_off = [], []
+        for cap in caps:  # interleaved, so that both see the same machine load
+            for lo, acc in ((loc, t_on), (off, t_off)):
+                t = time.perf_counter()
+                lo.locate(cap.samples, t0_s=cap.t0_s)
+                acc.append(time.perf_counter() - t)
+        print(f"# timing, {k} clear captures of seed 2601, interleaved: median locate "
+              f"{np.median(t_on) * 1000:.0f} ms with stage 9, {np.median(t_off) * 1000:.0f} ms "
+              f"without, ratio {np.median(t_on) / np.median(t_off):.1f}", flush=True)
     if "--other-body" in args:  # the body of another size than the locator's H1 assumes
         w, d, h = (float(v) for v in args[args.index("--other-body") + 1].split(","))
         s = int(args[args.index("--other-seed") + 1]) if "--other-seed" in args else 2201
