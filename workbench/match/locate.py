@@ -40,6 +40,11 @@ module with small frozen dataclasses in and out:
    fit far worse than the noise and the stated model errors explain (chi^2
    test, p below ``fit_false_alarm``) means no position on the first arrival's
    sphere explains the capture: status ``los_blocked``, no position.
+9. **Off the sphere** (section 4.1; :mod:`~workbench.match.offsphere`): the
+   hypothesis that a body near the receiver blocks the LoS, the receiver inside
+   the first arrival's sphere, searched and judged against the sphere's fit by
+   the same likelihood ratio: ``los_blocked`` with the position found from the
+   reflections (or without one), ``ambiguous`` where neither is clearly better.
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
@@ -112,6 +117,8 @@ from .measure import (
     measure,
 )
 from .modes import Mirror, mirror_images, mirror_planes, pick_modes
+from .offsphere import OffSphereFit, OffSphereSchedule, Verdict, judge
+from .offsphere import search as off_sphere_search
 from .orientation import AxisPrior, ImuLike, axis_uncertainty
 from .polish import model_error_scales, polish
 from .pulse import build_pulse_tables
@@ -177,6 +184,8 @@ class LocateOptions:
     schedule: RefineSchedule = RefineSchedule()
     axis_spread_deg: float | None = None
     axis_schedule: AxisSchedule = AxisSchedule()
+    off_sphere: bool = True
+    off_sphere_schedule: OffSphereSchedule = OffSphereSchedule()
 
     def validated(self) -> LocateOptions:
         """Raise :class:`ParameterError` for options that make no sense."""
@@ -429,6 +438,13 @@ class Locator:
         window, ctx_coarse, ctx = self._contexts(meas, hyp.distance_m)
         grid = self._candidates(hyp.distance_m)
         if len(grid) == 0:
+            if opt.metric == "wls" and opt.off_sphere:  # stage 9 alone (offsphere.py)
+                t = time.perf_counter()
+                found = self._off_sphere_only(meas, hyp, window)
+                timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
+                if found is not None:
+                    return dataclasses.replace(found, d_los_m=hyp.distance_m, signature=meas.sig,
+                                               los=hyps, metric=opt.metric)
             return LocateResult(status="no_los", message=f"the sphere of radius "
                                 f"{hyp.distance_m:.3f} m about the base station has no candidate "
                                 "inside the room", d_los_m=hyp.distance_m, signature=meas.sig,
@@ -454,9 +470,82 @@ class Locator:
                      near_m=problem.near_m)
         if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
             dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
+        located = None
+        if problem.metric == K.WLS and opt.off_sphere:  # stage 9: off the sphere (offsphere.py)
+            t = time.perf_counter()
+            dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis)
+            timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
         return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
-                       axis=problem.axis, axis_error_deg=0.0)
+                       axis=problem.axis, axis_error_deg=0.0, located=located)
+
+    def _off_sphere_only(self, meas: Measurement, hyp: LosHypothesis,
+                         window: tuple[float, float]) -> LocateResult | None:
+        """Stage 9 where the LoS sphere holds no candidate: a result located from the
+        reflections, ``los_blocked``, or None (:mod:`workbench.match.offsphere`)."""
+        found = self._off_sphere_fits(meas, hyp, window, None, self.receiver_axis)
+        if found is None:
+            return None
+        v, fit, ctx_f = found
+        if v.located is None or fit is None:
+            return None
+        return LocateResult(status="los_blocked", message=v.message,
+                            position_m=v.located.position_m.copy(), chi2=fit.chi2,
+                            speed_m_s=self.model.speed_m_s, context=ctx_f,
+                            noise_std=meas.sigma_raw,
+                            axis=np.asarray(self.receiver_axis, dtype=float).copy())
+
+    def _off_sphere(self, meas: Measurement, hyp: LosHypothesis, window: tuple[float, float],
+                    dec: Decision, axis: np.ndarray) -> tuple[Decision, np.ndarray | None]:
+        """Stage 9: where the sphere's answer is in doubt, the blocked-LoS hypothesis searched
+        inside the sphere and judged against it (:mod:`workbench.match.offsphere`); the
+        decision, and the position located from the reflections (or None)."""
+        sch = self.options.off_sphere_schedule
+        if not (dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2):
+            return dec, None
+        found = self._off_sphere_fits(meas, hyp, window, dec, axis)
+        if found is None:
+            return dec, None
+        v = found[0]
+        if v.rival is not None and dec.status in ("ok", "ambiguous"):
+            alt = ModeFit(v.rival.position_m.copy(), self.model.speed_m_s, -v.rival.chi2,
+                          chi2=v.rival.chi2)
+            msg = f"{dec.message}; {v.message}" if dec.message else v.message
+            return (dataclasses.replace(dec, status="ambiguous", message=msg,
+                                        alternatives=[*dec.alternatives, alt],
+                                        likelihood_ratios=[*dec.likelihood_ratios,
+                                                           v.rival_ratio]), None)
+        if not v.blocked:
+            return dec, None
+        return (dataclasses.replace(dec, status="los_blocked", alternatives=[],
+                                    likelihood_ratios=[], message=v.message),
+                None if v.located is None else v.located.position_m.copy())
+
+    def _off_sphere_fits(self, meas: Measurement, hyp: LosHypothesis,
+                         window: tuple[float, float], dec: Decision | None, axis: np.ndarray
+                         ) -> tuple[Verdict, OffSphereFit | None, MatchContext] | None:
+        """The off-sphere search on the common window and its verdict against ``dec``'s
+        best fit (None: the sphere holds no candidate), with the best H1 fit and the window."""
+        opt, sch = self.options, self.options.off_sphere_schedule
+        ext = (max(0.1, window[0] - sch.early_m), window[1])
+        ctx_c = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=self.coarse,
+                              window=ext, lag=0, uncertainty=self.uncertainty)
+        ctx_f = match_context(meas.sig, meas.sigma_z, chain=self.chain, window=ext, lag=0,
+                              uncertainty=self.uncertainty)
+        k_eff = ctx_f.s.size / self.pulses.pulse_width
+        h0 = np.inf if dec is None else -float(scores(
+            self.model, dec.best.position_m[None], np.array([dec.best.speed_m_s]), ctx_f,
+            self.table, K.WLS, axis=axis)[0])
+        fits = off_sphere_search(
+            self.model, base_m=np.asarray(self.scene.base_position_m, dtype=float),
+            room_m=np.asarray(self.scene.room.size_m, dtype=float), d_first=hyp.distance_m,
+            speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c, ctx=ctx_f,
+            table_coarse=self.table_coarse, table=self.table, axis=axis, sch=sch,
+            min_height_m=opt.min_height_m, max_height_m=opt.max_height_m)
+        v = judge(h0, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
+                  fit_false_alarm=opt.false_alarm, near_m=opt.separation_m,
+                  h0_position_m=None if dec is None else dec.best.position_m)
+        return v, (fits[0] if fits else None), ctx_f
 
     def _search_axis(self, meas: Measurement, hyp: LosHypothesis, hyps: list[LosHypothesis],
                      timings: dict[str, float], prior: AxisPrior, problem: Problem,
@@ -630,12 +719,13 @@ def _result(dec: Decision, best: ModeFit, *, grid: SphereGrid, first_mode: int,
             match: np.ndarray, meas: Measurement, hyp: LosHypothesis,
             hyps: list[LosHypothesis], ctx: MatchContext,
             model_error: tuple[float, float] | None, metric: str, axis: np.ndarray,
-            axis_error_deg: float, axis_prior: str = "fixed") -> LocateResult:
+            axis_error_deg: float, axis_prior: str = "fixed",
+            located: np.ndarray | None = None) -> LocateResult:
     """The result of one LoS hypothesis' search: the decision, its best fit (``best``, the
     fit itself where the decision judged a posterior), the grid and the measurement."""
     return LocateResult(
         status=dec.status, message=dec.message,
-        position_m=None if dec.status == "los_blocked" else best.position_m,
+        position_m=located if dec.status == "los_blocked" else best.position_m,
         grid_position_m=grid.positions[first_mode],
         alternatives_m=[a.position_m for a in dec.alternatives],
         alternatives_chi2=[a.chi2 for a in dec.alternatives],
