@@ -229,11 +229,18 @@ def test_a_drag_cannot_push_the_table_out_of_the_room(page: Page, viewer: Viewer
                                                       tmp_path: Path) -> None:
     layer = viewer.obstacle_layer
     assert layer is not None
+    layer.move("table", (0.0, 0.0, 0.0))  # back where the scene file has it (the last test
+    assert viewer.wait_idle(120)  # moved it), whichever way that drag went
     pick_in_page(page, "table")
     assert wait_for(lambda: layer.h_gizmo.visible, 10)
     start = np.asarray(layer.h_gizmo.position, float).copy()
-    mouse_drag(page, viewer, start, np.array([1.0, 0.0, 0.0]), 5.0, steps=20)
-    assert wait_for(lambda: float(layer.h_gizmo.position[0]) > start[0] + 0.1, 5.0)
+    np.testing.assert_allclose(start, layer.center0["table"])
+    for grab in (0.75, 0.55, 0.9, 0.4):  # where on the arrow: one spot may be under a label
+        mouse_drag(page, viewer, start, np.array([1.0, 0.0, 0.0]), 5.0, grab=grab, steps=20)
+        if wait_for(lambda: float(layer.h_gizmo.position[0]) > start[0] + 0.1, 10.0):
+            break
+    else:
+        pytest.fail("no mouse drag on the table gizmo's x arrow moved it")
     assert viewer.wait_idle(120)
     table = layer.obstacles["table"]
     hi_x = table.max_m[0] + layer.offset["table"][0]
