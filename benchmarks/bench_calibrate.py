@@ -21,8 +21,12 @@ broadband beampatterns and absorption, its own resonators and burst; its
 3. Self-calibration from 200 captures of a walk (no annotations), and the same
    separate set located with its scene; the time of each calibration.
 
-Seeds: survey 1001, separate set 1002, walk 1003 (none looked at before the
-first committed run).
+Seeds: survey 1001, separate set 1002 (none looked at before the first committed
+run). Walks: ``--walk-seeds`` (default 3001, 3002, 3003: not looked at while self
+mode was developed; the development walks were 2001 and 2002, and 1003 was the
+first round's). Over several walks the self-calibrated temperature's error is
+compared with its stated uncertainty (the z-score error / sigma): honest
+uncertainties give |z| of about 1.
 """
 
 from __future__ import annotations
@@ -138,6 +142,8 @@ def main() -> int:
     ap.add_argument("--survey", type=int, default=40)
     ap.add_argument("--eval", type=int, default=20)
     ap.add_argument("--walk", type=int, default=200)
+    ap.add_argument("--walk-seeds", default="3001,3002,3003",
+                    help="comma-separated seeds of the self-calibration walks")
     ap.add_argument("--simulator", default="own", choices=["own", "foreign"])
     ap.add_argument("--fit", nargs="*", default=None)
     args = ap.parse_args()
@@ -165,19 +171,42 @@ def main() -> int:
         show_fit(res, world)
         base["survey-fitted scene"] = located(res.scene, ev)
         sys.stdout.flush()
+    summary = []
     if args.walk:
-        caps = synth(args.simulator, world, walk(args.walk, np.random.default_rng(1003), size),
-                     1003 + 50, False)
-        t, cpu = time.perf_counter(), time.process_time()
-        res = calibrate(stated, caps, fit=args.fit, mode="self")
-        print(f"self-calibration from a walk of {len(caps)} captures ({time.perf_counter() - t:.0f} s "
-              f"wall, {time.process_time() - cpu:.0f} s CPU, one process):")
-        show_fit(res, world)
-        base["self-fitted scene"] = located(res.scene, ev)
+        for seed in [int(v) for v in args.walk_seeds.split(",") if v.strip()]:
+            caps = synth(args.simulator, world, walk(args.walk, np.random.default_rng(seed), size),
+                         seed + 50, False)
+            t, cpu = time.perf_counter(), time.process_time()
+            res = calibrate(stated, caps, fit=args.fit, mode="self")
+            wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+            print(f"self-calibration from a walk of {len(caps)} captures, seed {seed} ({wall:.0f} s "
+                  f"wall, {cpu:.0f} s CPU, one process):")
+            show_fit(res, world)
+            row = located(res.scene, ev)
+            base[f"self-fitted, walk {seed}"] = row
+            t_err = res.values["temperature_c"] - world.air.temperature_c
+            summary.append((seed, res.values["temperature_c"], res.sigma.get("temperature_c", np.nan),
+                            t_err, row, wall, cpu))
+            sys.stdout.flush()
     print(f"separate set of {args.eval} captures (seed 1002):")
     for k, v in base.items():
-        print(f"  {k:22s} ok {v['ok']:2d}  ambiguous {v['ambiguous']:2d}  median {v['median_cm']:6.2f} cm"
+        print(f"  {k:26s} ok {v['ok']:2d}  ambiguous {v['ambiguous']:2d}  median {v['median_cm']:6.2f} cm"
               f"  ok > 30 cm {v['ok_over_30cm']}  max ok {v['max_ok_cm']:.1f} cm")
+    if summary:
+        true_ok = base["true parameters"]["ok"]
+        print("self mode per walk (targets: temperature within +-1 C; on the separate set ok >= "
+              f"{true_ok - 2} (true parameters' {true_ok} - 2), median <= 2 cm, no ok > 30 cm; "
+              "under 10 min):")
+        for seed, tv, sg, te, row, wall, cpu in summary:
+            met = (abs(te) <= 1.0 and row["ok"] >= true_ok - 2 and row["median_cm"] <= 2.0
+                   and row["ok_over_30cm"] == 0 and wall < 600)
+            print(f"  walk {seed}: temperature {tv:.2f} +- {sg:.2f} C (error {te:+.2f}, z {te / sg:+.1f})"
+                  f"  ok {row['ok']}  median {row['median_cm']:.2f} cm  ok > 30 cm "
+                  f"{row['ok_over_30cm']}  {wall:.0f} s wall / {cpu:.0f} s CPU  "
+                  f"{'meets' if met else 'MISSES'} the targets")
+        z = np.array([r[3] / r[2] for r in summary])
+        print(f"  temperature z-scores: rms {np.sqrt(np.mean(z ** 2)):.2f} over {z.size} walks "
+              "(about 1 when the stated uncertainty is honest)")
     sys.stdout.flush()
     return 0
 

@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from workbench.capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
 from workbench.commands.locate import frame_locator
@@ -176,3 +178,59 @@ def test_self_mode_from_unannotated_captures(office):
     err = [np.linalg.norm(np.asarray(p) - pts[s]) for s, p in res.positions.items()]
     assert max(err) < 0.05
     assert res.chi2_after < res.chi2_before
+
+
+def _foreign_walk(n, seed, rate_hz=2.0, **world_changes):
+    from workbench.testing import World, walk
+
+    world = World.from_scene(load_scene("dijk2003-office")).replace(**world_changes)
+    rng = np.random.default_rng(seed)
+    pts = walk(world, n, rate_hz, 1.0, rng)
+    caps = []
+    for i, x in enumerate(pts):
+        c = world.capture(x, snr_db=30.0, seed=rng, t0_s=(0.0, 200e-6))
+        caps.append(CalCapture(samples=c.samples, t0_s=c.t0_s, seq=i))
+    return pts, caps
+
+
+def test_self_mode_does_not_leave_the_temperature_undetermined_on_a_walk(office):
+    # Regression (round 2): from an unannotated walk in a room 1.5 C warmer and 1 cm
+    # off in every size, self mode reported the temperature as undetermined (a sound
+    # speed explained by longer distances: the far walls and the positions scale with
+    # it) and left it at the stated 20 C. The rooms' stated sizes are a prior (a tape
+    # measure's 1 cm) and the temperature is profiled along that valley. Foreign
+    # captures (pyroomacoustics geometry), 30 of a walk at 2 Hz (development seed 21).
+    pts, caps = _foreign_walk(30, 21, temperature_c=21.5, room_m=(3.74, 7.69, 2.98))
+    res = calibrate(office, caps, fit=["temperature_c", "room.size_m"], mode="self")
+    assert "temperature_c" not in res.undetermined, res.undetermined
+    assert res.values["temperature_c"] == pytest.approx(21.5, abs=1.0)
+    assert 0 < res.sigma["temperature_c"] < 1.0
+    assert res.scene.air.temperature_c == res.values["temperature_c"]
+    err = [np.linalg.norm(np.asarray(p) - pts[s]) for s, p in res.positions.items()]
+    assert np.median(err) < 0.03
+
+
+@settings(max_examples=25, deadline=None)
+@given(dt=st.floats(-5.0, 5.0), t0=st.floats(10.0, 30.0), dx=st.floats(-0.05, 0.05))
+def test_along_the_valley_every_fitted_wall_keeps_its_delay_from_the_base_station(dt, t0, dx):
+    # The symmetry the self fit profiles over, checked by hand: a wall the fit moves
+    # (x = Lx, y = Ly, the ceiling) at distance L - b from the base station is reached
+    # in (L - b) / c; moving the temperature along the valley keeps that delay, and
+    # moving back returns the start.
+    from workbench.study.calibrate import _Problem, along_valley
+    from workbench.study.objective import speed
+
+    office = load_scene("dijk2003-office")
+    variables = [["temperature_c"], ["room.size_m.x"], ["room.size_m.y"], ["room.size_m.z"]]
+    prob = _Problem(office.with_air(temperature_c=t0), [], [], np.zeros((0, 3)), variables, True,
+                    None, None)  # type: ignore[arg-type]
+    xg = np.array([0.0, dx / 0.01, -dx / 0.01, 0.1])
+    v0 = prob.values(xg)
+    v1 = prob.values(along_valley(prob, xg, t0 + dt))
+    assert v1["temperature_c"] == pytest.approx(t0 + dt)
+    b = office.base_position_m
+    for k, a in enumerate("xyz"):
+        n = f"room.size_m.{a}"
+        assert (v1[n] - b[k]) / speed(t0 + dt) == pytest.approx((v0[n] - b[k]) / speed(t0), rel=1e-12)
+    back = along_valley(prob, along_valley(prob, xg, t0 + dt), t0)
+    np.testing.assert_allclose(back, xg, atol=1e-9)

@@ -9,8 +9,18 @@ them. Two modes:
 * **Self** (no positions): each capture is located with the current scene
   (:class:`~workbench.match.Locator`), then the parameters, every capture's
   position and tilt are fitted jointly (bundle adjustment, with a sparse
-  Jacobian); the captures are located again with the fitted scene and the fit
-  repeated. Only ``ok`` captures take part.
+  Jacobian); the captures are located again with the fitted scene, those
+  positions start the next round, and the fit is repeated. Only ``ok`` captures
+  take part. The sound speed lies in a valley: a speed (1 + e) times higher is
+  explained by every distance from the base station (1 + e) times longer, the
+  positions and the fitted walls (x = Lx, y = Ly, the ceiling) scaled about it
+  (:func:`along_valley`); only the walls through the origin (x = 0, the floor)
+  and rays off several surfaces speak against it. The temperature is therefore
+  found by a profile along that valley, each capture's position and tilt fitted
+  again at every grid temperature (:func:`_profile_temperature`), and the room's
+  stated sizes enter as a prior (a tape measure's 1 cm,
+  :data:`~workbench.study.fitparams.PRIOR_SIGMA`), which alone holds the
+  temperature to about 0.7 C in the paper's office (docs/calibration.md).
 
 Both minimise the weighted residuals of :mod:`workbench.study.objective` with
 ``scipy.optimize.least_squares`` (trust-region reflective, bounds, finite
@@ -19,9 +29,12 @@ a capture whose chi^2 per sample is more than 3 times the median is
 down-weighted by that ratio (a Cauchy-like weight), beyond 10 times it is
 rejected, and the fit is repeated: a wrong capture does not drag the room.
 
-Uncertainty: the covariance (J^T J)^-1 at the solution, scaled by the reduced
-chi^2 when above 1 and by the correlation length of the signature's samples
-(adjacent samples are not independent: the pulse spans several). A parameter
+Every parameter but the temperature has a Gaussian prior about its stated value
+(one residual row each). Uncertainty: the posterior's curvature at the
+solution: the data's J^T J (per-capture nuisances marginalised through a Schur
+complement) divided by the reduced chi^2 when above 1 and by the correlation
+length of the signature's samples (adjacent samples are not independent: the
+pulse spans several), plus the priors' precision. A parameter
 whose 1-sigma uncertainty exceeds its resolution
 (:mod:`workbench.study.fitparams`) is reported as not determined, reset to its
 stated value, and the rest fitted again without it.
@@ -29,6 +42,7 @@ stated value, and the rest fitted again without it.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -49,7 +63,7 @@ from .fitparams import (
     stated_value,
     tilt,
 )
-from .objective import CalCapture, Measured, Predictor, measure, residual, stated_chain
+from .objective import CalCapture, Measured, Predictor, measure, residual, speed, stated_chain
 
 __all__ = ["CalibrationResult", "calibrate", "captures_from_frames", "CalibrationError"]
 
@@ -172,7 +186,7 @@ class _Problem:
         self.stated = stated
         self.caps = caps
         self.meas = meas
-        self.p0 = positions
+        self.p0 = np.array(positions, dtype=float)
         self.variables = variables
         self.free_positions = free_positions
         self.per = 5 if free_positions else 2
@@ -183,6 +197,15 @@ class _Problem:
         self.rx_axis = np.asarray(stated.receiver_axis, dtype=float)
         self.n_global = len(variables)
         self.rows = np.cumsum([0] + [m.size for m in meas])
+        #: The priors (:data:`~workbench.study.fitparams.PRIOR_SIGMA`) in the fit's units:
+        #: the variables that have one, and 1 / sigma of each.
+        prior = [FIT_PARAMETERS[vs[0]].scale / FIT_PARAMETERS[vs[0]].prior_sigma
+                 for vs in variables]
+        self.prior_idx = np.array([i for i, p in enumerate(prior) if p > 0], dtype=int)
+        self.prior_inv = np.array([prior[i] for i in self.prior_idx], dtype=float)
+        #: The prior rows' weight against the data's: sqrt of how many samples make one
+        #: independent one (the data overcount their information by that much).
+        self.prior_weight = 1.0
 
     def values(self, xg: np.ndarray) -> dict[str, float]:
         out: dict[str, float] = {}
@@ -221,19 +244,41 @@ class _Problem:
             self.counter()
         return out
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def data(self, x: np.ndarray) -> np.ndarray:
+        """The captures' weighted residuals, stacked."""
         parts = self.per_capture(x)
         return np.concatenate([r * np.sqrt(w) for r, w in zip(parts, self.weights, strict=True)])
 
-    def sparsity(self) -> sparse.csr_matrix:
+    def prior(self, x: np.ndarray) -> np.ndarray:
+        """One row per parameter with a prior: its offset from the stated value in sigmas."""
+        return self.prior_weight * self.prior_inv * x[self.prior_idx]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.data(x), self.prior(x)])
+
+    def sparsity(self, *, data_only: bool = False) -> sparse.csr_matrix:
         n = len(self.caps)
         m = int(self.rows[-1])
-        s = sparse.lil_matrix((m, self.n_global + n * self.per), dtype=np.int8)
-        s[:, :self.n_global] = 1
+        n_prior = 0 if data_only else self.prior_idx.size
+        s = sparse.lil_matrix((m + n_prior, self.n_global + n * self.per), dtype=np.int8)
+        s[:m, :self.n_global] = 1
         for i in range(n):
             c0 = self.n_global + i * self.per
             s[self.rows[i]:self.rows[i + 1], c0:c0 + self.per] = 1
+        for k, j in enumerate(self.prior_idx[:n_prior]):
+            s[m + k, j] = 1
         return s.tocsr()
+
+    def subset(self, idx: Sequence[int]) -> _Problem:
+        """The same problem on some of the captures (same variables, weights, priors)."""
+        idx = list(idx)
+        sub = _Problem(self.stated, [self.caps[i] for i in idx], [self.meas[i] for i in idx],
+                       self.p0[idx], self.variables, self.free_positions, self.predictor,
+                       self.counter)
+        sub.weights = self.weights[idx].copy()
+        sub.located_at = self.located_at
+        sub.prior_weight = self.prior_weight
+        return sub
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = [], []
@@ -281,9 +326,22 @@ def _pulse_width(chain: Any) -> float:
     return float(np.sum(p) / np.max(p))
 
 
+#: How far inside its upper bound a variable is held while finite differences are taken
+#: (in the fit's units): scipy's forward step (``diff_step`` 0.05) does not turn round at
+#: an upper bound that is nearer than the lower one is far, so a reflection factor
+#: stated at 1 (its bound) had a zero Jacobian column: never fitted, and reported as
+#: undetermined. It starts at 0.994 instead.
+_INSIDE = 0.06
+
+
+def _inside(prob: _Problem, x: np.ndarray) -> np.ndarray:
+    lo, hi = prob.bounds()
+    return np.clip(x, lo + 1e-12, np.maximum(hi - _INSIDE, lo + 1e-12))
+
+
 def _fit(prob: _Problem, x0: np.ndarray, *, max_nfev: int) -> np.ndarray:
     lo, hi = prob.bounds()
-    x0 = np.clip(x0, lo + 1e-12, hi - 1e-12)
+    x0 = _inside(prob, x0)
     res = least_squares(prob, x0, jac_sparsity=prob.sparsity(), bounds=(lo, hi), method="trf",
                         tr_solver="lsmr", x_scale=1.0, diff_step=0.05, max_nfev=max_nfev,
                         xtol=1e-4, ftol=1e-5)
@@ -299,7 +357,7 @@ _SCANS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
 
 
 def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False,
-          narrow_names: Sequence[str] = ()) -> np.ndarray:
+          narrow_names: Sequence[str] = (), skip: Sequence[str] = ()) -> np.ndarray:
     """Grid scans of temperature and room size, one at a time, each kept at its best value.
 
     Overlapping rays add with their carrier phases, so the objective ripples with a
@@ -310,7 +368,7 @@ def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False,
     """
     x = x.copy()
     for i, names in enumerate(prob.variables):
-        if names[0] not in _SCANS:
+        if names[0] not in _SCANS or names[0] in skip:
             continue
         scale = FIT_PARAMETERS[names[0]].scale
         lo, hi = prob.bounds()
@@ -328,23 +386,114 @@ def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False,
     return x
 
 
+def _fit_nuisances(prob: _Problem, x: np.ndarray, *, max_nfev: int) -> np.ndarray:
+    """The per-capture variables (position offset, tilt) fitted with the globals held."""
+    ng = prob.n_global
+    lo, hi = prob.bounds()
+    jac = prob.sparsity(data_only=True)[:, ng:]
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return prob.data(np.concatenate([x[:ng], z]))
+
+    z0 = np.clip(x[ng:], lo[ng:] + 1e-12, hi[ng:] - 1e-12)
+    res = least_squares(f, z0, jac_sparsity=jac, bounds=(lo[ng:], hi[ng:]), method="trf",
+                        tr_solver="lsmr", x_scale=1.0, diff_step=0.05, max_nfev=max_nfev,
+                        xtol=1e-4, ftol=1e-5)
+    return np.concatenate([x[:ng], res.x])
+
+
+def along_valley(prob: _Problem, xg: np.ndarray, temperature_c: float) -> np.ndarray:
+    """Globals ``xg`` moved to ``temperature_c`` along the valley of the sound speed.
+
+    With the positions free, a sound speed (1 + e) times higher is explained almost as
+    well by every distance from the base station (1 + e) times longer: the positions
+    scale about it (``_Problem.poses`` does that), and so do the walls the fit moves
+    (x = Lx, y = Ly and the ceiling, each a distance L - b from the base station). The
+    walls through the origin cannot move, which is what the data have against the
+    scaled geometry. This moves the fitted sizes with the temperature.
+    """
+    xg = xg.copy()
+    values = prob.values(xg)
+    it = [i for i, vs in enumerate(prob.variables) if vs == ["temperature_c"]]
+    if not it:
+        return xg
+    t_now = values["temperature_c"]
+    ratio = speed(temperature_c) / speed(t_now)
+    bs = np.asarray(prob.stated.base_position_m)
+    xg[it[0]] += (temperature_c - t_now) / FIT_PARAMETERS["temperature_c"].scale
+    for i, vs in enumerate(prob.variables):
+        if vs[0].startswith("room.size_m."):
+            a = "xyz".index(vs[0][-1])
+            new = bs[a] + (values[vs[0]] - bs[a]) * ratio
+            xg[i] += (new - values[vs[0]]) / FIT_PARAMETERS[vs[0]].scale
+    return xg
+
+
+#: The temperature profile of self mode: the coarse grid's half-width and step (degC),
+#: the captures it uses, and the per-capture fits' evaluations.
+_PROFILE = {"half": 3.0, "step": 0.5, "captures": 24, "nfev": 8}
+
+
+def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Profile of the cost over the temperature along the valley (:func:`along_valley`),
+    each capture's position and tilt fitted again at every temperature.
+
+    A scan with the positions held (as :func:`_scan` does) sees mostly the positions'
+    mismatch and ripples with the carrier; a profile sees what the data say about the
+    sound speed. It runs on a subset of the captures (spread over the set) and returns
+    the globals at the best grid temperature (a parabola through it and its
+    neighbours), the grid and the costs (data chi^2 + prior, in the fit's units).
+    """
+    live = np.flatnonzero(prob.weights > 0)
+    pick = live[np.unique(np.linspace(0, live.size - 1, min(_PROFILE["captures"], live.size))
+                          .round().astype(int))]
+    sub = prob.subset(pick.tolist())
+    per = prob.per
+    xs = np.concatenate([x[:prob.n_global]] + [x[prob.n_global + i * per:prob.n_global + (i + 1) * per]
+                                               for i in pick])
+    t0 = prob.values(x[:prob.n_global])["temperature_c"]
+    grid = t0 + np.arange(-half, half + step / 2, step)
+    costs = []
+    for t in grid:
+        y = xs.copy()
+        y[:prob.n_global] = along_valley(sub, xs[:prob.n_global], float(t))
+        y = _fit_nuisances(sub, y, max_nfev=_PROFILE["nfev"])
+        f = sub(y)
+        costs.append(float(f @ f))
+    c = np.array(costs)
+    k = int(np.argmin(c))
+    best = float(grid[k])
+    if 0 < k < grid.size - 1:  # the parabola's vertex through the best and its neighbours
+        den = c[k - 1] - 2 * c[k] + c[k + 1]
+        if den > 0:
+            best += float(np.clip(0.5 * step * (c[k - 1] - c[k + 1]) / den, -step, step))
+    xg = along_valley(prob, x[:prob.n_global], best)
+    return np.concatenate([xg, x[prob.n_global:]]), grid, c
+
+
 def _chi2(prob: _Problem, x: np.ndarray) -> np.ndarray:
     return np.array([float(np.sum(r * r)) / r.size for r in prob.per_capture(x)])
 
 
 def _sigma(prob: _Problem, x: np.ndarray, width: float) -> np.ndarray:
-    """1-sigma uncertainty of each global variable (dimensionless units)."""
+    """1-sigma uncertainty of each global variable (dimensionless units).
+
+    The posterior's curvature at ``x``: the data's Gauss-Newton information, its
+    per-capture nuisances (position, tilt) marginalised through the Schur complement
+    of their blocks and divided by s2 (the reduced chi^2 when above 1, times the
+    samples per independent sample ``width``), plus the priors' precision.
+    """
     from scipy.optimize._numdiff import approx_derivative
 
     lo, hi = prob.bounds()
-    jac = approx_derivative(prob, x, method="2-point", rel_step=0.05, sparsity=prob.sparsity(),
-                            bounds=(lo, hi))
+    x = _inside(prob, x)
+    jac = approx_derivative(prob.data, x, method="2-point", rel_step=0.05,
+                            sparsity=prob.sparsity(data_only=True), bounds=(lo, hi))
     jac = sparse.csr_matrix(jac)
-    f = prob(x)
+    f = prob.data(x)
     dof = max(f.size - x.size, 1)
     s2 = max(float(f @ f) / dof, 1.0) * width
-    # The globals' marginal covariance through the Schur complement of the per-capture
-    # blocks (each capture's nuisances form a small block of their own):
     # cov_gg = (A - sum_i B_i D_i^-1 B_i^T)^-1, A = J_g^T J_g, B_i = J_g^T J_i, D_i = J_i^T J_i.
     ng = prob.n_global
     jg = jac[:, :ng].toarray()
@@ -359,14 +508,18 @@ def _sigma(prob: _Problem, x: np.ndarray, width: float) -> np.ndarray:
         d_i = ji.T @ ji
         b_i = jgi.T @ ji
         schur -= b_i @ np.linalg.pinv(d_i, rcond=1e-10, hermitian=True) @ b_i.T
-    scale = np.sqrt(np.maximum(np.diag(schur), 1e-300))
-    corr = schur / np.outer(scale, scale)
+    info = 0.5 * (schur + schur.T) / s2
+    precision = np.zeros(ng)
+    precision[prob.prior_idx] = prob.prior_inv**2
+    info[np.diag_indices(ng)] += precision
+    scale = np.sqrt(np.maximum(np.diag(info), 1e-300))
+    corr = info / np.outer(scale, scale)
     try:
         cov = np.linalg.pinv(corr, rcond=1e-10, hermitian=True) / np.outer(scale, scale)
     except np.linalg.LinAlgError:
         return np.full(ng, np.inf)
-    d = np.diag(cov) * s2
-    zero = np.diag(jg.T @ jg) <= 1e-300
+    d = np.diag(cov)
+    zero = (np.diag(jg.T @ jg) <= 1e-300) & (precision == 0)
     return np.where(zero | ~np.isfinite(d) | (d <= 0), np.inf, np.sqrt(np.abs(d)))
 
 
@@ -479,7 +632,9 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     width = _pulse_width(chain)
 
     def problem(vs: list[list[str]], p0: np.ndarray) -> _Problem:
-        return _Problem(scene, used, meas, p0, vs, mode == "self", predictor, tick("fit"))
+        pr = _Problem(scene, used, meas, p0, vs, mode == "self", predictor, tick("fit"))
+        pr.prior_weight = float(np.sqrt(width))
+        return pr
 
     prob = problem(variables, pos0)
     prob.located_at = located_at
@@ -489,9 +644,22 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         x[[i for i, v in enumerate(variables) if v == ["temperature_c"]]] = x_temp
     undetermined: dict[str, str] = {}
     sig = np.zeros(0)
+    profile_t = mode == "self" and ["temperature_c"] in variables
+    profiles: list[tuple[np.ndarray, np.ndarray]] = []
     for rnd in range(rounds + 1):
-        x = _scan(prob, x, narrow=rnd > 0, narrow_names=("temperature_c",) if x_temp else ())
+        # self mode scans coarse again after the captures were located anew: their
+        # positions were off by centimetres before, and so may the far walls be
+        x = _scan(prob, x, narrow=rnd > 0 and mode == "survey",
+                  narrow_names=("temperature_c",) if x_temp else (),
+                  skip=("temperature_c",) if profile_t else ())
         x = _fit(prob, x, max_nfev=max_nfev)
+        if profile_t and ["temperature_c"] in prob.variables:
+            # self mode: the sound speed's valley (see along_valley), profiled
+            half, step = ((_PROFILE["half"], _PROFILE["step"]) if rnd == 0
+                          else (4 * _PROFILE["step"] / 2, _PROFILE["step"] / 2))
+            x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
+            profiles.append((grid, costs))
+            x = _fit(prob, x, max_nfev=max_nfev)
         _robust(prob, _chi2(prob, x), rejected)
         final = rnd == rounds
         if rnd >= rounds - 1:
@@ -607,7 +775,8 @@ def _relocate(prob: _Problem, x: np.ndarray, stated: Scene, rejected: dict[int, 
     """Locate the used captures again with the fitted scene; a capture whose new estimate is
     a different mode (> 0.3 m from its fitted position) is rejected."""
     fitted = prob.scene(x[:prob.n_global])
-    get = _locators(fitted, options)
+    # the sound speed as fitted: a position then belongs to it (poses scales about it)
+    get = _locators(fitted, dataclasses.replace(options or LocateOptions(), estimate_speed=False))
     pos, _ = prob.poses(x)
     x = x.copy()
     for i, cap in enumerate(prob.caps):
@@ -621,4 +790,9 @@ def _relocate(prob: _Problem, x: np.ndarray, stated: Scene, rejected: dict[int, 
         elif np.linalg.norm(r.position_m - pos[i]) > 0.3:
             prob.weights[i] = 0.0
             rejected[cap.seq] = "located with the fitted scene away from its fitted position"
+        else:  # alternate: the locator's position with the fitted scene is the new start
+            prob.p0[i] = np.asarray(r.position_m, dtype=float)
+            c0 = prob.n_global + i * prob.per
+            x[c0:c0 + 3] = 0.0
+    prob.located_at = fitted
     return x

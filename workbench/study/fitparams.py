@@ -7,6 +7,15 @@ twentieth of it) and a *resolution*: the largest 1-sigma uncertainty at which th
 fit is trusted. A parameter whose uncertainty after the fit is larger is
 reported as not determined by the recording and left as stated.
 
+Each parameter also has a *prior*: a Gaussian about its stated value, the
+installation tolerance of the stated number (a tape measure is good to about a
+centimetre, :data:`PRIOR_SIGMA`). The fit adds it as one residual row per
+parameter, (value - stated) / prior_sigma. Where the recording determines a
+parameter well (a room size in a survey: 0.1 mm) the prior changes nothing; where
+the recording cannot tell two parameters apart (self mode: the sound speed and the
+far walls, see :mod:`workbench.study.calibrate`) it is what makes the answer
+unique. The temperature has no prior (``inf``): it is the parameter in doubt.
+
 The transmitter and receiver responses enter the model only through their
 product h_T * h_R (paper eq. 3), which is symmetric in the two: a recording
 cannot tell a transmitter 400 Hz high from a receiver 400 Hz high. When both
@@ -26,7 +35,7 @@ from ..errors import ParameterError
 from ..scene import SURFACES, Room, Scene
 
 __all__ = ["FitParameter", "FIT_PARAMETERS", "GROUPS", "expand_fit", "apply_offsets",
-           "tilt_basis", "DEFAULT_FIT"]
+           "tilt_basis", "DEFAULT_FIT", "PRIOR_SIGMA"]
 
 _AXES = ("x", "y", "z")
 
@@ -39,18 +48,35 @@ class FitParameter:
     resolution: float
     lower: float = -np.inf  # bounds on the value itself
     upper: float = np.inf
+    prior_sigma: float = np.inf  # the stated value's installation tolerance (1 sigma)
 
 
 def _params() -> list[FitParameter]:
-    out = [FitParameter("temperature_c", "degC", 1.0, 0.5, -50.0, 60.0)]
-    out += [FitParameter(f"room.size_m.{a}", "m", 0.01, 0.01, 0.1) for a in _AXES]
-    out += [FitParameter(f"room.reflection.{s}", "1", 0.1, 0.1, 0.0, 1.0) for s in SURFACES]
+    ps = PRIOR_SIGMA
+    out = [FitParameter("temperature_c", "degC", 1.0, 0.5, -50.0, 60.0, ps["temperature_c"])]
+    out += [FitParameter(f"room.size_m.{a}", "m", 0.01, 0.01, 0.1, prior_sigma=ps["room.size_m"])
+            for a in _AXES]
+    out += [FitParameter(f"room.reflection.{s}", "1", 0.1, 0.1, 0.0, 1.0, ps["room.reflection"])
+            for s in SURFACES]
     for t in ("transmitter", "receiver"):
-        out += [FitParameter(f"transducers.{t}.center_hz", "Hz", 200.0, 200.0, 1000.0),
-                FitParameter(f"transducers.{t}.q", "1", 1.0, 2.0, 0.5)]
-    out += [FitParameter(f"base_station.position_m.{a}", "m", 0.01, 0.01) for a in _AXES]
-    out += [FitParameter(f"base_station.axis.{k}", "deg", 1.0, 2.0) for k in ("u", "v")]
+        out += [FitParameter(f"transducers.{t}.center_hz", "Hz", 200.0, 200.0, 1000.0,
+                             prior_sigma=ps["center_hz"]),
+                FitParameter(f"transducers.{t}.q", "1", 1.0, 2.0, 0.5, prior_sigma=ps["q"])]
+    out += [FitParameter(f"base_station.position_m.{a}", "m", 0.01, 0.01,
+                         prior_sigma=ps["base_station.position_m"]) for a in _AXES]
+    out += [FitParameter(f"base_station.axis.{k}", "deg", 1.0, 2.0,
+                         prior_sigma=ps["base_station.axis"]) for k in ("u", "v")]
     return out
+
+
+#: The stated values' installation tolerances (1 sigma of each parameter's prior):
+#: a room measured with a tape (1 cm), reflection factors guessed from the material
+#: (0.3), a transducer's resonance within its datasheet's tolerance (+-1 kHz as 2
+#: sigma, Q +-3), a base station placed to 1 cm and aimed to 3 degrees. The air
+#: temperature has none: it changes by the hour, and is what the fit is for.
+PRIOR_SIGMA: dict[str, float] = {
+    "temperature_c": np.inf, "room.size_m": 0.01, "room.reflection": 0.3,
+    "center_hz": 500.0, "q": 3.0, "base_station.position_m": 0.01, "base_station.axis": 3.0}
 
 
 #: Every fittable parameter, in report order.
