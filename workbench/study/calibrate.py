@@ -446,7 +446,7 @@ def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: fl
     neighbours), the grid and the costs (data chi^2 + prior, in the fit's units).
     """
     live = np.flatnonzero(prob.weights > 0)
-    pick = live[np.unique(np.linspace(0, live.size - 1, min(_PROFILE["captures"], live.size))
+    pick = live[np.unique(np.linspace(0, live.size - 1, min(int(_PROFILE["captures"]), live.size))
                           .round().astype(int))]
     sub = prob.subset(pick.tolist())
     per = prob.per
@@ -458,7 +458,7 @@ def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: fl
     for t in grid:
         y = xs.copy()
         y[:prob.n_global] = along_valley(sub, xs[:prob.n_global], float(t))
-        y = _fit_nuisances(sub, y, max_nfev=_PROFILE["nfev"])
+        y = _fit_nuisances(sub, y, max_nfev=int(_PROFILE["nfev"]))
         f = sub(y)
         costs.append(float(f @ f))
     c = np.array(costs)
