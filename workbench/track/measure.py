@@ -103,14 +103,23 @@ class LocatorMeasurer:
         along the line of sight, and its least one across it.
     fine_span_spacings, fixed_point_rounds, polish_min_step_m : the local
         refinement's schedule (:class:`~workbench.match.RefineSchedule`).
+    full_off_sphere : run the locator's search off the LoS sphere (stage 9,
+        ``LocateOptions.off_sphere``) in the full searches too. Off by default: the
+        tracker coasts over a ``los_blocked`` capture whether or not it carries a
+        position, stage 9 costs about 5 times a whole locate, and the tracking
+        benchmark (``benchmarks/results/track.txt``) was measured without it. A far-off
+        ``ok`` of a blocked capture is a birth that pays the birth penalty, not a jump.
     """
 
     def __init__(self, locator: Locator, *, region_half_m: float = 0.4,
                  n_refined: int = 1, disc_spacing_m: float | None = 0.006,
                  fit_cov: bool = True, radial_std_m: float = 0.004,
                  min_tangential_std_m: float = 0.01, fine_span_spacings: float = 3.0,
-                 fixed_point_rounds: int = 1, polish_min_step_m: float = 5e-4) -> None:
+                 fixed_point_rounds: int = 1, polish_min_step_m: float = 5e-4,
+                 full_off_sphere: bool = False) -> None:
         self.locator = locator
+        self.full_off_sphere = full_off_sphere
+        self._full_locators: dict[int, tuple[Locator, Locator]] = {}
         self.region_half_m = region_half_m
         self.n_refined = n_refined
         self.disc_spacing_m = disc_spacing_m
@@ -280,8 +289,9 @@ class LocatorMeasurer:
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         prep: Prepared = ev.handle
-        res = prep.locator.locate(prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
-                                  adc_bits=prep.adc_bits)
+        res = self._full_locator(prep.locator).locate(
+            prep.samples, t0_s=prep.t0_s, sample_rate_hz=prep.sample_rate_hz,
+            adc_bits=prep.adc_bits)
         ev = dataclasses.replace(ev, result=res)
         if res.position_m is None or res.chi2 is None:
             return ev, []
@@ -297,6 +307,16 @@ class LocatorMeasurer:
         return ev, fixes
 
     # -- helpers --------------------------------------------------------------------------
+
+    def _full_locator(self, loc: Locator) -> Locator:
+        """The full search's locator: ``loc``, without stage 9 unless ``full_off_sphere``."""
+        if self.full_off_sphere or not loc.options.off_sphere:
+            return loc
+        kept = self._full_locators.get(id(loc))
+        if kept is None or kept[0] is not loc:
+            kept = (loc, loc.with_options(off_sphere=False))
+            self._full_locators[id(loc)] = kept
+        return kept[1]
 
     def _chi2_at(self, prep: Prepared, x: np.ndarray) -> float:
         problem = self._problem(prep, x, 0.05)
