@@ -733,6 +733,12 @@ def capture_speed(scene: Scene, cap: CalCapture) -> float:
 
 
 def _locators(scene: Scene, options: LocateOptions | None) -> Callable[[CalCapture], Locator]:
+    # Without the search off the LoS sphere (stage 9) unless the caller's options ask for
+    # it: a capture whose LoS is blocked is an outlier for the fit either way (the screen
+    # and the robust weights take it out), stage 9 costs about 5 times a whole locate, and
+    # the calibration benchmark (benchmarks/results/calibrate.txt) was measured without it.
+    if options is None:
+        options = dataclasses.replace(LocateOptions(), off_sphere=False)
     cache: dict[tuple[float, float], Locator] = {}
 
     def get(cap: CalCapture) -> Locator:
