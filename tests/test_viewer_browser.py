@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Page
 
 from workbench.app import state
 from workbench.app.viewer import GIZMO_SCALE_PX, Viewer
@@ -55,15 +55,19 @@ def wait_for(cond: Callable[[], bool], timeout: float = 60.0, every: float = 0.1
     return False
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Browser]:
-    assert Path(CHROMIUM).exists(), f"{CHROMIUM} is missing: apt-get install -y chromium"
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
+def open_page(browser: Browser, viewer: Viewer, *, height: int = 850) -> Page:
+    """A page on the viewer: its canvas drawn, the client connected, the software-rendering
+    notice closed (the ``browser`` fixture is in conftest.py)."""
+    pg = browser.new_page(viewport={"width": 1400, "height": height})
+    pg.goto(viewer.url)
+    pg.wait_for_selector(CANVAS, timeout=60_000)
+    assert wait_for(lambda: not_blank(canvas_pixels(pg)), timeout=60, every=0.5)
+    assert wait_for(lambda: viewer.clients > 0)
+    close = pg.locator("#webgl-software-rendering .mantine-Notification-closeButton")
+    if close.count():
+        close.first.click()
+    time.sleep(1.0)
+    return pg
 
 
 @pytest.fixture(scope="module")

@@ -14,16 +14,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Page
 from test_viewer_browser import (
-    ARGS,
     CANVAS,
-    CHROMIUM,
-    canvas_pixels,
     free_port,
     gizmo_length_m,
     model_field,
-    not_blank,
+    open_page,
     project,
     wait_for,
 )
@@ -32,16 +29,6 @@ from workbench.app.panels import REVERT_AFTER_S
 from workbench.app.viewer import Viewer
 from workbench.cli import build_parser
 from workbench.commands.view import build_viewer
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Browser]:
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 @pytest.fixture(scope="module")
@@ -62,15 +49,7 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
 
 @pytest.fixture(scope="module")
 def page(browser: Browser, viewer: Viewer) -> Iterator[Page]:
-    pg = browser.new_page(viewport={"width": 1400, "height": 850})
-    pg.goto(viewer.url)
-    pg.wait_for_selector(CANVAS, timeout=60_000)
-    assert wait_for(lambda: not_blank(canvas_pixels(pg)), timeout=60, every=0.5)
-    assert wait_for(lambda: viewer.clients > 0)
-    close = pg.locator("#webgl-software-rendering .mantine-Notification-closeButton")
-    if close.count():
-        close.first.click()
-    time.sleep(1.0)
+    pg = open_page(browser, viewer)
     try:
         yield pg
     finally:

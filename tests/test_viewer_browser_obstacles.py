@@ -16,12 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from playwright.sync_api import Browser, Page
-from test_viewer_browser import (  # noqa: F401  (browser: the shared fixture)
+from test_viewer_browser import (
     CANVAS,
-    browser,
     canvas_pixels,
     free_port,
-    not_blank,
+    open_page,
     project,
     wait_for,
 )
@@ -55,16 +54,8 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
 
 
 @pytest.fixture(scope="module")
-def page(browser: Browser, viewer: Viewer) -> Iterator[Page]:  # noqa: F811
-    pg = browser.new_page(viewport={"width": 1400, "height": 850})
-    pg.goto(viewer.url)
-    pg.wait_for_selector(CANVAS, timeout=60_000)
-    assert wait_for(lambda: not_blank(canvas_pixels(pg)), timeout=60, every=0.5)
-    assert wait_for(lambda: viewer.clients > 0)
-    close = pg.locator("#webgl-software-rendering .mantine-Notification-closeButton")
-    if close.count():
-        close.first.click()
-    time.sleep(1.0)
+def page(browser: Browser, viewer: Viewer) -> Iterator[Page]:
+    pg = open_page(browser, viewer)
     try:
         yield pg
     finally:

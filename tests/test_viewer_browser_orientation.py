@@ -13,15 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Page
 from test_viewer_browser import (
-    ARGS,
     CANVAS,
-    CHROMIUM,
     canvas_pixels,
     free_port,
     gizmo_length_m,
-    not_blank,
+    open_page,
     project,
     set_camera,
     wait_for,
@@ -34,16 +32,6 @@ from workbench.commands.view import build_viewer
 from workbench.physics.orientation import angle_deg
 
 RX = ("2.2", "3.1", "1.3")
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Browser]:
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 @pytest.fixture(scope="module")
@@ -67,14 +55,7 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
 
 @pytest.fixture(scope="module")
 def page(browser: Browser, viewer: Viewer) -> Iterator[Page]:
-    pg = browser.new_page(viewport={"width": 1400, "height": 850})
-    pg.goto(viewer.url)
-    pg.wait_for_selector(CANVAS, timeout=60_000)
-    assert wait_for(lambda: not_blank(canvas_pixels(pg)), timeout=60, every=0.5)
-    assert wait_for(lambda: viewer.clients > 0)
-    close = pg.locator("#webgl-software-rendering .mantine-Notification-closeButton")
-    if close.count():
-        close.first.click()
+    pg = open_page(browser, viewer)
     viewer.replay_control(step=True)  # one capture: a measured signature to match against
     assert wait_for(lambda: viewer.captures_shown >= 1, 120), viewer.errors
     assert viewer.wait_idle(60)

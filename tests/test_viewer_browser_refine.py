@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from playwright.sync_api import Browser
-from test_viewer_browser import CANVAS, browser, free_port, model_field, wait_for  # noqa: F401
+from test_viewer_browser import CANVAS, free_port, model_field, wait_for
 
 from workbench.app.viewer import Viewer
 from workbench.capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture

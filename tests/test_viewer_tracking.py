@@ -11,8 +11,12 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
-from test_viewer_browser import ARGS, CANVAS, CHROMIUM, canvas_pixels, free_port, not_blank, wait_for
+from playwright.sync_api import Browser, Page
+from test_viewer_browser import (
+    free_port,
+    open_page,
+    wait_for,
+)
 
 from workbench.app.tracking import ellipsoid_pose
 from workbench.app.viewer import Viewer
@@ -20,16 +24,6 @@ from workbench.cli import build_parser
 from workbench.commands.view import build_viewer
 
 TRACKED_WORDS = ("tracked", "acquired", "re-acquired", "coasted", "ambiguous")
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Browser]:
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 @pytest.fixture(scope="module")
@@ -46,11 +40,7 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewer]:
 
 @pytest.fixture(scope="module")
 def page(browser: Browser, viewer: Viewer) -> Iterator[Page]:
-    pg = browser.new_page(viewport={"width": 1400, "height": 850})
-    pg.goto(viewer.url)
-    pg.wait_for_selector(CANVAS, timeout=60_000)
-    assert wait_for(lambda: not_blank(canvas_pixels(pg)), timeout=60, every=0.5)
-    assert wait_for(lambda: viewer.clients > 0)
+    pg = open_page(browser, viewer)
     try:
         yield pg
     finally:
