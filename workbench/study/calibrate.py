@@ -116,21 +116,29 @@ class CalibrationResult:
                  f"captures of scene {self.stated.name!r}.",
                  f"Fit quality (weighted chi^2 per sample): before {self.chi2_before:.3f}, "
                  f"after {self.chi2_after:.3f}."]
-        for n, v0 in self.stated_values.items():
-            unit = FIT_PARAMETERS[n].unit
-            if n in self.undetermined:
-                lines.append(f"  {n} = {v0:g} {unit} (as stated: {self.undetermined[n]})")
-            else:
-                lines.append(f"  {n} = {self.values[n]:.6g} +- {self.sigma[n]:.2g} {unit} "
-                             f"(stated {v0:g})")
-        for group in self.tied:
-            lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
-        lines.append("Captures used (seq): " + _ranges(self.used))
-        if self.rejected:
-            lines.append("Captures rejected (seq): " + _ranges(sorted(self.rejected)))
-        for w in self.warnings:
-            lines.append("warning: " + w)
-        return lines
+        return lines + header_lines(self)
+
+
+def header_lines(fit: Any) -> list[str]:
+    """The header lines of a fitted scene file after its first two: each parameter fitted
+    ± its uncertainty (or as stated, and why), the tied groups, the captures used and
+    rejected, the warnings. ``fit``: a :class:`CalibrationResult` or an online fit (the
+    same fields: stated_values, values, sigma, undetermined, tied, used, rejected,
+    warnings)."""
+    lines = []
+    for n, v0 in fit.stated_values.items():
+        unit = FIT_PARAMETERS[n].unit
+        if n in fit.undetermined:
+            lines.append(f"  {n} = {v0:g} {unit} (as stated: {fit.undetermined[n]})")
+        else:
+            lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
+                         f"(stated {v0:g})")
+    for group in fit.tied:
+        lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
+    lines.append("Captures used (seq): " + _ranges(fit.used))
+    if fit.rejected:
+        lines.append("Captures rejected (seq): " + _ranges(sorted(fit.rejected)))
+    return lines + ["warning: " + w for w in fit.warnings]
 
 
 def _finite(v: float | None) -> float | None:

@@ -59,13 +59,13 @@ from .calibrate import (
     _fit,
     _Problem,
     _pulse_width,
-    _ranges,
     _robust,
     _scan,
     _sigma,
     _temperature_of,
     _variables,
     capture_speed,
+    header_lines,
 )
 from .fitparams import FIT_PARAMETERS, apply_offsets, expand_fit, scene_is_physical, stated_value
 from .objective import CalCapture, Measured, Predictor, measure, stated_chain
@@ -175,20 +175,7 @@ class OnlineFit:
                  f"of scene {stated_name!r} ({self.seen} captures seen).",
                  f"Fit quality (weighted chi^2 per sample): before {self.chi2_stated:.3f}, "
                  f"after {self.chi2_after:.3f}."]
-        for n, v0 in self.stated_values.items():
-            unit = FIT_PARAMETERS[n].unit
-            if n in self.undetermined:
-                lines.append(f"  {n} = {v0:g} {unit} (as stated: {self.undetermined[n]})")
-            else:
-                lines.append(f"  {n} = {self.values[n]:.6g} +- {self.sigma[n]:.2g} {unit} "
-                             f"(stated {v0:g})")
-        for group in self.tied:
-            lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
-        lines.append("Captures used (seq): " + _ranges(self.used))
-        if self.rejected:
-            lines.append("Captures rejected (seq): " + _ranges(sorted(self.rejected)))
-        lines += ["warning: " + w for w in self.warnings]
-        return lines
+        return lines + header_lines(self)
 
 
 class OnlineCalibrator:
