@@ -258,5 +258,15 @@ def test_a_known_axis_draws_no_arrow_but_still_maps_the_match_over_axes(tmp_path
         assert angle_deg(layer.last_map.best_axis(), office.receiver_axis) < 3.0
         assert "(known, not fitted)" in layer.g_estimate.content
         assert not v.rotatable_receiver and v.h_receiver.disable_rotations
+        # live, a known axis: the map is redrawn every 10 s, not every second (it cost
+        # most of the tracking viewer's time per capture in the 10 Hz soak)
+        from workbench.app.orientation import KNOWN_AXIS_MAP_INTERVAL_S, MAP_INTERVAL_S
+
+        layer._map_at = time.monotonic() - 2 * MAP_INTERVAL_S
+        layer.show_capture(v.last_capture, live=True)
+        assert layer.maps_drawn == 1
+        layer._map_at = time.monotonic() - KNOWN_AXIS_MAP_INTERVAL_S - 1.0
+        layer.show_capture(v.last_capture, live=True)
+        assert layer.maps_drawn == 2
     finally:
         v.stop()

@@ -54,6 +54,10 @@ ARROW_LENGTH_M = 0.4
 
 #: with a live source the orientation map is redrawn at most this often, s
 MAP_INTERVAL_S = 1.0
+#: For a live source whose capture's axis was not fitted (known axis): the map is a check
+#: of the scene's axis, not an estimate, and its 41 x 41 scores and figure cost about
+#: 0.27 s, which once a second was most of what kept the tracking viewer from 10 Hz.
+KNOWN_AXIS_MAP_INTERVAL_S = 10.0
 
 #: the cone is drawn with at least this half-angle (thinner hides in the arrow), degrees
 MIN_CONE_DEG = 0.5
@@ -395,7 +399,8 @@ class OrientationLayer:
                                        "an earlier capture's" if self.maps_drawn else "")
             return
         now = time.monotonic()
-        if live and now - self._map_at < MAP_INTERVAL_S:
+        interval = MAP_INTERVAL_S if fitted else KNOWN_AXIS_MAP_INTERVAL_S
+        if live and now - self._map_at < interval:
             return
         self._map_at = now
         loc = session.locator
