@@ -53,8 +53,12 @@ def test_the_walk_is_tracked_and_its_trail_grows(page: Page, viewer: Viewer) -> 
     assert page.get_by_label("track the receiver").is_checked()
     # the first captures compile the locator's kernels (about 10 s)
     assert wait_for(lambda: tr.stats.tracked >= 3, 180), viewer.errors
-    n0 = len(tr.trail)
-    assert wait_for(lambda: len(tr.trail) >= n0 + 5, 120), (len(tr.trail), viewer.errors)
+    n0, t0 = len(tr.trail), tr.stats.tracked
+    # five more tracked captures; the trail grows with them up to its length (50 by
+    # default: a viewer fast enough to track 46 captures before this line filled it)
+    grown = min(n0 + 5, tr.trail.length)
+    assert wait_for(lambda: tr.stats.tracked >= t0 + 5 and len(tr.trail) >= grown, 120), (
+        len(tr.trail), tr.stats.tracked, viewer.errors)
     assert viewer.slow is not None
     with viewer.slow.lock:  # between two captures: what is drawn is the last update's
         upd = tr.last_update
