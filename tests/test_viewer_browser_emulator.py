@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 from playwright.sync_api import Browser, Page
+from playwright.sync_api import Error as PlaywrightError
 from test_viewer_browser import (
     CANVAS,
     free_port,
@@ -132,7 +133,15 @@ def test_a_drag_out_of_the_room_is_clamped_and_the_gizmo_snaps_back(page: Page,
 
 def test_the_device_gizmo_moves_the_device_when_asked(page: Page, viewer: Viewer) -> None:
     page.get_by_role("tab", name="Source").click()
-    page.get_by_label("drag the emulated device").check()
+    box = page.get_by_label("drag the emulated device")
+    for _ in range(3):  # under load the first click can land while the tab still renders
+        try:
+            box.check(timeout=10_000)
+            break
+        except PlaywrightError:
+            time.sleep(1.0)
+    else:
+        box.check()
     assert wait_for(lambda: viewer.h_device is not None and viewer.h_device.visible, 10)
     assert not viewer.h_receiver.visible
     rx = np.asarray(viewer.h_receiver.position, float).copy()
