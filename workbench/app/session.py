@@ -150,6 +150,26 @@ class _Model:
     options: LocateOptions
 
 
+def capture_view(frame: CaptureFrame, annotation: AnnotationFrame | None, res: LocateResult,
+                 locator: Locator, seconds: float) -> CaptureView:
+    """The view of a located capture: the annotation's truth and the error from it, and the
+    match values of the estimate and the alternatives at the result's axis (the fitted one,
+    when it was fitted). Used for single captures and tracked ones (:mod:`.tracking`)."""
+    truth = None
+    if annotation is not None and "truth_m" in annotation.data:
+        truth = np.asarray(annotation.data["truth_m"], dtype=float).reshape(3)
+    err = None
+    if truth is not None and res.position_m is not None:
+        err = float(np.linalg.norm(np.asarray(res.position_m) - truth))
+    scores: tuple[float, ...] = ()
+    if res.position_m is not None and res.context is not None:
+        scores = tuple(float(locator.score(res, p, receiver_axis=res.axis))
+                       for p in [res.position_m, *res.alternatives_m])
+    return CaptureView(seq=frame.seq, result=res, truth_m=truth, error_m=err,
+                       n_samples=int(frame.samples.shape[-1]), t0_s=frame.t0_ns * 1e-9,
+                       seconds=seconds, scores=scores)
+
+
 class Session:
     """Scene + locator + ray model.
 
@@ -266,19 +286,7 @@ class Session:
         with self._lock:
             self.last_capture = (frame, annotation)
             self._measured = (res.signature, res)
-        truth = None
-        if annotation is not None and "truth_m" in annotation.data:
-            truth = np.asarray(annotation.data["truth_m"], dtype=float).reshape(3)
-        err = None
-        if truth is not None and res.position_m is not None:
-            err = float(np.linalg.norm(np.asarray(res.position_m) - truth))
-        scores: tuple[float, ...] = ()
-        if res.position_m is not None and res.context is not None:
-            scores = tuple(float(model.locator.score(res, p, receiver_axis=res.axis))
-                           for p in [res.position_m, *res.alternatives_m])  # the fitted axis
-        return CaptureView(seq=frame.seq, result=res, truth_m=truth, error_m=err,
-                           n_samples=int(frame.samples.shape[-1]), t0_s=t0,
-                           seconds=time.perf_counter() - t, scores=scores)
+        return capture_view(frame, annotation, res, model.locator, time.perf_counter() - t)
 
     def remember(self, frame: CaptureFrame, annotation: AnnotationFrame | None,
                  result: LocateResult) -> None:

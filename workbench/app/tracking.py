@@ -43,7 +43,7 @@ from ..match import LocateResult, Locator
 from ..track import Evidence, MotionModel, Tracker, TrackOptions, TrackUpdate
 from ..track.measure import LocatorMeasurer
 from . import state
-from .session import CaptureView, Session
+from .session import CaptureView, Session, capture_view
 
 if TYPE_CHECKING:
     import viser
@@ -359,7 +359,7 @@ class TrackingLayer:
             assert measurer is not None
             res = _tracked_result(upd, word, measurer.last, self.session.options.metric)
             self.session.remember(frame, annotation, res)
-            cv = _capture_view(frame, annotation, res, self.session.locator,
+            cv = capture_view(frame, annotation, res, self.session.locator,
                                time.perf_counter() - t)
         self._follow_device(cv)
         return cv
@@ -475,17 +475,3 @@ def _tracked_result(upd: TrackUpdate, word: TrackWord, ev: Evidence | None,
         noise_std=None if prep is None else prep.meas.sigma_raw, **changes)
 
 
-def _capture_view(frame: CaptureFrame, annotation: AnnotationFrame | None, res: LocateResult,
-                  locator: Locator, seconds: float) -> CaptureView:
-    truth = None
-    if annotation is not None and "truth_m" in annotation.data:
-        truth = np.asarray(annotation.data["truth_m"], dtype=float).reshape(3)
-    err = None
-    if truth is not None and res.position_m is not None:
-        err = float(np.linalg.norm(np.asarray(res.position_m) - truth))
-    scores: tuple[float, ...] = ()
-    if res.position_m is not None and res.context is not None:
-        scores = tuple(float(locator.score(res, p)) for p in [res.position_m, *res.alternatives_m])
-    return CaptureView(seq=frame.seq, result=res, truth_m=truth, error_m=err,
-                       n_samples=int(frame.samples.shape[-1]), t0_s=frame.t0_ns * 1e-9,
-                       seconds=seconds, scores=scores)
