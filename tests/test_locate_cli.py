@@ -50,3 +50,14 @@ def test_evaluate_writes_both_figures(tmp_path):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     r = wb("evaluate", "dijk2003-office", "--perturb", "colour=3", check=False)
     assert r.returncode != 0 and "colour" in r.stderr
+
+
+def test_locate_options_before_the_recording(tmp_path):
+    # argparse matched the optional recording (empty) with SCENE and then rejected the file
+    # given after an option: "unrecognized arguments: c.usig"
+    rec = tmp_path / "c.usig"
+    wb("simulate", "dijk2003-office", "--rx", "2.6", "1.7", "1.27", "--seed", "1", "-o", str(rec))
+    rows = [json.loads(x) for x in wb("locate", "dijk2003-office", "--json", str(rec)).stdout.splitlines()]
+    assert rows[-1]["summary"]["located"] == 1 and rows[0]["status"] == "ok"
+    r = wb("locate", "dijk2003-office", "--json", str(rec), "extra.usig", check=False)
+    assert r.returncode == 2 and "unrecognized arguments: extra.usig" in r.stderr
