@@ -14,13 +14,17 @@ with increasing sequence numbers: the receiver jumps back to the walk's start ev
 included, while Chromium (Playwright, /usr/bin/chromium, software WebGL) renders
 the page.
 
-Reported: captures written, answered (tracked and drawn), skipped by the viewer
-(a newer capture came while one was being tracked: the viewer's latest-wins runner
-keeps the newest, and the tracker predicts over the gap), dropped by the source's
-queue and lost on the link; the tracked status words; the accuracy of the answers;
-the p50/p99 of the time per capture (tracking plus drawing, on the viewer's slow
-runner); resident memory of this process (the viewer) and of the browser's
-processes, sampled every 10 s, and their growth after the first minute.
+Reported: captures written, received by the viewer, answered (tracked: every capture
+goes through the tracker, in order, app/figure_worker.py's CaptureQueue), drawn (the
+figures, coalesced on their own thread: the LoS sphere at most every 0.25 s, the match
+map every 1 s, the orientation map every 10 s for a known axis), skipped by the viewer
+(a backlog of more than a minute drops its oldest), dropped by the source's queue and
+lost on the link; the tracked status words; the accuracy of the answers; per capture the
+time of the capture path (tracking and its numbers, wall clock and the thread's CPU) and
+the latency from the source thread's post to the end of its tracking; the figures' times;
+resident memory of this process (the viewer) and of the browser's processes, sampled
+every 10 s, and their growth after the first minute. The last lines say whether the
+issue's targets (none dropped, the viewer's memory growth under 50 MB) are met.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
 
 
 class TimedViewer(Viewer):
-    """The viewer, timing each capture's job (tracking + drawing) and keeping its error."""
+    """The viewer, timing each capture's path (tracking + its numbers) and keeping its error."""
 
     def __init__(self, *args: object, **kw: object) -> None:
         super().__init__(*args, **kw)  # type: ignore[arg-type]
@@ -148,9 +152,12 @@ def run(seed: int, minutes: float) -> None:
         viewer.ms.clear()
         viewer.cpu_ms.clear()
         viewer.err.clear()
-        assert viewer.tracking is not None
+        viewer.wait_idle(60)
+        assert viewer.tracking is not None and viewer.capture_queue is not None
+        queue = viewer.capture_queue
         viewer.tracking.set_enabled(True)  # a new track for the run
         viewer.tracking.stats.words.clear()
+        tracked0 = viewer.tracking.stats.tracked
         th = threading.Thread(target=writer, daemon=True)
         t0 = time.perf_counter()
         th.start()
@@ -164,10 +171,14 @@ def run(seed: int, minutes: float) -> None:
                 next_sample += 10.0
                 if len(rss) % 6 == 0:
                     print(f"  {now / 60:.1f} min: {sent[0]} written, "
-                          f"{viewer.tracking.stats.tracked} tracked, viewer {rss[-1][1]:.0f} MB, "
+                          f"{viewer.tracking.stats.tracked - tracked0} tracked, backlog "
+                          f"{len(queue)}, viewer {rss[-1][1]:.0f} MB, "
                           f"browser {rss[-1][2]:.0f} MB", file=sys.stderr, flush=True)
         time.sleep(1.0)
-        viewer.wait_idle(30)
+        end = time.monotonic() + 120
+        while len(queue) and time.monotonic() < end:  # the backlog, tracked to its end
+            time.sleep(0.2)
+        viewer.wait_idle(60)
         shown = page.locator('canvas[data-engine^="three.js"]').count() > 0
         page.close()
         browser.close()
@@ -175,17 +186,27 @@ def run(seed: int, minutes: float) -> None:
     st = src.stats
     tr = viewer.tracking
     trail = len(tr.trail)
+    drawn = dict(viewer.figures.drawn) if viewer.figures is not None else {}
+    fig_s = ({k: np.array(v) for k, v in viewer.figures.seconds.items()}
+             if viewer.figures is not None else {})
     viewer.stop()
     os.close(master)
     m = np.array(viewer.ms)
     c = np.array(viewer.cpu_ms)
     e = np.array(viewer.err)
+    lat = np.array(queue.latency_s) * 1e3
     ok = np.isfinite(e)
-    print(f"viewer soak seed {seed}, {minutes:g} min at 10 Hz: written {sent[0]}, answered "
-          f"{tr.stats.tracked} (tracked and drawn), skipped by the viewer "
-          f"{viewer.captures_skipped}, dropped by the source's queue {st.dropped_captures}, "
-          f"lost on the link {st.decoder.seq_gaps}, without a browser "
-          f"{viewer.captures_without_client}; the page still up: {shown}")
+    answered = tr.stats.tracked - tracked0
+    skipped = viewer.captures_skipped
+    dropped = (skipped + st.dropped_captures + st.decoder.seq_gaps
+               + viewer.captures_without_client + (sent[0] - queue.received))
+    print(f"viewer soak seed {seed}, {minutes:g} min at 10 Hz: written {sent[0]}, received by "
+          f"the viewer {queue.received}, answered (tracked) {answered}, drawn: sphere "
+          f"{drawn.get('sphere', 0)}, match map {drawn.get('match map', 0)}, orientation map "
+          f"{drawn.get('orientation map', 0)}; the page still up: {shown}")
+    print(f"  dropped {dropped}: skipped by the viewer {skipped}, by the source's queue "
+          f"{st.dropped_captures}, lost on the link {st.decoder.seq_gaps}, without a browser "
+          f"{viewer.captures_without_client}; longest backlog {queue.max_seen} captures")
     words = ", ".join(f"{k} {v}" for k, v in sorted(tr.stats.words.items()))
     print(f"  tracked status: {words}; trail {trail} points at the end")
     if ok.any():
@@ -193,16 +214,34 @@ def run(seed: int, minutes: float) -> None:
               f"median {np.median(e) * 100:.2f} cm, p90 {np.quantile(e, 0.9, method='higher') * 100:.2f} cm "
               "(not ok counts as a miss)")
     if m.size:
-        print(f"  time per capture (tracking + drawing): p50 {np.median(m):.1f} ms, "
-              f"p99 {np.percentile(m, 99):.1f} ms, max {m.max():.1f} ms (wall clock); CPU time of "
-              f"the viewer's thread p50 {np.median(c):.1f} ms, p99 {np.percentile(c, 99):.1f} ms")
+        print(f"  time per capture on the capture path (tracking + its numbers): p50 "
+              f"{np.median(m):.1f} ms, p99 {np.percentile(m, 99):.1f} ms, max {m.max():.1f} ms "
+              f"(wall clock); CPU time of the thread p50 {np.median(c):.1f} ms, p99 "
+              f"{np.percentile(c, 99):.1f} ms")
+    if lat.size:
+        print(f"  latency per capture (source thread's post to tracked): p50 {np.median(lat):.1f} ms, "
+              f"p99 {np.percentile(lat, 99):.1f} ms, max {lat.max():.1f} ms")
+    if fig_s:
+        print("  figures (their own thread, wall clock p50 / p99): " + ", ".join(
+            f"{k} {np.median(v) * 1e3:.0f} / {np.percentile(v, 99) * 1e3:.0f} ms"
+            for k, v in sorted(fig_s.items())))
+    growth = None
     if rss:
         k1 = min(5, len(rss) - 1)  # the sample at 60 s
+        growth = rss[-1][1] - rss[k1][1]
         print(f"  resident memory, viewer: {rss[0][1]:.0f} MB at {rss[0][0]:.0f} s, "
               f"{rss[k1][1]:.0f} MB at {rss[k1][0]:.0f} s, {rss[-1][1]:.0f} MB at the end: "
-              f"growth after the first minute {rss[-1][1] - rss[k1][1]:+.1f} MB")
+              f"growth after the first minute {growth:+.1f} MB")
         print(f"  resident memory, browser (Playwright driver + Chromium): {rss[0][2]:.0f} MB, "
               f"{rss[k1][2]:.0f} MB, {rss[-1][2]:.0f} MB: growth {rss[-1][2] - rss[k1][2]:+.1f} MB")
+    none_dropped = dropped == 0 and answered == sent[0] == total
+    print(f"  target none dropped: {'MET' if none_dropped else 'NOT MET'} ({answered} of "
+          f"{sent[0]} written tracked, {total} to write)")
+    if growth is None or minutes < 2:
+        print("  target viewer memory growth under 50 MB: NOT MEASURED (needs 2 minutes or more)")
+    else:
+        print(f"  target viewer memory growth under 50 MB: {'MET' if growth < 50 else 'NOT MET'} "
+              f"({growth:+.1f} MB after the first minute)")
 
 
 def main() -> None:

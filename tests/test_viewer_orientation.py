@@ -264,9 +264,9 @@ def test_a_known_axis_draws_no_arrow_but_still_maps_the_match_over_axes(tmp_path
 
         layer._map_at = time.monotonic() - 2 * MAP_INTERVAL_S
         layer.show_capture(v.last_capture, live=True)
-        assert layer.maps_drawn == 1
+        assert v.wait_idle(60) and layer.maps_drawn == 1  # (drawn on the figure worker)
         layer._map_at = time.monotonic() - KNOWN_AXIS_MAP_INTERVAL_S - 1.0
         layer.show_capture(v.last_capture, live=True)
-        assert layer.maps_drawn == 2
+        assert v.wait_idle(60) and layer.maps_drawn == 2
     finally:
         v.stop()

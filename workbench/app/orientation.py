@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +43,7 @@ from ..physics.orientation import angle_deg, axis_from_quaternion, tangent_basis
 from . import figures, state
 
 if TYPE_CHECKING:
+    from ..match import Locator
     from .session import CaptureView
     from .viewer import Viewer
 
@@ -320,6 +321,8 @@ class OrientationLayer:
                                                 visible=False)
         self.last_map: AxisMap | None = None
         self.maps_drawn = 0
+        #: set by the viewer: runs the map's job off the capture path (app/figure_worker.py)
+        self.defer: Callable[[str, Callable[[], None]], None] | None = None
         self._map_at = -math.inf
         with viewer.panels.g_tabs.add_tab("Orientation"):
             self.g_rotate = gui.add_checkbox(
@@ -404,6 +407,16 @@ class OrientationLayer:
             return
         self._map_at = now
         loc = session.locator
+        if self.defer is not None:
+            self.defer("orientation map", lambda: self._draw_map(cv, loc, truth, imu, imu_axis))
+        else:
+            self._draw_map(cv, loc, truth, imu, imu_axis)
+
+    def _draw_map(self, cv: CaptureView, loc: Locator, truth: np.ndarray | None, imu: Any,
+                  imu_axis: np.ndarray | None) -> None:
+        """The orientation map of a capture (its scores and figure: 0.1-0.3 s)."""
+        v = self.viewer
+        res = cv.result
         amap = orientation_map(loc, res)
         self.last_map = amap
         scale = v.panels.colour_scale() if v.panels is not None else state.SCALES[0]

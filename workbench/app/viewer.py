@@ -35,6 +35,7 @@ from ..match import LocateOptions
 from ..physics.images import reflection_paths
 from ..scene import Scene
 from . import figures, state
+from .figure_worker import CaptureQueue, FigureWorker
 from .obstacles import ObstacleLayer
 from .orientation import OrientationLayer
 from .panels import Panels, match_map_image
@@ -58,6 +59,10 @@ GIZMO_SCALE_PX = 150.0
 
 #: a live source's match map (a matplotlib figure, ~0.1 s) is redrawn at most this often
 MAP_INTERVAL_S = 1.0
+
+#: a live source's LoS sphere (a mesh clipped to the room and its colours, ~20 ms, a few
+#: hundred kB to each browser) is repainted at most this often; the estimate is per capture
+SPHERE_INTERVAL_S = 0.25
 
 #: keys of the jobs that run on the slow runner
 _SLOW = ("capture", "model", "repaint", "export", "obstacles")
@@ -112,6 +117,8 @@ class Viewer:
         self.server: viser.ViserServer | None = None
         self.worker: LatestWins | None = None  # fast: poses, picks, source controls
         self.slow: LatestWins | None = None  # captures, model, match map, figures
+        self.figures: FigureWorker | None = None  # sphere, match map, orientation map
+        self.capture_queue: CaptureQueue | None = None  # every capture, tracked in order
         self.panels: Panels | None = None
         self.orientation: OrientationLayer | None = None  # arrow, cone, orientation map
         self.obstacle_layer: ObstacleLayer | None = None
@@ -162,6 +169,10 @@ class Viewer:
                                  name="workbench-view-fast")
         self.slow = LatestWins(on_error=self._job_failed, on_success=self._job_done,
                                name="workbench-view-slow")
+        self.figures = FigureWorker(on_error=self._job_failed, on_success=self._job_done,
+                                    hold=self._tracker_behind)
+        self.capture_queue = CaptureQueue(self.on_capture, self.submit,
+                                          on_skip=self._capture_skipped)
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=self.verbose)
         if self.port and self.server.get_port() != self.port:  # viser moved to another port
             bound = self.server.get_port()
@@ -169,6 +180,7 @@ class Viewer:
             self.server = None
             self.worker.stop()
             self.slow.stop()
+            self.figures.stop()
             raise OSError(f"port {self.port} is in use (the next free one was {bound})")
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
@@ -185,6 +197,7 @@ class Viewer:
         self.tracking = TrackingLayer(self.server, self.session, enabled=self.track,
                                       device=self._follow_device)
         self.orientation = OrientationLayer(self)
+        self.orientation.defer = self.figures.submit  # its map off the capture path
         self.obstacle_layer = ObstacleLayer.create(  # None in an empty room
             self.server, self.scene, receiver_m=lambda: self.receiver_m,
             on_moved=self.request_obstacles, gizmo_scale_px=GIZMO_SCALE_PX)
@@ -208,6 +221,8 @@ class Viewer:
         for w in (self.worker, self.slow):
             if w is not None:
                 w.stop()
+        if self.figures is not None:
+            self.figures.stop()
         if self.server is not None:
             self.server.stop()
             self.server = None
@@ -239,8 +254,8 @@ class Viewer:
         if self.worker is None or self.slow is None:
             return False
         for _ in range(3):  # a slow job posts a fast one, and the other way round
-            for w in (self.slow, self.worker):
-                if not w.wait_idle(max(0.0, end - time.monotonic())):
+            for w in (self.slow, self.figures, self.worker):
+                if w is not None and not w.wait_idle(max(0.0, end - time.monotonic())):
                     return False
         return True
 
@@ -605,28 +620,15 @@ class Viewer:
             self._show_capture(self.last_capture, count=False)
 
     def _show_capture(self, cv: CaptureView, *, count: bool = True) -> None:
+        """The capture's numbers now (estimate, alternatives, truth, texts); its sphere, match
+        map and orientation map on the figure worker (:mod:`.figure_worker`)."""
         if self.server is None or self.session is None:  # stopped meanwhile
             return
         res = cv.result
         self.last_capture = cv
-        cand = np.asarray(res.candidates_m, float).reshape(-1, 3)
-        scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
-        step = float(self.session.options.grid_step_rad or 0.017)
-        base = np.asarray(self.scene.base_position_m, float)
         live = count and self.source_kind in ("emulator", "serial")
-        draw = not live or time.monotonic() - self._map_drawn_at >= MAP_INTERVAL_S
-        image, values, vmin, vmax, legend, _ = match_map_image(cv, scale=scale, step_rad=step,
-                                                               center=base, draw=draw)
-        if image is not None:
-            self._map_drawn_at = time.monotonic()
-        d_los = res.d_los_m
         pos = res.position_m
         with self.server.atomic():
-            if d_los is not None and math.isfinite(d_los) and d_los > 0:
-                self._paint_sphere(float(d_los), cand, values, vmin, vmax, step)
-                self._show_legend(scale, vmin, vmax)
-            else:
-                self.h_sphere.visible = False
             if pos is not None:
                 self.h_estimate.position = tuple(np.asarray(pos, float))
                 self.h_estimate.visible = True
@@ -649,11 +651,54 @@ class Viewer:
                 self.h_truth.visible = False
                 self.h_error.visible = False
             if self.panels is not None:
-                self.panels.show_capture(cv, image, legend)
+                self.panels.show_capture(cv, None, self.panels.g_legend_text.content)
         if self.orientation is not None:
             self.orientation.show_capture(cv, live=live)
         if count:
             self.captures_shown += 1
+        if self.figures is not None:
+            self.figures.request("sphere", lambda: self._draw_sphere(cv),
+                                 min_interval_s=SPHERE_INTERVAL_S if live else 0.0)
+            if cv.result.theta.size:  # a grid (a full search): its map; a local one keeps it
+                self.figures.request("match map", lambda: self._draw_match_map(cv),
+                                     min_interval_s=MAP_INTERVAL_S if live else 0.0)
+        else:  # not started: draw here
+            self._draw_sphere(cv)
+            self._draw_match_map(cv)
+
+    def _draw_sphere(self, cv: CaptureView) -> None:
+        """The LoS sphere of a capture painted with its candidates' values, and its legend
+        (a figure job)."""
+        if self.server is None or self.session is None or cv is not self.last_capture:
+            return  # stopped, or a newer capture's sphere is on its way
+        res = cv.result
+        cand = np.asarray(res.candidates_m, float).reshape(-1, 3)
+        scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
+        step = float(self.session.options.grid_step_rad or 0.017)
+        values, vmin, vmax, legend = state.scale_values(res.match, scale)
+        d_los = res.d_los_m
+        with self.server.atomic():
+            if d_los is not None and math.isfinite(d_los) and d_los > 0:
+                self._paint_sphere(float(d_los), cand, values, vmin, vmax, step)
+                self._show_legend(scale, vmin, vmax)
+            else:
+                self.h_sphere.visible = False
+            if self.panels is not None:
+                self.panels.g_legend_text.content = legend
+
+    def _draw_match_map(self, cv: CaptureView) -> None:
+        """The match map of a capture with a grid of candidates (a figure job, at most once
+        per :data:`MAP_INTERVAL_S` for a live source)."""
+        if self.server is None or self.session is None or not cv.result.theta.size:
+            return  # a local search has no grid: the map keeps the last full search's
+        scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
+        step = float(self.session.options.grid_step_rad or 0.017)
+        image, _, _, _, _, _ = match_map_image(cv, scale=scale, step_rad=step,
+                                               center=np.asarray(self.scene.base_position_m,
+                                                                 float))
+        if image is not None and self.panels is not None:
+            self._map_drawn_at = time.monotonic()
+            self.panels.g_heatmap.image = image
 
     def _show_legend(self, scale: str, vmin: float, vmax: float) -> None:
         lab = self.h_legend_labels
@@ -805,14 +850,20 @@ class Viewer:
             if not self._wanted():  # nobody looks: drop it, count it
                 self.captures_without_client += 1
                 continue
-            if self.slow is not None and "capture" in self.slow.pending_keys():
-                self.captures_skipped += 1
-            self.submit("capture", _bind(self.on_capture, frame, ann))
+            if self.capture_queue is not None:  # every capture tracked, in order
+                self.capture_queue.post(frame, ann)
             if replay:
                 if self._replay_steps:
                     self._replay_steps -= 1
                 self._wake.clear()
                 self._wake.wait(DEVICE_PERIOD_S / self._replay_speed)
+
+    def _tracker_behind(self) -> bool:
+        """Captures are waiting to be tracked: the figures wait (app/figure_worker.py)."""
+        return self.capture_queue is not None and len(self.capture_queue) > 1
+
+    def _capture_skipped(self) -> None:
+        self.captures_skipped += 1  # the capture queue's backlog dropped its oldest
 
     def _post_stats(self) -> None:
         panels, source = self.panels, self.source
@@ -824,11 +875,3 @@ class Viewer:
                 panels.show_stats(stats, skipped, without)
 
             self.submit("stats", show)
-
-
-def _bind(fn: Callable[[CaptureFrame, AnnotationFrame | None], None], frame: CaptureFrame,
-          ann: AnnotationFrame | None) -> Callable[[], None]:
-    def job() -> None:
-        fn(frame, ann)
-
-    return job
