@@ -237,6 +237,11 @@ def run(seed: int, minutes: float) -> None:
     none_dropped = dropped == 0 and answered == sent[0] == total
     print(f"  target none dropped: {'MET' if none_dropped else 'NOT MET'} ({answered} of "
           f"{sent[0]} written tracked, {total} to write)")
+    if lat.size:
+        keeps = float(np.percentile(lat, 99)) < 1000.0
+        print(f"  live (ours, not the issue's): the viewer keeps up, latency p99 under 1 s: "
+              f"{'MET' if keeps else 'NOT MET'} ({np.percentile(lat, 99):.0f} ms; the captures "
+              "behind were tracked late, none lost)")
     if growth is None or minutes < 2:
         print("  target viewer memory growth under 50 MB: NOT MEASURED (needs 2 minutes or more)")
     else:

@@ -656,21 +656,18 @@ class Viewer:
             self.orientation.show_capture(cv, live=live)
         if count:
             self.captures_shown += 1
-        if self.figures is not None:
+        if self.figures is not None:  # per figure the newest capture's wins
             self.figures.request("sphere", lambda: self._draw_sphere(cv),
                                  min_interval_s=SPHERE_INTERVAL_S if live else 0.0)
             if cv.result.theta.size:  # a grid (a full search): its map; a local one keeps it
                 self.figures.request("match map", lambda: self._draw_match_map(cv),
                                      min_interval_s=MAP_INTERVAL_S if live else 0.0)
-        else:  # not started: draw here
-            self._draw_sphere(cv)
-            self._draw_match_map(cv)
 
     def _draw_sphere(self, cv: CaptureView) -> None:
         """The LoS sphere of a capture painted with its candidates' values, and its legend
         (a figure job)."""
-        if self.server is None or self.session is None or cv is not self.last_capture:
-            return  # stopped, or a newer capture's sphere is on its way
+        if self.server is None or self.session is None:  # stopped meanwhile
+            return
         res = cv.result
         cand = np.asarray(res.candidates_m, float).reshape(-1, 3)
         scale = self.panels.colour_scale() if self.panels is not None else state.SCALES[0]
