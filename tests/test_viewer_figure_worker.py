@@ -167,6 +167,11 @@ def test_capture_queue_hands_on_every_capture_in_order_and_drops_only_past_its_b
     q.drain()
     assert handled[8:] == [13, 14, 15, 16, 17] and q.skipped == 3 and len(skipped) == 3
     assert q.received == 16 and len(q.latency_s) == 13
+    q.post(f[0], None)
+    q.close()  # the viewer stops: the queued capture is forgotten, no more are taken
+    q.post(f[1], None)
+    q.drain()
+    assert len(handled) == 13 and len(q) == 0 and q.received == 17
 
 
 # ---------------------------------------------------------------------------- the viewer

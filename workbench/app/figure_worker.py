@@ -186,14 +186,23 @@ class CaptureQueue:
         self.skipped = 0
         self.max_seen = 0
         self.latency_s: deque[float] = deque(maxlen=_KEEP)
+        self._closed = False
 
     def __len__(self) -> int:
         with self._lock:
             return len(self._q)
 
+    def close(self) -> None:
+        """The viewer stops: forget the queued captures, take no more."""
+        with self._lock:
+            self._closed = True
+            self._q.clear()
+
     def post(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> None:
         skipped = False
         with self._lock:
+            if self._closed:
+                return
             self._q.append((frame, annotation, time.perf_counter()))
             self.received += 1
             if len(self._q) > self.max_backlog:

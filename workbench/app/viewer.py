@@ -214,6 +214,8 @@ class Viewer:
         self._stop.set()
         self._wake.set()
         self._client_event.set()
+        if self.capture_queue is not None:
+            self.capture_queue.close()
         if self.source is not None:
             self.source.stop()
         if self._reader is not None:
