@@ -107,6 +107,24 @@ def rss_of(pids: list[int]) -> float:
     return total
 
 
+def thread_cpu_s() -> dict[str, float]:
+    """CPU time (s) of this process's Python threads by name, and of the whole process."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def cpu(stat: Path) -> float:
+        f = stat.read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / tick  # utime + stime
+
+    out: dict[str, float] = {}
+    for t in threading.enumerate():
+        try:
+            out[t.name] = out.get(t.name, 0.0) + cpu(Path(f"/proc/self/task/{t.native_id}/stat"))
+        except (OSError, TypeError):
+            pass
+    out["(process)"] = cpu(Path("/proc/self/stat"))
+    return out
+
+
 def run(seed: int, minutes: float) -> None:
     scene, path, caps = walk_captures(seed, 200)
     n = len(caps)
@@ -158,7 +176,8 @@ def run(seed: int, minutes: float) -> None:
         viewer.tracking.set_enabled(True)  # a new track for the run
         viewer.tracking.stats.words.clear()
         tracked0 = viewer.tracking.stats.tracked
-        th = threading.Thread(target=writer, daemon=True)
+        th = threading.Thread(target=writer, daemon=True, name="bench-writer")
+        cpu0 = thread_cpu_s()
         t0 = time.perf_counter()
         th.start()
         me = os.getpid()
@@ -175,10 +194,14 @@ def run(seed: int, minutes: float) -> None:
                           f"{len(queue)}, viewer {rss[-1][1]:.0f} MB, "
                           f"browser {rss[-1][2]:.0f} MB", file=sys.stderr, flush=True)
         time.sleep(1.0)
-        end = time.monotonic() + 120
-        while len(queue) and time.monotonic() < end:  # the backlog, tracked to its end
+        t_last, n_last = time.monotonic(), queue.handled
+        while len(queue) and time.monotonic() - t_last < 30:  # the backlog, to its end
             time.sleep(0.2)
+            if queue.handled != n_last:
+                t_last, n_last = time.monotonic(), queue.handled
         viewer.wait_idle(60)
+        t_run = time.perf_counter() - t0
+        cpu1 = thread_cpu_s()
         shown = page.locator('canvas[data-engine^="three.js"]').count() > 0
         page.close()
         browser.close()
@@ -225,6 +248,12 @@ def run(seed: int, minutes: float) -> None:
         print("  figures (their own thread, wall clock p50 / p99): " + ", ".join(
             f"{k} {np.median(v) * 1e3:.0f} / {np.percentile(v, 99) * 1e3:.0f} ms"
             for k, v in sorted(fig_s.items())))
+    by = {k: v - cpu0.get(k, 0.0) for k, v in cpu1.items()}
+    proc = by.pop("(process)")
+    top = sorted(by.items(), key=lambda kv: -kv[1])[:6]
+    print(f"  CPU of the viewer's process over the {t_run:.0f} s run: {proc:.0f} s "
+          f"({100 * proc / t_run:.0f} % of one core), {1e3 * proc / max(answered, 1):.0f} ms per "
+          "capture; by thread: " + ", ".join(f"{k} {v:.0f} s" for k, v in top))
     growth = None
     if rss:
         k1 = min(5, len(rss) - 1)  # the sample at 60 s
