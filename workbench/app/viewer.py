@@ -9,6 +9,10 @@ runners, so drags coalesce and the server's event loop never blocks:
 * the *slow* runner locates captures, rebuilds the model and draws the match
   map and the figures.
 
+Since issue 12's soak every capture of a source is queued and tracked in order,
+and the LoS sphere, the match map and the orientation map are drawn on a third
+thread, latest-wins (:mod:`.figure_worker`).
+
 A drag therefore gets its prediction while a capture is being located. With no
 browser connected nothing is located or painted (captures of a live source
 are dropped and counted, a replay waits), and a replay without ``loop`` stops
