@@ -17,6 +17,7 @@ import threading
 import time
 import tty
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,7 +29,13 @@ from workbench.app.figure_worker import CaptureQueue, FigureWorker
 from workbench.app.panels import match_map_image
 from workbench.app.session import CaptureView
 from workbench.app.viewer import Viewer
-from workbench.capture import AnnotationFrame, CaptureFrame, SerialSource, encode_frame
+from workbench.capture import (
+    AnnotationFrame,
+    CaptureFrame,
+    ReplaySource,
+    SerialSource,
+    encode_frame,
+)
 from workbench.capture.decoder import read_usig
 from workbench.cli import main as cli_main
 from workbench.scene import Scene
@@ -37,12 +44,18 @@ N_CAPTURES = 24
 
 
 @pytest.fixture(scope="module")
-def wire(tmp_path_factory: pytest.TempPathFactory) -> list[bytes]:
-    """Each capture of a still receiver's recording, with its annotation, as wire bytes."""
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A still receiver's recording (``workbench simulate``), N_CAPTURES captures."""
     rec = tmp_path_factory.mktemp("rec") / "still.usig"
     assert cli_main(["simulate", "dijk2003-office", "--rx", "2.6", "1.7", "1.27", "--frames",
                      str(N_CAPTURES), "--seed", "12", "-o", str(rec)]) == 0
-    frames, _ = read_usig(rec)
+    return rec
+
+
+@pytest.fixture(scope="module")
+def wire(recording: Path) -> list[bytes]:
+    """Each capture of the recording, with its annotation, as wire bytes."""
+    frames, _ = read_usig(recording)
     out: list[bytes] = []
     note = b""
     for f in frames:
@@ -208,6 +221,22 @@ def test_captures_skipped_by_the_viewer_under_load_every_capture_is_tracked(
     finally:
         v.stop()
         pty.close()
+
+
+def test_a_fast_replay_waits_for_the_tracker_and_none_is_skipped(office: Scene,
+                                                                 recording: Path) -> None:
+    """A replay at 5 x 10 Hz, faster than the viewer tracks: the replay waits (a file can),
+    every capture is tracked in order."""
+    v = RecordingViewer(office, source=ReplaySource(recording, rate_hz=None),
+                        source_kind="replay", port=0, require_client=False, track=True)
+    v.replay_control(speed=5.0)
+    with v:
+        assert wait_for(lambda: len(v.seqs) >= N_CAPTURES or bool(v.errors), 240), (
+            len(v.seqs), v.errors)
+        assert v.wait_idle(120)
+        assert v.seqs == list(range(N_CAPTURES)) and v.captures_skipped == 0, v.seqs
+        assert v.tracking is not None and v.tracking.stats.tracked == N_CAPTURES
+        assert v.errors == []
 
 
 @pytest.fixture(scope="module")

@@ -855,6 +855,8 @@ class Viewer:
                 continue
             if self.capture_queue is not None:  # every capture tracked, in order
                 self.capture_queue.post(frame, ann)
+                while replay and len(self.capture_queue) > 1 and not self._stop.is_set():
+                    self._stop.wait(0.02)  # a replay waits for the tracker: none dropped
             if replay:
                 if self._replay_steps:
                     self._replay_steps -= 1
