@@ -16,7 +16,7 @@ import os
 import threading
 import time
 import tty
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -156,35 +156,50 @@ def test_figure_worker_waits_while_held_but_not_past_its_max_hold() -> None:
 
 def test_capture_queue_hands_on_every_capture_in_order_and_drops_only_past_its_backlog() -> None:
     handled: list[int] = []
-    jobs: list[object] = []
+    jobs: list[tuple[str, Callable[[], None]]] = []
     skipped: list[int] = []
+    keep_all = [True]
 
     def handle(frame: CaptureFrame, ann: AnnotationFrame | None) -> None:
         handled.append(frame.seq)
 
-    q = CaptureQueue(handle, lambda key, job: jobs.append(job), max_backlog=5,
-                     on_skip=lambda: skipped.append(1))
-    f = [CaptureFrame(seq=k, sample_rate_hz=250_000, t0_ns=0, samples=np.zeros(4, np.int16))
-         for k in range(8)]
+    def run_jobs() -> None:  # the slow runner, by hand: each job posts the next
+        while jobs:
+            key, job = jobs.pop(0)
+            assert key == "capture"
+            job()
+
+    q = CaptureQueue(handle, lambda key, job: jobs.append((key, job)), max_backlog=5,
+                     on_skip=lambda: skipped.append(1), keep_all=lambda: keep_all[0])
+
+    def frame(k: int) -> CaptureFrame:
+        return CaptureFrame(seq=k, sample_rate_hz=250_000, t0_ns=0,
+                            samples=np.zeros(4, np.int16))
+
     for k in range(4):
-        q.post(f[k], None)
-    q.drain()  # one job takes every capture queued when it started
+        q.post(frame(k), None)
+    run_jobs()
     assert handled == [0, 1, 2, 3] and q.handled == 4 and len(q) == 0
     for k in range(4, 8):  # a backlog of 4: nothing dropped
-        q.post(f[k], None)
-    q.drain()
+        q.post(frame(k), None)
+    run_jobs()
     assert handled == list(range(8)) and q.skipped == 0 and not skipped
     for k in range(8):  # 8 into a backlog of 5: the 3 oldest go, and are counted
-        q.post(CaptureFrame(seq=10 + k, sample_rate_hz=250_000, t0_ns=0,
-                            samples=np.zeros(4, np.int16)), None)
-    q.drain()
+        q.post(frame(10 + k), None)
+    run_jobs()
     assert handled[8:] == [13, 14, 15, 16, 17] and q.skipped == 3 and len(skipped) == 3
     assert q.received == 16 and len(q.latency_s) == 13
-    q.post(f[0], None)
+    keep_all[0] = False  # tracking off: only the newest waits, as before
+    for k in range(3):
+        q.post(frame(20 + k), None)
+    run_jobs()
+    assert handled[13:] == [22] and q.skipped == 5 and len(skipped) == 5
+    keep_all[0] = True
+    q.post(frame(30), None)
     q.close()  # the viewer stops: the queued capture is forgotten, no more are taken
-    q.post(f[1], None)
-    q.drain()
-    assert len(handled) == 13 and len(q) == 0 and q.received == 17
+    q.post(frame(31), None)
+    run_jobs()
+    assert handled[-1] == 22 and len(q) == 0 and q.received == 20
 
 
 # ---------------------------------------------------------------------------- the viewer

@@ -13,7 +13,9 @@ tracker never saw them. Two pieces take the figures off that path:
   <workbench.app.viewer.Viewer.on_capture>`: the tracker, then the capture's
   numbers: status, estimate, alternatives, truth, trail, ellipsoid,
   prediction). Nothing is replaced; only a backlog of more than ``max_backlog``
-  captures (a minute at 10 Hz) drops its oldest, and counts it as skipped.
+  captures (a minute at 10 Hz) drops its oldest, and counts it as skipped. With
+  tracking off (each capture located alone, no continuity needed) only the newest
+  waits, as before.
 * :class:`FigureWorker`: the drawing of a capture (the painted LoS sphere and
   its legend, the match map, the orientation map) goes to a thread of its own,
   a :class:`~.worker.LatestWins` runner: a newer request replaces a pending one
@@ -163,19 +165,23 @@ class CaptureQueue:
 
     ``post(frame, annotation)`` (the source thread) appends and posts the "capture"
     job through ``submit`` (the viewer's :meth:`~workbench.app.viewer.Viewer.submit`);
-    the job (:meth:`drain`) hands each queued capture to ``handle`` (the viewer's
-    ``on_capture``). One job handles at most the captures queued when it started, then
-    posts itself again if more came, so a model change posted meanwhile runs between.
-    ``received``, ``handled``, ``skipped`` (dropped from a backlog of more than
-    ``max_backlog``), ``max_seen`` (the longest backlog) and ``latency_s`` (from
-    ``post`` to the end of ``handle``, per capture) are for the benchmark and tests.
+    the job (:meth:`drain`) hands the oldest queued capture to ``handle`` (the viewer's
+    ``on_capture``) and posts itself again while more wait. ``keep_all`` (default: always):
+    when it returns False (the viewer: tracking is off, each capture is located alone,
+    a full search slower than 10 Hz) only the newest capture is kept, as before, and the
+    older ones count as skipped. ``received``, ``handled``, ``skipped`` (also those
+    dropped from a backlog of more than ``max_backlog``), ``max_seen`` (the longest
+    backlog) and ``latency_s`` (from ``post`` to the end of ``handle``, per capture) are
+    for the benchmark and tests.
     """
 
     def __init__(self, handle: Callable[[CaptureFrame, AnnotationFrame | None], None],
                  submit: Callable[[str, Callable[[], None]], None], *,
                  max_backlog: int = MAX_BACKLOG,
-                 on_skip: Callable[[], None] | None = None) -> None:
+                 on_skip: Callable[[], None] | None = None,
+                 keep_all: Callable[[], bool] | None = None) -> None:
         self._handle = handle
+        self._keep_all = keep_all
         self._submit = submit
         self._on_skip = on_skip
         self.max_backlog = max(1, int(max_backlog))
@@ -199,37 +205,37 @@ class CaptureQueue:
             self._q.clear()
 
     def post(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> None:
-        skipped = False
+        limit = (self.max_backlog if self._keep_all is None or self._keep_all() else 1)
+        skipped = 0
         with self._lock:
             if self._closed:
                 return
             self._q.append((frame, annotation, time.perf_counter()))
             self.received += 1
-            if len(self._q) > self.max_backlog:
+            while len(self._q) > limit:
                 self._q.popleft()
-                self.skipped += 1
-                skipped = True
+                skipped += 1
+            self.skipped += skipped
             self.max_seen = max(self.max_seen, len(self._q))
-        if skipped and self._on_skip is not None:
-            self._on_skip()
+        if self._on_skip is not None:
+            for _ in range(skipped):
+                self._on_skip()
         self._submit("capture", self.drain)
 
     def drain(self) -> None:
-        """Handle the captures queued now, oldest first (a slow job)."""
+        """Handle the oldest queued capture, and post the job again if more wait (a slow
+        job: the runner's lock is free between two captures, and a model change posted
+        meanwhile runs before the next)."""
         with self._lock:
-            n = len(self._q)
-        for _ in range(n):
+            if not self._q:
+                return
+            frame, annotation, t = self._q.popleft()
+        try:
+            self._handle(frame, annotation)
+        finally:
             with self._lock:
-                if not self._q:
-                    return
-                frame, annotation, t = self._q.popleft()
-            try:
-                self._handle(frame, annotation)
-            finally:
-                with self._lock:
-                    self.handled += 1
-                    self.latency_s.append(time.perf_counter() - t)
-        with self._lock:
-            more = bool(self._q)
-        if more:
-            self._submit("capture", self.drain)
+                self.handled += 1
+                self.latency_s.append(time.perf_counter() - t)
+                more = bool(self._q)
+            if more:
+                self._submit("capture", self.drain)

@@ -176,7 +176,9 @@ class Viewer:
         self.figures = FigureWorker(on_error=self._job_failed, on_success=self._job_done,
                                     hold=self._tracker_behind)
         self.capture_queue = CaptureQueue(self.on_capture, self.submit,
-                                          on_skip=self._capture_skipped)
+                                          on_skip=self._capture_skipped,
+                                          keep_all=lambda: self.tracking is None
+                                          or self.tracking.enabled)
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=self.verbose)
         if self.port and self.server.get_port() != self.port:  # viser moved to another port
             bound = self.server.get_port()
