@@ -85,6 +85,38 @@ def test_refine_room_locates_later_captures_with_the_fit_and_writes_it(recording
     assert r2.returncode == 0, r2.stderr
 
 
+def test_tracked_refine_room_keeps_the_track_and_measures_with_the_fit(recording, tmp_path):
+    """``locate --track --refine-room`` (issue 12's "the two together"): the tracker's rows
+    carry scene_revision, the captures after an accepted refit are tracked with its scene,
+    and the track goes on through the new revision (no capture after it lost)."""
+    out = tmp_path / "fitted.toml"
+    r = wb("locate", "dijk2003-office", str(recording), "--json", "--track", "--refine-room",
+           "--refine-every", "10", "--refine-window", "12", "--refine-room-out", str(out))
+    assert r.returncode == 0, r.stderr
+    lines = [json.loads(line) for line in r.stdout.splitlines()]
+    rows = [x for x in lines if "seq" in x]
+    assert len(rows) == N
+    assert all("scene_revision" in x and "velocity_mps" in x and "coasted" in x for x in rows)
+    refits = [x["refit"] for x in lines if "refit" in x]
+    accepted = [f for f in refits if f["accepted"]]
+    assert accepted, refits
+    for f in refits:  # self mode's temperature profile along the valley, in every refit
+        assert len(f["temperature_profile"]) >= 5
+    first = next(i for i, x in enumerate(lines) if "refit" in x and x["refit"]["accepted"])
+    assert {x["scene_revision"] for x in lines[:first] if "seq" in x} == {0}
+    after = [x for x in lines[first:] if "seq" in x]
+    assert after, "the first accepted refit came after the last capture"
+    assert min(x["scene_revision"] for x in after) >= 1
+    # the track is kept through the new revision: the captures after it are tracked, and
+    # their error against the truth is no worse than a few centimetres
+    assert all(x["status"] == "ok" and x["position_m"] is not None for x in after)
+    assert float(np.median([x["error_m"] for x in after])) < 0.05
+    summary = lines[-1]["summary"]
+    assert summary["scene_revision"] == accepted[-1]["revision"]
+    assert load_scene(out).room.size_m == pytest.approx(
+        [accepted[-1]["parameters"][f"room.size_m.{a}"]["fitted"] for a in "xyz"])
+
+
 def test_refine_room_out_without_a_fit_is_an_error_after_the_results(tmp_path):
     rec = tmp_path / "three.usig"
     assert wb("simulate", "dijk2003-office", "--rx", "2.6", "1.7", "1.27", "--frames", "3",
@@ -103,7 +135,6 @@ def test_refine_room_out_without_a_fit_is_an_error_after_the_results(tmp_path):
     (["--refine-every", "3"], "--refine-every needs --refine-room"),
     (["--refine-room", "--refine-window", "5"], "--refine-window must be at least 10"),
     (["--refine-room", "--refine-fit", "room.colour"], "unknown parameter 'room.colour'"),
-    (["--refine-room", "--track"], "not available with --track"),
 ])
 def test_refine_options_are_checked(tmp_path, args, message):
     r = wb("locate", "dijk2003-office", str(tmp_path / "none.usig"), *args)
@@ -111,10 +142,12 @@ def test_refine_options_are_checked(tmp_path, args, message):
     assert r.stderr.count("\n") == 1
 
 
-def test_live_refine_room_on_the_emulators_pty():
+@pytest.mark.parametrize("track", [[], ["--track"]], ids=["untracked", "tracked"])
+def test_live_refine_room_on_the_emulators_pty(track):
     """--serial: the refits run on their own thread while captures keep coming; the rows
     carry scene_revision and the summary counts the refits. (The emulator writes the
-    scene's air into every frame, so the temperature is not fitted: a warning says so.)"""
+    scene's air into every frame, so the temperature is not fitted: a warning says so.)
+    The same with --track: the tracker's rows, refined the same way."""
     import re
 
     root = Path(__file__).resolve().parents[1]
@@ -127,7 +160,7 @@ def test_live_refine_room_on_the_emulators_pty():
         m = re.fullmatch(r"device: (\S+)\n", dev.stdout.readline())
         assert m
         r = wb("locate", "dijk2003-office", "--serial", m.group(1), "--frames", "12", "--json",
-               "--refine-room", "--refine-every", "10", "--refine-window", "10")
+               "--refine-room", "--refine-every", "10", "--refine-window", "10", *track)
     finally:
         dev.terminate()
         dev.communicate(timeout=60)
@@ -138,3 +171,5 @@ def test_live_refine_room_on_the_emulators_pty():
     summary = lines[-1]["summary"]
     assert summary["refits"] >= 1 and summary["refits"] == sum("refit" in x for x in lines)
     assert "temperature_c is not fitted" in r.stderr
+    if track:
+        assert all("velocity_mps" in x for x in rows)

@@ -1,4 +1,5 @@
-"""``workbench view --refine-room`` in Chromium: the Model tab shows the online fit and saves it.
+"""``workbench view --refine-room`` in Chromium: the Model tab shows the online fit and saves it;
+the captures are tracked (the default) and the track is kept through the fitted revision.
 
 The replay is a walk through issue 10's mismatched office from the foreign simulator
 (seed 51, not looked at before this test was written), stepped one capture at a time.
@@ -85,6 +86,14 @@ def test_model_tab_shows_the_fit_and_saves_a_loadable_scene(browser: Browser,  #
     cur = ref.calibrator.current
     assert cur is not None, ref.calibrator.last and ref.calibrator.last.reason
     assert viewer.wait_idle(120)
+
+    # tracked by default with --refine-room (issue 12: "the two together"): one track
+    # through the whole walk, and the tracker was told to keep it with the fitted
+    # revision's room and air, the model in force (it measures the next capture with it)
+    tr = viewer.tracking
+    assert tr is not None and tr.enabled and tr.stats.tracked == N
+    assert tr.stats.words.get("acquired", 0) == 1, tr.stats.words
+    assert tr._kept_model == (viewer.session.scene.room, viewer.session.scene.air)
 
     # the model in force is the fitted revision: room size and temperature
     fitted = cur.scene

@@ -7,10 +7,12 @@ drags never wait for a fit. When a refit is accepted, the viewer's model takes t
 new scene revision on its slow runner: the fitted room size (the session's base
 scene) and the fitted temperature and reflection factors (written into the Model
 panel's fields, which stay the model in force), so later captures are located with
-it. The Model panel shows the current fit per parameter (stated, fitted +- sigma),
-the captures used and the fit quality, and has a text field and a button that save
-the fitted scene (a complete scene file, :meth:`OnlineCalibrator.write`); a failure
-is one line in the viewer's error banner.
+it; a tracked viewer (the default) keeps its track and measures with the new revision
+(:meth:`~workbench.app.tracking.TrackingLayer.keep_track`). The Model panel shows
+the current fit per parameter (stated, fitted +- sigma), the captures used and the
+fit quality, and has a text field and a button that save the fitted scene (a
+complete scene file, :meth:`OnlineCalibrator.write`); a failure is one line in the
+viewer's error banner.
 """
 
 from __future__ import annotations
@@ -129,6 +131,8 @@ class RoomRefinement:
             if g != stated:
                 slider.value = round(float(g), 2)  # type: ignore[misc]
         viewer.apply_model()
+        if viewer.tracking is not None:  # tracked: the track goes on with the new revision
+            viewer.tracking.keep_track()
         self.show()
 
     def _failed(self, exc: BaseException) -> None:

@@ -251,6 +251,7 @@ class TrackingLayer:
         self._locator: Locator | None = None
         self._measurer: _KeepingMeasurer | None = None
         self._best: Any = None  # the best hypothesis of the last capture
+        self._kept_model: tuple[Any, Any] | None = None  # a refined revision's room and air
         self._track_id = 0
         self._build_scene()
         self._build_gui()
@@ -320,12 +321,33 @@ class TrackingLayer:
 
     def _ensure_tracker(self) -> Tracker:
         loc = self.session.locator
+        if self._locator is not loc and self._follow_model(loc):  # a refined revision
+            return cast(Tracker, self._tracker)
         if self._tracker is None or self._locator is not loc:  # new model: a new tracker
             self._measurer = _KeepingMeasurer(loc)
             self._tracker = Tracker(self._measurer, TrackOptions(rate_hz=self.rate_hz))
             self._locator = loc
             self._best = None
         return self._tracker
+
+    def keep_track(self) -> None:
+        """The model changed but the room did not move (a refined scene revision,
+        :mod:`.calibration`): the tracker keeps its hypotheses and measures the next
+        captures with the session's new locator (not a new track, as other model changes)."""
+        with self._lock:
+            self._kept_model = (self.session.scene.room, self.session.scene.air)
+            self._ensure_tracker()
+
+    def _follow_model(self, loc: Locator) -> bool:
+        """Whether ``loc`` is the refined revision :meth:`keep_track` was told of (the
+        viewer's Model panel rebuilds the model again as its fields take the fitted
+        values): if so the tracker measures with it and keeps its track."""
+        if self._tracker is None or self._kept_model != (loc.scene.room, loc.scene.air):
+            return False
+        self._measurer = _KeepingMeasurer(loc)
+        self._tracker.measurer = self._measurer
+        self._locator = loc
+        return True
 
     def locate(self, frame: CaptureFrame, annotation: AnnotationFrame | None) -> CaptureView:
         """The capture's view: tracked (tracking on) or located alone."""

@@ -61,8 +61,6 @@ def check_arguments(args: argparse.Namespace) -> None:
             if v != default:
                 raise UsageError(f"{opt} needs --refine-room")
         return
-    if getattr(args, "track", False):
-        raise UsageError("--refine-room is not available with --track")
     for opt, v in (("--refine-every", args.refine_every), ("--refine-window", args.refine_window)):
         if v < 1:
             raise UsageError(f"{opt} must be at least 1, got {v}")
@@ -112,7 +110,9 @@ class Refiner:
         by_air.clear()
         return Locator(self.calibrator.scene_now, locator.options)
 
-    def add(self, frame: CaptureFrame, res: LocateResult) -> None:
+    def add(self, frame: CaptureFrame, res: LocateResult | Any) -> None:
+        """Offer a located capture: its LocateResult, or with --track its TrackUpdate (the
+        tracker's position, status and chi^2)."""
         cap = CalCapture(samples=np.asarray(frame.samples), t0_s=frame.t0_ns * 1e-9, seq=frame.seq,
                          temperature_c=frame.temperature_c, humidity_pct=frame.humidity_pct)
         self.calibrator.add(cap, res)

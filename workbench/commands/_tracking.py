@@ -71,15 +71,28 @@ def row(upd: TrackUpdate, truth: list[float] | None, n_candidates: int) -> dict[
             "coasted": upd.coasted, "searched": upd.searched, "gap": upd.gap}
 
 
+def measurer_for(locator: Locator) -> LocatorMeasurer:
+    """The tracker's measurer of a locator (also when a refined scene revision replaces
+    the locator: the track is kept, the measurer's caches are the new scene's)."""
+    return LocatorMeasurer(locator)
+
+
 def tracked_rows(args: argparse.Namespace, locator: Locator,
                  frames: Iterator[CaptureFrame | AnnotationFrame],
-                 emit: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
+                 emit: Callable[[dict[str, Any]], None],
+                 refiner: Any = None) -> list[dict[str, Any]]:
     """Track every capture of ``frames``; ``emit`` each row as it is made (or, with
-    --smooth, all of them at the end); returns the rows."""
-    tracker = Tracker(LocatorMeasurer(locator), TrackOptions(rate_hz=args.rate_hz))
+    --smooth, all of them at the end); returns the rows.
+
+    ``refiner`` (``--refine-room``, :class:`~workbench.commands._refine.Refiner`): each
+    tracked capture is offered to it, rows get ``scene_revision``, and when a refit is
+    accepted the tracker measures the later captures with its scene (keeping its
+    hypotheses)."""
+    tracker = Tracker(measurer_for(locator), TrackOptions(rate_hz=args.rate_hz))
+    by_air: dict[Any, Locator] = {}
     truths: dict[int, list[float]] = {}
     rows: list[dict[str, Any]] = []
-    kept: list[tuple[list[float] | None, int]] = []
+    kept: list[tuple[list[float] | None, int, int | None]] = []
     n_frames = 0
     for fr in frames:
         if isinstance(fr, AnnotationFrame):
@@ -87,24 +100,36 @@ def tracked_rows(args: argparse.Namespace, locator: Locator,
             if truth is not None:
                 truths[fr.seq] = truth
             continue
+        if refiner is not None:  # a newer accepted fit measures from here on
+            new = refiner.locator(locator, by_air)
+            if new is not locator:
+                locator = new
+                tracker.measurer = measurer_for(locator)
         t_start = time.perf_counter()
         upd = tracker.update(fr, seq=fr.seq)
         upd_elapsed = time.perf_counter() - t_start
         n = 0 if upd.result is None else int(upd.result.n_candidates)
         truth = truths.pop(fr.seq, None)
+        revision = None if refiner is None else refiner.revision
         if args.smooth:
-            kept.append((truth, n))
+            kept.append((truth, n, revision))
         else:
             r = row(upd, truth, n)
             r["elapsed_ms"] = round(upd_elapsed * 1e3, 1)
+            if revision is not None:
+                r["scene_revision"] = revision
             rows.append(r)
             emit(r)
+        if refiner is not None:
+            refiner.add(fr, upd)
         n_frames += 1
         if args.frames is not None and n_frames >= args.frames:
             break
     if args.smooth:
-        for upd, (truth, n) in zip(smooth(tracker), kept, strict=True):
+        for upd, (truth, n, revision) in zip(smooth(tracker), kept, strict=True):
             r = row(upd, truth, n)
+            if revision is not None:
+                r["scene_revision"] = revision
             rows.append(r)
             emit(r)
     return rows

@@ -127,8 +127,6 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     from ..capture import CaptureSource, ReplaySource, SerialSource
     from ..device.emulator import EmulatorSource
 
-    if args.refine_room:  # online refinement takes the locator's own fits: start untracked
-        args.track = False
     _refine.check_arguments(args)
     refine = _refine.options_from(args) if args.refine_room else None
     scene = scene_from(args)

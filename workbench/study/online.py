@@ -16,14 +16,23 @@ window, with its building blocks: the weighted residuals of
 capture's position and tilt (bundle adjustment, sparse Jacobian), grid scans
 of the parameters whose objective ripples, robust weights (a capture whose
 chi^2 is more than 3 times the median is down-weighted, beyond 10 times
-rejected), and the uncertainty from the curvature at the solution. It differs in
-three ways that make it cheap enough for a stream:
+rejected), and the uncertainty from the curvature at the solution. As self mode, it
+puts a Gaussian prior on every stated value but the temperature
+(:data:`~workbench.study.fitparams.PRIOR_SIGMA`: the room's sizes to a tape
+measure's 1 cm), weighed against the data as ``calibrate`` weighs it, and finds the
+temperature by a profile along the sound speed's valley (a higher sound speed is
+matched almost exactly by the geometry scaled about the base station:
+:func:`~workbench.study.calibrate.along_valley`), every capture's position and tilt
+fitted again at each grid temperature (:data:`PROFILE_FIRST`, :data:`PROFILE_NEXT`).
+It differs in three ways that make it cheap enough for a stream:
 
 * the captures are not located again: the live locator already did, and the
   positions enter the fit scaled about the base station by the ratio of the
   sound speeds (the fitted one over the one the locator used), as in self mode;
 * the first refit scans the full ranges, later ones only a narrow range about
-  the last accepted values (the window moves slowly);
+  the last accepted values (the window moves slowly); self mode's alternation of
+  locate and fit is the stream itself: the captures after an accepted fit are
+  located (or tracked) with it;
 * by default only the parameters a walk determines well are fitted
   (:data:`DEFAULT_ONLINE_FIT`: temperature, room size, floor and ceiling
   reflection); ``fit`` takes the names of ``workbench calibrate --fit``.
@@ -53,11 +62,13 @@ import numpy as np
 from ..errors import ParameterError
 from ..scene import Scene
 from .calibrate import (
+    _PROFILE,
     _SCANS,
     CalibrationError,
     _chi2,
     _fit,
     _Problem,
+    _profile_temperature,
     _pulse_width,
     _robust,
     _scan,
@@ -150,6 +161,9 @@ class OnlineFit:
     elapsed_s: float
     reason: str = ""
     warnings: list[str] = field(default_factory=list)
+    #: the temperature profile along the sound speed's valley: (temperature degC, cost) per
+    #: grid point (cost: the data's chi^2 plus the priors, position and tilt refitted)
+    profile: list[tuple[float, float]] = field(default_factory=list)
 
     def report(self) -> dict[str, Any]:
         """JSON-serialisable (an infinite sigma is null)."""
@@ -167,7 +181,8 @@ class OnlineFit:
                 "chi2_per_sample_after": self.chi2_after, "captures_used": self.used,
                 "captures_rejected": {str(k): v for k, v in self.rejected.items()},
                 "captures_seen": self.seen, "elapsed_s": round(self.elapsed_s, 2),
-                "warnings": self.warnings}
+                "warnings": self.warnings,
+                "temperature_profile": [[round(t, 3), round(c, 2)] for t, c in self.profile]}
 
     def header(self, stated_name: str) -> list[str]:
         """Comment lines for the fitted scene file (as ``workbench calibrate`` writes)."""
@@ -332,6 +347,9 @@ class OnlineCalibrator:
         prob = _Problem(stated, caps, meas, pos0, variables, True, predictor,
                         progress if progress is not None else None)
         prob.located_at = stated
+        # the stated values as priors (fitparams.PRIOR_SIGMA: the room to a tape measure's
+        # 1 cm), weighed against the data as calibrate weighs them
+        prob.prior_weight = float(np.sqrt(self._width))
         n_x = prob.n_global + len(caps) * prob.per
         x_stated = np.zeros(n_x)
         chi2_stated_caps = _chi2(prob, x_stated)
@@ -361,8 +379,24 @@ class OnlineCalibrator:
                 prob.weights[i] = 0.0
                 rejected[prob.caps[i].seq] = why
 
-        x = _scan(prob, x, narrow=prev is not None, narrow_names=narrow)
+        # self mode's valley (calibrate.along_valley): the temperature is profiled, each
+        # capture's position and tilt fitted again at every grid temperature; the other
+        # scanned parameters (room size) are scanned as calibrate does
+        profiled = ["temperature_c"] in variables
+        x = _scan(prob, x, narrow=prev is not None, narrow_names=narrow,
+                  skip=("temperature_c",) if profiled else ())
         x = _fit(prob, x, max_nfev=self.options.max_nfev)
+        edge_t: tuple[float, float, float] | None = None  # (centre, half, step) of the profile
+        profile: list[tuple[float, float]] = []
+        if profiled:
+            i_t = variables.index(["temperature_c"])
+            half, step = (PROFILE_NEXT if "temperature_c" in narrow else PROFILE_FIRST)
+            centre = stated_values["temperature_c"] + float(x[i_t]) * FIT_PARAMETERS[
+                "temperature_c"].scale
+            x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
+            profile = [(float(t), float(c)) for t, c in zip(grid, costs, strict=True)]
+            edge_t = (centre, half, step)
+            x = _fit(prob, x, max_nfev=self.options.max_nfev)
         robust()
         if np.any(prob.weights[[i for i in range(len(caps)) if i not in screened]] < 1):
             x = _fit(prob, x, max_nfev=self.options.max_nfev)
@@ -378,6 +412,12 @@ class OnlineCalibrator:
                     undetermined[n] = (f"not determined by the window: uncertainty "
                                        f"{sigma[n]:.3g} {FIT_PARAMETERS[n].unit} > "
                                        f"{FIT_PARAMETERS[n].resolution:g}")
+                elif n == "temperature_c" and edge_t is not None:  # the profile's edge
+                    c_t, half, step = edge_t
+                    if abs(values[n] - c_t) >= half - step / 2:
+                        undetermined[n] = (f"not determined by the window: at the edge of "
+                                           f"the temperature profile ({c_t:.2f} +- {half:g} "
+                                           f"{FIT_PARAMETERS[n].unit})")
                 elif n in _SCANS:  # the minimum was not bracketed by the plausible range
                     (half, step), _ = _SCANS[n]
                     if abs(values[n] - stated_values[n]) >= half - step:
@@ -417,7 +457,8 @@ class OnlineCalibrator:
             sigma=sigma, stated_values=stated_values, undetermined=undetermined, tied=tied,
             chi2_stated=before, chi2_previous=previous, chi2_after=after,
             used=[c.seq for c, wi in zip(caps, prob.weights, strict=True) if wi > 0],
-            rejected=rejected, seen=seen, elapsed_s=0.0, reason=reason, warnings=warnings)
+            rejected=rejected, seen=seen, elapsed_s=0.0, reason=reason, warnings=warnings,
+            profile=profile)
 
     # ------------------------------------------------------------------ output
 
@@ -449,6 +490,16 @@ class OnlineCalibrator:
             raise CalibrationError(self._why_none() + "; nothing written")
         scene = cur.scene.replace(name=name or f"{self.stated.name}-calibrated")
         return write_scene(scene, path, header=cur.header(self.stated.name))
+
+
+#: The temperature profile of a refit (half-width, step; degC) along the sound speed's
+#: valley (:func:`workbench.study.calibrate._profile_temperature`): the first refit
+#: (and any before the temperature was determined) about the located captures' median
+#: sound speed, as self mode's first round (+-3 C in 0.5 C); later ones about the revision
+#: in force, as self mode's second round (+-1 C in 0.25 C). A value within half a step of
+#: the profile's edge is not bracketed: not determined.
+PROFILE_FIRST: tuple[float, float] = (_PROFILE["half"], _PROFILE["step"])
+PROFILE_NEXT: tuple[float, float] = (2 * _PROFILE["step"], _PROFILE["step"] / 2)
 
 
 #: At the fit's start (the revision in force), a capture whose chi^2 per sample exceeds
