@@ -214,3 +214,40 @@ def test_a_window_of_unmeasurable_captures_is_not_a_fit(stated):
     assert f is not None and not f.accepted and cal.current is None and cal.revision == 0
     assert "0 captures of the window could be measured" in f.reason
     assert len(f.rejected) == 10 and "zero over its window" in f.rejected[0]
+
+
+def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_within_its_prior(
+        stated):
+    """Self mode's priors and valley profile in the refit (docs/calibration.md, "Online
+    refinement with tracking"). A room exactly as stated but 1.5 C warmer (the foreign
+    simulator; seed 61, first run when written), tracked as ``locate --track`` does: the
+    refit profiles the temperature along the sound speed's valley, moves it toward the
+    truth, and the room's sizes, which a walk's window cannot tell from the sound speed,
+    stay within their prior (1 cm about the stated sizes, here the truth)."""
+    from workbench.commands._tracking import measurer_for
+    from workbench.track import Tracker, TrackOptions
+
+    world = World.from_scene(stated).replace(temperature_c=TRUE_T)
+    rng = np.random.default_rng(61)
+    tracker = Tracker(measurer_for(Locator(stated)), TrackOptions(rate_hz=10.0))
+    cal = OnlineCalibrator(stated, OnlineOptions(every=100, window=14, min_captures=10,
+                                                 fit=("temperature_c", "room.size_m")))
+    for i, p in enumerate(walk(world, 16, 10.0, 0.8, rng)):
+        c = world.capture(p, axis=tilted(stated.receiver_axis, 4.0, rng), snr_db=24.0, seed=rng,
+                          t0_s=(0.0, 200e-6))
+        cal.add(CalCapture(samples=c.samples, t0_s=c.t0_s, seq=i), tracker.update(c, seq=i))
+    assert len(cal) >= 10, cal.added
+    f = cal.refit()
+    assert f is not None and f.accepted, f.reason
+    # the profile: a grid about the start, its cost lowest away from its edges
+    temps = np.array([t for t, _ in f.profile])
+    costs = np.array([c for _, c in f.profile])
+    assert temps.size >= 9 and temps.max() - temps.min() >= 4.0
+    t = f.values["temperature_c"]
+    assert "temperature_c" not in f.undetermined
+    assert abs(t - TRUE_T) < 1.5 - 0.5, t  # toward the truth, by more than a third of the way
+    assert 0 < int(np.argmin(costs)) < temps.size - 1
+    for k, a in enumerate("xyz"):
+        n = f"room.size_m.{a}"
+        assert abs(f.values[n] - stated.room.size_m[k]) <= 0.02, (n, f.values[n])
+        assert f.sigma[n] <= 0.01 + 1e-9  # the prior bounds the uncertainty
