@@ -15,7 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workbench.capture import AnnotationFrame, CaptureFrame, encode_annotation, encode_capture
+from workbench.capture import (
+    AnnotationFrame,
+    CaptureFrame,
+    encode_annotation,
+    encode_capture,
+    open_recording,
+)
 from workbench.scene import load_scene
 from workbench.testing import mismatched_office, tilted, walk
 
@@ -110,7 +116,10 @@ def test_tracked_refine_room_keeps_the_track_and_measures_with_the_fit(recording
     # the track is kept through the new revision: the captures after it are tracked, and
     # their error against the truth is no worse than a few centimetres
     assert all(x["status"] == "ok" and x["position_m"] is not None for x in after)
-    assert float(np.median([x["error_m"] for x in after])) < 0.05
+    frames, _ = open_recording(str(recording))  # (each truth follows its capture)
+    truth = {fr.seq: fr.data["truth_m"] for fr in frames if isinstance(fr, AnnotationFrame)}
+    err = [np.linalg.norm(np.subtract(x["position_m"], truth[x["seq"]])) for x in after]
+    assert float(np.median(err)) < 0.05, err
     summary = lines[-1]["summary"]
     assert summary["scene_revision"] == accepted[-1]["revision"]
     assert load_scene(out).room.size_m == pytest.approx(
