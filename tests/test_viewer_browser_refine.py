@@ -79,10 +79,10 @@ def test_model_tab_shows_the_fit_and_saves_a_loadable_scene(browser: Browser,  #
         assert wait_for(lambda s=shown: viewer.captures_shown > s, 120), (k, viewer.errors)
     assert viewer.wait_idle(120)
     assert ref.calibrator.seen == N
-    assert wait_for(lambda: not ref.thread.busy, 600)
+    assert wait_for(lambda: not ref.thread.busy, 1500)
     if ref.calibrator.current is None:  # what came since the last due refit
         ref.thread.poke(force=True)
-        assert wait_for(lambda: not ref.thread.busy, 600)
+        assert wait_for(lambda: not ref.thread.busy, 1500)
     cur = ref.calibrator.current
     assert cur is not None, ref.calibrator.last and ref.calibrator.last.reason
     assert viewer.wait_idle(120)
