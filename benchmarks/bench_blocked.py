@@ -3,7 +3,7 @@ where a person the scene does not know of stands between the receiver and the ba
 station, and on a clear-LoS control set.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_blocked.py [--n 20] [--seeds 2001,2002] [--detail]
-        [--other-body 0.40,0.25,1.65 --other-seed 2201] [--timing 8]
+        [--other-body 0.40,0.25,1.65 --other-seed 2201] [--timing 8 [--timing-seed 2601]]
 
 Captures from :mod:`workbench.testing.foreign` in the exact world of the shipped scene
 ``dijk2003-office``, SNR 24-30 dB, positions uniform in the room (0.2 m from the walls,
@@ -30,11 +30,18 @@ Columns: counts per status; median and p90 error (cm) of the reported positions;
 largest error among ``ok``; ``ok`` answers more than 30 cm off; ``los_blocked`` answers
 with a position (located off the LoS sphere from the reflections,
 :mod:`workbench.match.offsphere`) within and beyond 30 cm; median locate time; median
-and largest time of the off-sphere stage where it ran (ms).
+and largest time of the off-sphere stage where it ran (ms); how many captures the screen
+sent to it (``s9ran``; :func:`workbench.match.offsphere.screen`).
+
+``--timing K [--timing-seed S]``: K clear captures of seed S (default 2601) located three
+ways, interleaved: stage 9 behind its screen (the default), stage 9 on every capture
+without the screen and without the side test (the revision before the screen), and without
+stage 9; median times and their ratios in the same run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -88,7 +95,7 @@ def run(loc: Locator, world: World, seed: int, n: int, *, towards: bool, detail:
         dt = time.perf_counter() - t
         err = (float(np.linalg.norm(r.position_m - cap.position_m)) if r.position_m is not None
                else float("nan"))
-        out.append((r.status, err, dt, r.timings_s.get("off_sphere", np.nan)))
+        out.append((r.status, err, dt, r.timings_s.get("off_sphere", np.nan)))  # nan: screened out
         if detail:
             k_eff = r.context.s.size / loc.pulses.pulse_width if r.context is not None else np.nan
             print(f"    #{i:<2} {r.status:<10} err {err * 100:7.1f} cm  chi2 {r.chi2 or np.nan:7.3f} "
@@ -113,12 +120,13 @@ def row(name: str, seed: int, res: Res) -> str:
     ms = np.median([t for _, _, t, _ in res]) * 1000
     off = np.array([o for _, _, _, o in res]) * 1000
     ran = np.isfinite(off)
-    off_med = np.median(off[ran]) if ran.any() else np.nan
+    off_med = np.median(off[ran]) if ran.any() else np.nan  # where stage 9 ran
     off_max = np.max(off[ran]) if ran.any() else np.nan
     counts = " ".join(f"{k}={v}" for k, v in sorted(st.items()))
     return (f"{name:<8} {seed:>5} {len(res):>3}  {counts:<44} {med:9.1f} {p90:8.1f} {mx:9.1f} "
             f"{over:>7} {int(np.sum(located & (err <= 0.30))):>7} "
-            f"{int(np.sum(located & (err > 0.30))):>7} {ms:7.0f} {off_med:7.0f} {off_max:7.0f}")
+            f"{int(np.sum(located & (err > 0.30))):>7} {ms:7.0f} {off_med:7.0f} {off_max:7.0f} "
+            f"{int(ran.sum()):>5}")
 
 
 def main() -> None:
@@ -134,25 +142,35 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.1f} at the start")
     print(f"{'set':<8} {'seed':>5} {'n':>3}  {'statuses':<44} {'median_cm':>9} {'p90_cm':>8} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'loc<=30':>7} {'loc>30':>7} {'ms':>7} "
-          f"{'off_ms':>7} {'off_max':>7}", flush=True)
+          f"{'off_ms':>7} {'off_max':>7} {'s9ran':>5}", flush=True)
     for seed in seeds:
         for name, towards, s in (("blocked", True, seed), ("clear", False, seed + 500)):
             res = run(loc, world, s, n, towards=towards, detail=detail)
             print(row(name, s, res), flush=True)
-    if "--timing" in args:  # stage 9's cost: the same captures located with it and without
+    if "--timing" in args:  # stage 9's cost: the same captures located three ways
         k = int(args[args.index("--timing") + 1])
-        rng = np.random.default_rng(2601)
+        ts = int(args[args.index("--timing-seed") + 1]) if "--timing-seed" in args else 2601
+        rng = np.random.default_rng(ts)
         caps = [holder_capture(world, rng, towards=False) for _ in range(k)]
-        off = loc.with_options(off_sphere=False)
-        t_on, t_off = [], []
-        for cap in caps:  # interleaved, so that both see the same machine load
-            for lo, acc in ((loc, t_on), (off, t_off)):
+        sch = loc.options.off_sphere_schedule
+        every = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, screen=False,
+                                                                         side=False))
+        ways = (("screened", loc), ("every", every), ("off", loc.with_options(off_sphere=False)))
+        t_of: dict[str, list[float]] = {w: [] for w, _ in ways}
+        ran = 0
+        for cap in caps:  # interleaved, so that all see the same machine load
+            for w, lo in ways:
                 t = time.perf_counter()
-                lo.locate(cap.samples, t0_s=cap.t0_s)
-                acc.append(time.perf_counter() - t)
-        print(f"# timing, {k} clear captures of seed 2601, interleaved: median locate "
-              f"{np.median(t_on) * 1000:.0f} ms with stage 9, {np.median(t_off) * 1000:.0f} ms "
-              f"without, ratio {np.median(t_on) / np.median(t_off):.1f}", flush=True)
+                r = lo.locate(cap.samples, t0_s=cap.t0_s)
+                t_of[w].append(time.perf_counter() - t)
+                ran += w == "screened" and "off_sphere" in r.timings_s
+        med = {w: float(np.median(v)) for w, v in t_of.items()}
+        print(f"# timing, {k} clear captures of seed {ts}, interleaved: median locate "
+              f"{med['screened'] * 1000:.0f} ms with stage 9 screened (it ran on {ran}), "
+              f"{med['every'] * 1000:.0f} ms with stage 9 on every capture (no screen, no side "
+              f"test: the previous revision's), {med['off'] * 1000:.0f} ms without; ratios "
+              f"screened/off {med['screened'] / med['off']:.2f}, every/off "
+              f"{med['every'] / med['off']:.2f}", flush=True)
     if "--other-body" in args:  # the body of another size than the locator's H1 assumes
         w, d, h = (float(v) for v in args[args.index("--other-body") + 1].split(","))
         s = int(args[args.index("--other-seed") + 1]) if "--other-seed" in args else 2201

@@ -1,6 +1,8 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
-    python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME]
+    python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K]
+
+``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs).
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -202,6 +204,7 @@ def main() -> None:
     if "--n" in args:
         n = int(args[args.index("--n") + 1])
     only = args[args.index("--only") + 1].split(",") if "--only" in args else None
+    reseed = int(args[args.index("--reseed") + 1]) if "--reseed" in args else 0
     scene = load_scene("dijk2003-office")
     loc = Locator(scene)
     print(f"# locator on foreign captures (workbench.testing), {n} per set, {os.cpu_count()} cores, "
@@ -211,6 +214,7 @@ def main() -> None:
     for name, (seed, make, other) in sets(scene).items():
         if only and name.split()[0] not in only:
             continue
+        seed += reseed
         ev, caps = run_set(Locator(other) if other is not None else loc, seed, make, n)
         print(_row(name, seed, ev, caps), flush=True)
         if name.startswith("e-"):  # split by whether the LoS is blocked

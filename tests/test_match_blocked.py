@@ -10,6 +10,8 @@ positions are those of ``benchmarks/bench_blocked.py``'s development seed 2001.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.stats import chi2
@@ -18,9 +20,11 @@ from workbench.errors import ParameterError
 from workbench.match import LocateOptions, Locator
 from workbench.match.blocked import fit_p_value, los_check
 from workbench.match.decide import Decision
+from workbench.match.offsphere import screen
 from workbench.match.refine import ModeFit
 from workbench.scene import Scene
 from workbench.testing import ForeignCapture, World, holder_capture
+from workbench.testing.foreign import BoxObstacle
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +136,85 @@ def test_importing_the_locator_does_not_import_scipy_stats():
 def test_p_value_is_the_chi2_survival_function():
     for c, k in [(1.5, 77.6), (0.5, 60.0), (3.2, 41.5), (1.0, 2.0)]:
         assert fit_p_value(c, k) == pytest.approx(chi2.sf(c * k, k), rel=1e-10)
+
+
+def _holder_case(world: World, position: tuple[float, float, float],
+                 body: tuple[tuple[float, float, float], tuple[float, float, float]],
+                 snr_db: float) -> ForeignCapture:
+    lo, hi = body
+    box = BoxObstacle(lo, hi, reflection=0.3, name="holder")
+    return world.capture(np.array(position), snr_db=snr_db, seed=1, extra_obstacles=(box,))
+
+
+#: ``bench_foreign.py`` set e-h (seed 1007) capture 5: the holder's body beside the receiver,
+#: on its x = 0 side (facing +x), the LoS clear.
+HOLDER_BESIDE = ((1.8801, 2.4051, 1.2602), ((1.3083, 2.0234, 0.0), (1.6083, 2.4734, 1.8)), 28.2)
+#: Set e-b (seed 1008) capture 8: the holder's back to the base station, the LoS blocked.
+HOLDER_BACK = ((0.7988, 2.6034, 1.1481), ((0.6003, 2.0042, 0.0), (1.0503, 2.3042, 1.8)), 28.4)
+
+
+def test_holder_body_beside_the_receiver_is_not_ok_far_off(world: World,
+                                                           locator: Locator) -> None:
+    """Regression, foreign set e-h #5: ``ok`` 1.86 m off with the LoS clear. The body blocks
+    the x = 0 wall's echoes; the sphere's answer sits at x = 0.02 m, where that wall's echo
+    merges with the LoS, the truth its mirror image in the plane x = x_T. The side test (a
+    body beside the receiver at the mirror image) makes it ``ambiguous``, the truth an
+    alternative."""
+    cap = _holder_case(world, *HOLDER_BESIDE)
+    assert not cap.los_blocked
+    sch = locator.options.off_sphere_schedule
+    before = locator.with_options(off_sphere_schedule=dataclasses.replace(
+        sch, screen=False, side=False)).locate(cap.samples, t0_s=cap.t0_s)
+    assert before.status == "ok" and before.position_m is not None  # the case reproduces
+    assert np.linalg.norm(before.position_m - cap.position_m) > 1.5
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "ambiguous", (r.status, r.message)
+    assert "body beside it" in r.message
+    near = [np.linalg.norm(a - cap.position_m) for a in [r.position_m, *r.alternatives_m]
+            if a is not None]
+    assert min(near) < 0.10, near
+
+
+def _resolution(locator: Locator) -> float:
+    p = locator.pulses
+    return p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s
+
+
+def test_screen_sends_a_blocked_capture_that_stage_8_accepts(world: World, office: Scene,
+                                                            locator: Locator) -> None:
+    """Foreign set e-b #8: the LoS blocked, the sphere's answer ``ok`` 0.86 m off with chi^2
+    below 1 (no chi^2 level flags it); at that answer the x = 0 wall's echo merges with the
+    LoS, so the screen sends it to stage 9, which locates it off the sphere."""
+    cap = _holder_case(world, *HOLDER_BACK)
+    assert cap.los_blocked
+    s8 = locator.with_options(off_sphere=False).locate(cap.samples, t0_s=cap.t0_s)
+    assert s8.status == "ok" and s8.position_m is not None and s8.chi2 is not None
+    assert np.linalg.norm(s8.position_m - cap.position_m) > 0.5 and s8.chi2 < 1.0
+    why = screen(s8.status, s8.chi2, s8.position_m,
+                 base_m=np.asarray(office.base_position_m, dtype=float),
+                 room_m=np.asarray(office.room.size_m, dtype=float),
+                 resolution_m=_resolution(locator), sch=locator.options.off_sphere_schedule)
+    assert why is not None and "one peak" in why, why
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert "off_sphere" in r.timings_s
+    assert r.status == "los_blocked" and r.position_m is not None
+    assert np.linalg.norm(r.position_m - cap.position_m) < 0.10
+
+
+def test_screen_skips_a_clear_capture(world: World, office: Scene, locator: Locator) -> None:
+    """Development seed 2501 (a person behind the holder, the LoS clear), capture 0: the
+    sphere's answer fits within the stated errors and no two of its paths merge, so stage 9
+    is skipped and the answer is stage 8's."""
+    cap = _set(world, 2501, 1, towards=False)[0]
+    s8 = locator.with_options(off_sphere=False).locate(cap.samples, t0_s=cap.t0_s)
+    assert s8.status == "ok" and s8.position_m is not None and s8.chi2 is not None
+    assert screen(s8.status, s8.chi2, s8.position_m,
+                  base_m=np.asarray(office.base_position_m, dtype=float),
+                  room_m=np.asarray(office.room.size_m, dtype=float),
+                  resolution_m=_resolution(locator),
+                  sch=locator.options.off_sphere_schedule) is None
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert "off_sphere" not in r.timings_s
+    assert r.status == "ok" and r.position_m is not None
+    np.testing.assert_allclose(r.position_m, s8.position_m)
+    assert np.linalg.norm(r.position_m - cap.position_m) < 0.05

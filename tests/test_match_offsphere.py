@@ -17,6 +17,10 @@ from workbench.match.offsphere import (
     body_boxes,
     image_candidates,
     judge,
+    judge_side,
+    merged_paths,
+    screen,
+    side_starts,
 )
 from workbench.physics.rays import RayModel
 from workbench.scene import Scene, box_obstacle
@@ -140,3 +144,87 @@ def test_compiled_mask_equals_the_numpy_one(office: Scene, office_model: RayMode
     ref = blocked_by_body(x, src, lo, hi, room, copy_order=2)
     assert ref.any() and not ref.all()
     assert np.array_equal(amp == 0, ref)
+
+
+def _delays(x: np.ndarray, base: np.ndarray, room: np.ndarray) -> dict[str, float]:
+    """Echo path minus LoS path of the six first-order walls, written out by hand."""
+    los = float(np.sqrt(np.sum((x - base) ** 2)))
+    out = {}
+    for a, (w0, w1) in enumerate((("x0", "xL"), ("y0", "yL"), ("z0", "zL"))):
+        for name, wall in ((w0, 0.0), (w1, room[a])):
+            im = base.copy()
+            im[a] = 2 * wall - base[a]
+            out[name] = float(np.sqrt(np.sum((x - im) ** 2))) - los
+    return out
+
+
+def test_merged_paths_by_hand(office: Scene) -> None:
+    """The office's base station sits 4 cm from y = 0 and 2 cm under the ceiling: those two
+    walls' echoes merge with every LoS and are left out; the x walls and the floor count."""
+    base = np.asarray(office.base_position_m, dtype=float)
+    room = np.asarray(office.room.size_m, dtype=float)
+    sep = OffSphereSchedule().min_image_sep_m
+    res = 0.115
+    # at the x = 0 wall: its echo 2 cm behind the LoS
+    x = np.array([0.01, 3.0, 1.2])
+    assert _delays(x, base, room)["x0"] < res
+    assert merged_paths(x, base, room, within_m=res, min_image_sep_m=sep) == \
+        "the echo off the x = 0 wall with the LoS"
+    # where the two x walls' images are equidistant (x = Lx - x_T): their echoes coincide
+    x = np.array([room[0] - base[0], 3.0, 1.2])
+    d = _delays(x, base, room)
+    assert abs(d["x0"] - d["xL"]) < 1e-9 and d["x0"] > res
+    assert "x = 0 and x = Lx" in str(merged_paths(x, base, room, within_m=res,
+                                                  min_image_sep_m=sep))
+    # mid-room: every counted echo well apart; y = 0 and the ceiling merge but are left out
+    x = np.array([1.5, 3.0, 1.2])
+    d = _delays(x, base, room)
+    assert d["y0"] < res and d["zL"] < res
+    assert min(d["x0"], d["xL"], d["yL"], d["z0"], abs(d["x0"] - d["xL"])) > res
+    assert merged_paths(x, base, room, within_m=res, min_image_sep_m=sep) is None
+
+
+def test_screen_reasons(office: Scene) -> None:
+    base = np.asarray(office.base_position_m, dtype=float)
+    room = np.asarray(office.room.size_m, dtype=float)
+    sch = OffSphereSchedule()
+    mid = np.array([1.5, 3.0, 1.2])
+    kw = dict(base_m=base, room_m=room, resolution_m=0.115, sch=sch)
+    assert screen("ok", 0.6, mid, **kw) is None
+    assert screen("ambiguous", 0.6, mid, **kw) is None
+    assert "los_blocked" in str(screen("los_blocked", 0.6, mid, **kw))
+    assert "above 1" in str(screen("ok", 1.2, mid, **kw))
+    assert screen("ok", float("nan"), mid, **kw) is not None
+    assert "one peak" in str(screen("ok", 0.6, np.array([0.01, 3.0, 1.2]), **kw))
+
+
+def test_side_starts_are_mirror_images_on_the_los_sphere(office: Scene) -> None:
+    base = np.asarray(office.base_position_m, dtype=float)
+    room = np.asarray(office.room.size_m, dtype=float)
+    x = np.array([[0.02, 2.4, 1.26], [2.5, 5.0, 1.1]])
+    s = side_starts(x, base, room)
+    # every start keeps its distance to the base station (the LoS sphere's radius)
+    r = np.linalg.norm(x - base, axis=1)
+    rs = np.linalg.norm(s - base, axis=1)
+    assert np.all(np.min(np.abs(rs[:, None] - r[None]), axis=1) < 1e-9)
+    assert np.all((s > 0) & (s < room))
+    # the mirror of the first in x = x_T is there; y mirrors (y -> 0.08 - y) leave the room
+    assert np.any(np.all(np.isclose(s, [2 * base[0] - 0.02, 2.4, 1.26]), axis=1))
+    assert len(s) == 3  # the two and one x mirror (2.5 -> 2 x_T - 2.5 = -0.6 leaves the room)
+
+
+def test_judge_side_by_hand() -> None:
+    kw = dict(k_eff=60.0, evidence=100.0, near_m=0.5)
+    h0 = np.array([3.0, 1.0, 1.2])
+    # a side fit far away, better by more than the likelihood ratio: a rival, "fits better"
+    v = judge_side(0.8, h0, [_fit(1.0, 0.5)], **kw)
+    assert not v.blocked and v.rival is not None and "fits better" in v.message
+    assert v.rival_ratio == pytest.approx(np.exp(-0.3 * 60 / 2))
+    # not clearly worse (0.05 x 60 = 3 < 2 ln 100): a rival, "nearly as well"
+    v = judge_side(0.8, h0, [_fit(1.0, 0.85)], **kw)
+    assert v.rival is not None and "nearly as well" in v.message
+    # clearly worse: no rival
+    assert judge_side(0.5, h0, [_fit(1.0, 0.9)], **kw).rival is None
+    # a side fit near the answer confirms it: no rival even where it fits better
+    assert judge_side(0.8, h0, [_fit(2.8, 0.4)], **kw).rival is None
+    assert judge_side(0.8, h0, [], **kw).rival is None

@@ -44,7 +44,12 @@ module with small frozen dataclasses in and out:
    hypothesis that a body near the receiver blocks the LoS, the receiver inside
    the first arrival's sphere, searched and judged against the sphere's fit by
    the same likelihood ratio: ``los_blocked`` with the position found from the
-   reflections (or without one), ``ambiguous`` where neither is clearly better.
+   reflections (or without one), ``ambiguous`` where neither is clearly better;
+   then a body *beside* the receiver (the LoS clear, a wall's echoes blocked) at
+   the refined modes' mirror images, a rival that makes the answer ``ambiguous``.
+   A cheap screen first (:func:`~workbench.match.offsphere.screen`): the stage
+   runs where stage 8 rejected the fit, the fit is worse than its weights explain
+   (chi^2 > 1), or two of the answer's paths arrive as one peak.
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
@@ -117,7 +122,16 @@ from .measure import (
     measure,
 )
 from .modes import Mirror, mirror_images, mirror_planes, pick_modes
-from .offsphere import OffSphereFit, OffSphereSchedule, Verdict, judge
+from .offsphere import (
+    OffSphereFit,
+    OffSphereSchedule,
+    Verdict,
+    judge,
+    judge_side,
+    screen,
+    side_search,
+    side_starts,
+)
 from .offsphere import search as off_sphere_search
 from .orientation import AxisPrior, ImuLike, axis_uncertainty
 from .polish import model_error_scales, polish
@@ -471,9 +485,11 @@ class Locator:
         if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
             dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
         located = None
-        if problem.metric == K.WLS and opt.off_sphere:  # stage 9: off the sphere (offsphere.py)
+        if problem.metric == K.WLS and opt.off_sphere and self._needs_off_sphere(dec):
+            # stage 9: off the sphere, and a body beside the receiver (offsphere.py)
             t = time.perf_counter()
-            dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis)
+            dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis,
+                                            np.array([f.position_m for f in fits]))
             timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
         return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
@@ -483,7 +499,8 @@ class Locator:
                          window: tuple[float, float]) -> LocateResult | None:
         """Stage 9 where the LoS sphere holds no candidate: a result located from the
         reflections, ``los_blocked``, or None (:mod:`workbench.match.offsphere`)."""
-        found = self._off_sphere_fits(meas, hyp, window, None, self.receiver_axis)
+        found = self._off_sphere_fits(hyp, None, self.receiver_axis, self._common_window(
+            meas, window, None, self.receiver_axis))
         if found is None:
             return None
         v, fit, ctx_f = found
@@ -496,17 +513,39 @@ class Locator:
                             axis=np.asarray(self.receiver_axis, dtype=float).copy())
 
     def _off_sphere(self, meas: Measurement, hyp: LosHypothesis, window: tuple[float, float],
-                    dec: Decision, axis: np.ndarray) -> tuple[Decision, np.ndarray | None]:
-        """Stage 9: where the sphere's answer is in doubt, the blocked-LoS hypothesis searched
-        inside the sphere and judged against it (:mod:`workbench.match.offsphere`); the
-        decision, and the position located from the reflections (or None)."""
+                    dec: Decision, axis: np.ndarray, starts: np.ndarray
+                    ) -> tuple[Decision, np.ndarray | None]:
+        """Stage 9 (where the screen sends a capture, :meth:`_needs_off_sphere`): the
+        blocked-LoS hypothesis searched inside the sphere and judged against the sphere's
+        answer, then a body beside the receiver at the refined modes ``starts`` (N, 3) and
+        their mirror images (:mod:`workbench.match.offsphere`); the decision, and the
+        position located from the reflections (or None)."""
         sch = self.options.off_sphere_schedule
-        if not (dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2):
-            return dec, None
-        found = self._off_sphere_fits(meas, hyp, window, dec, axis)
-        if found is None:
-            return dec, None
-        v = found[0]
+        common = self._common_window(meas, window, dec, axis)
+        located = None
+        found = self._off_sphere_fits(hyp, dec, axis, common)
+        if found is not None:
+            dec, located = self._apply(dec, found[0])
+        if sch.side and dec.status in ("ok", "ambiguous"):
+            dec = self._apply(dec, self._side_verdict(dec, axis, starts, common))[0]
+        return dec, located
+
+    def _needs_off_sphere(self, dec: Decision) -> bool:
+        """Whether stage 9 searches this capture: the cheap screen
+        (:func:`~workbench.match.offsphere.screen`), or without it ``trigger_chi2``."""
+        sch = self.options.off_sphere_schedule
+        if not sch.screen:
+            return dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2
+        p = self.pulses
+        return screen(dec.status, dec.best.chi2, dec.best.position_m,
+                      base_m=np.asarray(self.scene.base_position_m, dtype=float),
+                      room_m=np.asarray(self.scene.room.size_m, dtype=float),
+                      resolution_m=p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s,
+                      sch=sch) is not None
+
+    def _apply(self, dec: Decision, v: Verdict) -> tuple[Decision, np.ndarray | None]:
+        """A verdict of stage 9 applied to the decision: a rival makes it ``ambiguous``, a
+        win ``los_blocked``; with the located position (or None)."""
         if v.rival is not None and dec.status in ("ok", "ambiguous"):
             alt = ModeFit(v.rival.position_m.copy(), self.model.speed_m_s, -v.rival.chi2,
                           chi2=v.rival.chi2)
@@ -521,12 +560,12 @@ class Locator:
                                     likelihood_ratios=[], message=v.message),
                 None if v.located is None else v.located.position_m.copy())
 
-    def _off_sphere_fits(self, meas: Measurement, hyp: LosHypothesis,
-                         window: tuple[float, float], dec: Decision | None, axis: np.ndarray
-                         ) -> tuple[Verdict, OffSphereFit | None, MatchContext] | None:
-        """The off-sphere search on the common window and its verdict against ``dec``'s
-        best fit (None: the sphere holds no candidate), with the best H1 fit and the window."""
-        opt, sch = self.options, self.options.off_sphere_schedule
+    def _common_window(self, meas: Measurement, window: tuple[float, float],
+                       dec: Decision | None, axis: np.ndarray
+                       ) -> tuple[MatchContext, MatchContext, float, float]:
+        """Stage 9's common window (``early_m`` before the LoS window): its coarse and
+        full-rate contexts, k_eff, and the sphere answer's chi^2 on it (inf: no answer)."""
+        sch = self.options.off_sphere_schedule
         ext = (max(0.1, window[0] - sch.early_m), window[1])
         ctx_c = match_context(meas.sig_coarse, meas.sigma_z_coarse, chain=self.coarse,
                               window=ext, lag=0, uncertainty=self.uncertainty)
@@ -536,6 +575,33 @@ class Locator:
         h0 = np.inf if dec is None else -float(scores(
             self.model, dec.best.position_m[None], np.array([dec.best.speed_m_s]), ctx_f,
             self.table, K.WLS, axis=axis)[0])
+        return ctx_c, ctx_f, k_eff, h0
+
+    def _side_verdict(self, dec: Decision, axis: np.ndarray, starts: np.ndarray,
+                      common: tuple[MatchContext, MatchContext, float, float]) -> Verdict:
+        """A body beside the receiver, LoS clear (:func:`~workbench.match.offsphere.side_search`)
+        at the refined modes and their mirrors, judged against the sphere's answer."""
+        opt = self.options
+        ctx_c, ctx_f, k_eff, h0 = common
+        base = np.asarray(self.scene.base_position_m, dtype=float)
+        room = np.asarray(self.scene.room.size_m, dtype=float)
+        near = opt.separation_m  # a side fit near the answer cannot be its rival
+        x = side_starts(starts, base, room)
+        x = x[np.linalg.norm(x - dec.best.position_m, axis=1) > near]
+        fits = side_search(self.model, x, base_m=base,
+                           room_m=room, speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c,
+                           ctx=ctx_f, table_coarse=self.table_coarse, table=self.table,
+                           axis=axis, sch=opt.off_sphere_schedule)
+        return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
+                          evidence=opt.ambiguity_evidence, near_m=near)
+
+    def _off_sphere_fits(self, hyp: LosHypothesis, dec: Decision | None, axis: np.ndarray,
+                         common: tuple[MatchContext, MatchContext, float, float]
+                         ) -> tuple[Verdict, OffSphereFit | None, MatchContext] | None:
+        """The off-sphere search on the common window and its verdict against ``dec``'s
+        best fit (None: the sphere holds no candidate), with the best H1 fit and the window."""
+        opt, sch = self.options, self.options.off_sphere_schedule
+        ctx_c, ctx_f, k_eff, h0 = common
         fits = off_sphere_search(
             self.model, base_m=np.asarray(self.scene.base_position_m, dtype=float),
             room_m=np.asarray(self.scene.room.size_m, dtype=float), d_first=hyp.distance_m,

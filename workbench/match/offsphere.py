@@ -22,7 +22,12 @@ about the images (order 1 to ``max_order``, the base station's own near-duplicat
 within ``min_image_sep_m`` left out: an image that close arrives with the LoS and the
 same body blocks both), inside the room and strictly inside the LoS sphere
 (|x - x_T| < d_first - ``inside_m``). The same (theta, phi) grid as the LoS sphere
-(:func:`~workbench.match.candidates.sphere_grid`), at ``step_rad``.
+(:func:`~workbench.match.candidates.sphere_grid`), at ``step_rad``, or finer where the
+sphere is so large that candidates would lie farther apart than twice the first lattice's
+half-width (0.12 m: beyond d_first = 4.8 m), so that the lattice about the nearest
+candidate reaches every point (measured: foreign set e-b #11, d_first 8.0 m, candidates
+20 cm apart; located 33 cm off with chi^2 1.49 while the truth fits with 0.39; with the
+step 0.015 rad located 0.6 cm off).
 
 The window. H1 candidates may predict rays before d_first (a floor echo the body does
 not cover); the capture has none there (that is what "first arrival" means). So H1 and
@@ -60,6 +65,7 @@ located if its fit passes the test and is unambiguous, ``no_los`` as before othe
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -73,8 +79,9 @@ from .candidates import sphere_grid
 from .measure import MatchContext
 from .pulse import PulseTable
 
-__all__ = ["OffSphereFit", "OffSphereSchedule", "body_boxes", "blocked_by_body",
-           "Verdict", "h1_scores", "image_candidates", "judge", "search"]
+__all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "body_boxes",
+           "blocked_by_body", "Verdict", "h1_scores", "image_candidates", "judge", "judge_side",
+           "merged_paths", "screen", "search", "side_search", "side_starts"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +91,16 @@ class OffSphereSchedule:
     #: H0 fits worse than this (chi^2 per sample, stated weights) trigger the search; 0:
     #: every capture (measured: blocked captures fit the sphere with chi^2 down to 0.79).
     trigger_chi2: float = 0.0
+    #: Also test a body *beside* the receiver on the LoS sphere (:func:`side_search`).
+    side: bool = True
+    #: Screen before stage 9 (:func:`screen`): search only where stage 8 rejected the
+    #: sphere, its best fit is worse than the stated errors explain, or two of the
+    #: estimate's paths arrive as one peak. False: wherever ``trigger_chi2`` says.
+    screen: bool = True
+    #: The screen's level of the sphere's fit, chi^2 per sample (1: the stated errors').
+    screen_chi2: float = 1.0
+    #: Modes of the side test refined (its coarse best starts, ``separation_m`` apart).
+    side_modes: int = 2
     #: The body's size (across, along the base-station direction, height), m.
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
@@ -98,7 +115,8 @@ class OffSphereSchedule:
     min_image_sep_m: float = 0.3
     #: Candidates must be this much inside the LoS sphere, m.
     inside_m: float = 0.05
-    #: Angular step of the candidate grid on each image sphere, rad.
+    #: Angular step of the candidate grid on each image sphere, rad (smaller on spheres
+    #: whose radius would put candidates farther apart than the first lattice reaches).
     step_rad: float = 0.025
     #: The common window starts this much before d_first, m.
     early_m: float = 1.5
@@ -118,6 +136,8 @@ class OffSphereFit:
     position_m: np.ndarray
     gap_m: float
     chi2: float
+    #: The body's plan direction from the receiver; None: towards the base station (H1).
+    direction: np.ndarray | None = None
 
 
 def image_candidates(model: RayModel, base_m: np.ndarray, room_m: np.ndarray, d_first: float,
@@ -141,19 +161,85 @@ def image_candidates(model: RayModel, base_m: np.ndarray, room_m: np.ndarray, d_
             continue
         kept.append(p)
     out = [np.zeros((0, 3))]
+    # no point of a sphere farther than the first lattice's reach from a candidate: the
+    # angular step shrinks on spheres larger than 2 x half-width / step_rad (4.8 m)
+    step = min(sch.step_rad, 2.0 * sch.lattices[0][0] / d_first)
     for p in kept:
-        g = sphere_grid(p, d_first, room_m, step_rad=sch.step_rad, min_height_m=min_height_m,
+        g = sphere_grid(p, d_first, room_m, step_rad=step, min_height_m=min_height_m,
                         max_height_m=max_height_m)
         x = g.positions
         out.append(x[np.linalg.norm(x - base_m, axis=1) < d_first - sch.inside_m])
     return np.vstack(out)
 
 
+def merged_paths(x: np.ndarray, base_m: np.ndarray, room_m: np.ndarray, *, within_m: float,
+                 min_image_sep_m: float) -> str | None:
+    """Which two paths of receiver x (3,) arrive within ``within_m`` (path metres) of each
+    other: a first-order wall echo with the LoS, or the echoes of two opposite walls; None
+    if none do. Walls whose image of the base station lies within ``min_image_sep_m`` of it
+    (the base station at that wall) are left out: their echo merges with every LoS."""
+    names = (("x = 0", "x = Lx"), ("y = 0", "y = Ly"), ("floor", "ceiling"))
+    d_los = float(np.linalg.norm(x - base_m))
+    for a in range(3):
+        delays: list[float] = []
+        for k, wall in enumerate((0.0, float(room_m[a]))):
+            im = base_m.copy()
+            im[a] = 2.0 * wall - base_m[a]
+            if abs(im[a] - base_m[a]) < min_image_sep_m:
+                continue
+            delays.append(float(np.linalg.norm(x - im)) - d_los)
+            if delays[-1] < within_m:
+                return f"the echo off the {names[a][k]} wall with the LoS"
+        if len(delays) == 2 and abs(delays[0] - delays[1]) < within_m:
+            return f"the echoes off the {names[a][0]} and {names[a][1]} walls"
+    return None
+
+
+def screen(status: str, chi2: float, position_m: np.ndarray, *, base_m: np.ndarray,
+           room_m: np.ndarray, resolution_m: float, sch: OffSphereSchedule) -> str | None:
+    """Why stage 9 must search the sphere's answer (a reason), or None: it may be skipped
+    (the answer stands as stage 8 left it).
+
+    A blocked LoS, or a body that blocks a wall's echoes, leaves the sphere's best fit in
+    one of three states, each cheap to see:
+
+    - rejected by stage 8 (``los_blocked``);
+    - worse than the stated errors explain (chi^2 per sample above ``screen_chi2``, 1:
+      where stage 6 asks for a second opinion too);
+    - at a point where one predicted peak stands for two paths (``resolution_m`` apart
+      or less: the pulse's correlation length, the one that gives k_eff): a wall echo
+      with the LoS, or the echoes of two opposite walls (:func:`merged_paths`). There a
+      capture with one of the two paths missing fits as well as one with both. The
+      reflection off wall W that arrives first when the LoS is blocked comes from the
+      base station's image T_W, |x - T_W| = d_first: the sphere's point that mimics it
+      best is the one nearest the truth mirrored in W, at wall W, where its own echo off
+      W merges with its LoS.
+
+    Measured on the development sets (2001-2003, 2101-2103, body 2201, foreign e-b and e-h;
+    docs/blocked-los.md): all 21 far-off answers that stage 8 accepted were in one of
+    these states (their merged paths 0.08 m apart or less, against a correlation length
+    of 0.115 m), and 13 of 105 clear captures were."""
+    if status not in ("ok", "ambiguous"):
+        return f"the sphere's answer is {status}"
+    if not chi2 <= sch.screen_chi2:
+        return f"its fit, chi^2 {chi2:.2f} per sample, is above {sch.screen_chi2:g}"
+    merged = merged_paths(position_m, base_m, room_m, within_m=resolution_m,
+                          min_image_sep_m=sch.min_image_sep_m)
+    if merged is not None:
+        return f"at its position {merged} arrive as one peak"
+    return None
+
+
 def body_boxes(x: np.ndarray, base_m: np.ndarray, gap: np.ndarray | float,
-               size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+               size_m: tuple[float, float, float], *, direction: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi), each (N, 3): the body box of each receiver x (N, 3), standing on the floor,
-    centred ``gap`` towards the base station in plan."""
-    u = base_m[None, :2] - x[:, :2]
+    centred ``gap`` in plan towards the base station, or along ``direction`` (a plan unit
+    vector (2,) or (N, 2)) where given: a body beside the receiver (:func:`side_search`)."""
+    if direction is None:
+        u = base_m[None, :2] - x[:, :2]
+    else:
+        u = np.broadcast_to(np.asarray(direction, dtype=float), (x.shape[0], 2))
     n = np.linalg.norm(u, axis=1, keepdims=True)
     u = u / np.where(n > 1e-9, n, 1.0)
     c = x[:, :2] + np.asarray(gap, dtype=float).reshape(-1, 1) * u
@@ -259,10 +345,11 @@ def _remove_blocked(x: np.ndarray, src: np.ndarray, cell: np.ndarray, lo: np.nda
 def h1_scores(model: RayModel, x: np.ndarray, gaps: np.ndarray, speed_m_s: float,
               ctx: MatchContext, table: PulseTable, *, axis: np.ndarray, base_m: np.ndarray,
               size_m: tuple[float, float, float], room_m: np.ndarray, copy_order: int,
-              interp: bool, chunk: int = 512
+              interp: bool, chunk: int = 512, direction: np.ndarray | None = None
               ) -> np.ndarray:
     """(N,) wls match values (-chi^2 per sample) of receivers x (N, 3), each with its body at
-    gap ``gaps`` (N,): the scene's rays minus those the body blocks (module docstring)."""
+    gap ``gaps`` (N,) towards the base station (or along ``direction``, :func:`body_boxes`):
+    the scene's rays minus those the body blocks (module docstring)."""
     out = np.empty(x.shape[0])
     src = np.ascontiguousarray(model.source_positions(), dtype=float)
     room = np.ascontiguousarray(room_m, dtype=float)
@@ -271,7 +358,8 @@ def h1_scores(model: RayModel, x: np.ndarray, gaps: np.ndarray, speed_m_s: float
     for i in range(0, x.shape[0], chunk):
         xs = np.ascontiguousarray(x[i:i + chunk])
         rays = model.rays(xs, receiver_axis=axis)
-        lo, hi = body_boxes(xs, base_m, gaps[i:i + chunk], size_m)
+        lo, hi = body_boxes(xs, base_m, gaps[i:i + chunk], size_m,
+                            direction=None if direction is None else direction[i:i + chunk])
         amp = np.ascontiguousarray(rays.amplitude.copy())
         _remove_blocked(xs.astype(float), src, cell, lo, hi, room, copies, amp)
         K.scores(rays.distance, amp,
@@ -288,6 +376,63 @@ def _lattice(center: np.ndarray, half: float, step: float) -> np.ndarray:
     return center[None, :] + g
 
 
+Scorer = Callable[[np.ndarray, np.ndarray, np.ndarray | None, bool, bool], np.ndarray]
+
+
+def _scorer(model: RayModel, *, base_m: np.ndarray, room_m: np.ndarray, speed_m_s: float,
+            ctx_coarse: MatchContext, ctx: MatchContext, table_coarse: PulseTable,
+            table: PulseTable, axis: np.ndarray, sch: OffSphereSchedule) -> Scorer:
+    """h(x (N, 3), gaps (N,), directions (N, 2) or None, full rate?, interpolated?): match
+    values with the body; coarse signature unless full rate."""
+    def h(x: np.ndarray, g: np.ndarray, direction: np.ndarray | None, full: bool,
+          interp: bool) -> np.ndarray:
+        c, t = (ctx, table) if full else (ctx_coarse, table_coarse)
+        return h1_scores(model, x, g, speed_m_s, c, t, axis=axis, base_m=base_m,
+                         size_m=sch.body_size_m, room_m=room_m, copy_order=sch.copy_order,
+                         interp=interp, direction=direction)
+    return h
+
+
+def _pick(xs: np.ndarray, val: np.ndarray, sch: OffSphereSchedule, n: int) -> list[int]:
+    """The best ``n`` of candidates xs, at least ``separation_m`` apart."""
+    modes: list[int] = []
+    for j in np.argsort(-val)[:4000]:
+        if all(np.linalg.norm(xs[j] - xs[k]) >= sch.separation_m for k in modes):
+            modes.append(int(j))
+            if len(modes) >= n:
+                break
+    return modes
+
+
+def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.ndarray,
+            sch: OffSphereSchedule) -> OffSphereFit:
+    """One mode refined: the gap, a local lattice (coarse), the gap again, and the shrinking
+    lattices at full rate (``lattices``); the body along ``direction`` (None: towards the
+    base station)."""
+    all_gaps = np.asarray(sch.gaps_m, dtype=float)
+    lo_room, hi_room = np.full(3, 0.01), room_m - 0.01
+
+    def dirs(n: int) -> np.ndarray | None:
+        return None if direction is None else np.repeat(direction[None], n, axis=0)
+
+    def best_gap(x: np.ndarray) -> float:
+        v = h(np.repeat(x[None], all_gaps.size, axis=0), all_gaps, dirs(all_gaps.size),
+              False, False)
+        return float(all_gaps[int(np.argmax(v))])
+
+    g0 = best_gap(x0)
+    for n, (half, step, full) in enumerate(sch.lattices):
+        pts = _lattice(x0, half, step)
+        pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)]
+        v = h(pts, np.full(len(pts), g0), dirs(len(pts)), full, full)
+        x0 = pts[int(np.argmax(v))]
+        if n == 0:
+            g0 = best_gap(x0)  # the gap again where the position moved to
+    chi2 = -float(h(x0[None], np.array([g0]), dirs(1), True, True)[0])
+    return OffSphereFit(position_m=x0, gap_m=g0, chi2=chi2,
+                        direction=None if direction is None else direction.copy())
+
+
 def search(model: RayModel, *, base_m: np.ndarray, room_m: np.ndarray, d_first: float,
            speed_m_s: float, ctx_coarse: MatchContext, ctx: MatchContext,
            table_coarse: PulseTable, table: PulseTable, axis: np.ndarray,
@@ -299,45 +444,72 @@ def search(model: RayModel, *, base_m: np.ndarray, room_m: np.ndarray, d_first: 
                             max_height_m=max_height_m)
     if len(cand) == 0:
         return []
+    h = _scorer(model, base_m=base_m, room_m=room_m, speed_m_s=speed_m_s,
+                ctx_coarse=ctx_coarse, ctx=ctx, table_coarse=table_coarse, table=table,
+                axis=axis, sch=sch)
     cg = np.asarray(sch.coarse_gaps_m, dtype=float)
     xs = np.repeat(cand, cg.size, axis=0)
     gs = np.tile(cg, len(cand))
-    def h(x: np.ndarray, g: np.ndarray, c: MatchContext, t: PulseTable, interp: bool
-          ) -> np.ndarray:
-        return h1_scores(model, x, g, speed_m_s, c, t, axis=axis, base_m=base_m,
-                         size_m=sch.body_size_m, room_m=room_m, copy_order=sch.copy_order,
-                         interp=interp)
+    val = h(xs, gs, None, False, False)
+    fits = [_refine(h, xs[j], None, room_m, sch) for j in _pick(xs, val, sch, sch.n_modes)]
+    fits.sort(key=lambda f: f.chi2)
+    return fits
 
-    val = h(xs, gs, ctx_coarse, table_coarse, False)
-    order = np.argsort(-val)
-    modes: list[int] = []
-    for j in order[:4000]:
-        if all(np.linalg.norm(xs[j] - xs[k]) >= sch.separation_m for k in modes):
-            modes.append(int(j))
-            if len(modes) >= sch.n_modes:
-                break
-    all_gaps = np.asarray(sch.gaps_m, dtype=float)
-    lo_room, hi_room = np.full(3, 0.01), room_m - 0.01
 
-    def best_gap(x: np.ndarray) -> float:
-        v = h(np.repeat(x[None], all_gaps.size, axis=0), all_gaps, ctx_coarse, table_coarse,
-              False)
-        return float(all_gaps[int(np.argmax(v))])
+#: The plan directions of a body beside the receiver (:func:`side_search`): the four walls'.
+SIDE_DIRECTIONS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
-    fits = []
-    for j in modes:
-        x0 = xs[j]
-        g0 = best_gap(x0)
-        for n, (half, step, full) in enumerate(sch.lattices):
-            pts = _lattice(x0, half, step)
-            pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)]
-            c, t = (ctx, table) if full else (ctx_coarse, table_coarse)
-            v = h(pts, np.full(len(pts), g0), c, t, full)
-            x0 = pts[int(np.argmax(v))]
-            if n == 0:
-                g0 = best_gap(x0)  # the gap again where the position moved to
-        chi2 = -float(h(x0[None], np.array([g0]), ctx, table, True)[0])
-        fits.append(OffSphereFit(position_m=x0, gap_m=g0, chi2=chi2))
+
+def side_starts(positions: np.ndarray, base_m: np.ndarray, room_m: np.ndarray, *,
+                margin_m: float = 0.01, merge_m: float = 0.05) -> np.ndarray:
+    """(M, 3) the positions (N, 3) on the LoS sphere and their mirror images in the vertical
+    planes through the base station parallel to the walls (x = x_T, y = y_T, both), inside
+    the room; duplicates within ``merge_m`` merged.
+
+    Why the mirrors: two points of the LoS sphere mirrored in the plane x = x_T have the
+    same LoS and the same floor, ceiling and y-wall echoes (and their combinations); they
+    differ only in the echoes of the x walls. A body beside the receiver that blocks one
+    x wall's echoes makes the capture look like the mirror point where that wall's echo
+    merges with the LoS (a receiver at the wall) or leaves the window: measured, foreign
+    set e-h #5, ``ok`` 1.86 m off at x = 0.017 m, the truth its mirror in x = x_T."""
+    x = np.asarray(positions, dtype=float).reshape(-1, 3)
+    mx = x.copy()
+    mx[:, 0] = 2.0 * base_m[0] - x[:, 0]
+    my = x.copy()
+    my[:, 1] = 2.0 * base_m[1] - x[:, 1]
+    mxy = mx.copy()
+    mxy[:, 1] = my[:, 1]
+    pts = np.vstack([x, mx, my, mxy])
+    pts = pts[np.all((pts > margin_m) & (pts < room_m - margin_m), axis=1)]
+    kept: list[np.ndarray] = []
+    for p in pts:
+        if all(np.linalg.norm(p - q) >= merge_m for q in kept):
+            kept.append(p)
+    return np.array(kept).reshape(-1, 3)
+
+
+def side_search(model: RayModel, starts: np.ndarray, *, base_m: np.ndarray,
+                room_m: np.ndarray, speed_m_s: float, ctx_coarse: MatchContext,
+                ctx: MatchContext, table_coarse: PulseTable, table: PulseTable,
+                axis: np.ndarray, sch: OffSphereSchedule) -> list[OffSphereFit]:
+    """H0 with a body beside the receiver (the LoS clear, some echoes blocked): at each
+    start (:func:`side_starts`), the body along each of :data:`SIDE_DIRECTIONS` at every
+    gap of ``gaps_m`` (coarse); the best ``side_modes`` starts at least ``separation_m``
+    apart refined like H1's modes. Best first; [] without starts."""
+    if len(starts) == 0:
+        return []
+    h = _scorer(model, base_m=base_m, room_m=room_m, speed_m_s=speed_m_s,
+                ctx_coarse=ctx_coarse, ctx=ctx, table_coarse=table_coarse, table=table,
+                axis=axis, sch=sch)
+    gaps = np.asarray(sch.gaps_m, dtype=float)
+    nd, ng = len(SIDE_DIRECTIONS), gaps.size
+    xs = np.repeat(starts, nd * ng, axis=0)
+    ds = np.tile(np.repeat(SIDE_DIRECTIONS, ng, axis=0), (len(starts), 1))
+    gs = np.tile(gaps, len(starts) * nd)
+    val = h(xs, gs, ds, False, False)
+    best = val.reshape(len(starts), nd * ng).argmax(axis=1) + np.arange(len(starts)) * nd * ng
+    picked = best[_pick(starts, val[best], sch, sch.side_modes)]
+    fits = [_refine(h, xs[j], ds[j], room_m, sch) for j in picked]
     fits.sort(key=lambda f: f.chi2)
     return fits
 
@@ -398,3 +570,25 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
                                    "fit as well: no position")
     return Verdict(True, best, f"{head}; located from its reflections")
 
+
+
+def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFit], *,
+               k_eff: float, evidence: float, near_m: float) -> Verdict:
+    """A body beside the receiver (:func:`side_search`) against the sphere's answer, on the
+    common window: the best side fit more than ``near_m`` from the answer that is not clearly
+    worse (likelihood ratio below ``evidence``, the ambiguity test's) is a rival; a side fit
+    near the answer confirms it (a body there blocks some echoes: the position stands)."""
+    far = [f for f in fits if np.linalg.norm(f.position_m - h0_position_m) > near_m]
+    if not far or not np.isfinite(h0_chi2):
+        return Verdict(False, None, "")
+    best = far[0]
+    delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
+    if delta <= -2.0 * np.log(evidence):
+        return Verdict(False, None, "")
+    how = ("fits better" if delta > 2.0 * np.log(evidence) else "fits nearly as well")
+    return Verdict(False, None, (
+        f"a position {np.linalg.norm(best.position_m - h0_position_m):.2f} m away on the "
+        f"first arrival's sphere, with a body beside it ({best.gap_m:.2f} m) that blocks some "
+        f"echoes, {how} (chi^2 {best.chi2:.2f} against {h0_chi2:.2f} per sample over "
+        f"{k_eff:.0f} independent samples): a missing echo, not the position, may explain "
+        "the fit"), rival=best, rival_ratio=float(np.exp(-delta / 2)))
