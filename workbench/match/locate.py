@@ -580,18 +580,24 @@ class Locator:
     def _side_verdict(self, dec: Decision, axis: np.ndarray, starts: np.ndarray,
                       common: tuple[MatchContext, MatchContext, float, float]) -> Verdict:
         """A body beside the receiver, LoS clear (:func:`~workbench.match.offsphere.side_search`)
-        at the refined modes and their mirrors, judged against the sphere's answer."""
-        opt = self.options
+        at the refined modes ``starts``, their mirrors and a grid on the LoS sphere, judged
+        against the sphere's answer."""
+        opt, sch = self.options, self.options.off_sphere_schedule
         ctx_c, ctx_f, k_eff, h0 = common
         base = np.asarray(self.scene.base_position_m, dtype=float)
         room = np.asarray(self.scene.room.size_m, dtype=float)
         near = opt.separation_m  # a side fit near the answer cannot be its rival
         x = side_starts(starts, base, room)
+        if sch.side_grid:  # the LoS sphere at H1's step (offsphere.image_candidates)
+            r = float(np.linalg.norm(dec.best.position_m - base))
+            x = np.vstack([x, sphere_grid(base, r, room, step_rad=min(
+                sch.step_rad, 2.0 * sch.lattices[0][0] / r), min_height_m=opt.min_height_m,
+                max_height_m=opt.max_height_m).positions])
         x = x[np.linalg.norm(x - dec.best.position_m, axis=1) > near]
         fits = side_search(self.model, x, base_m=base,
                            room_m=room, speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c,
                            ctx=ctx_f, table_coarse=self.table_coarse, table=self.table,
-                           axis=axis, sch=opt.off_sphere_schedule)
+                           axis=axis, sch=sch)
         return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
                           evidence=opt.ambiguity_evidence, near_m=near)
 
