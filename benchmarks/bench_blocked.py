@@ -33,10 +33,12 @@ with a position (located off the LoS sphere from the reflections,
 and largest time of the off-sphere stage where it ran (ms); how many captures the screen
 sent to it (``s9ran``; :func:`workbench.match.offsphere.screen`).
 
-``--timing K [--timing-seed S]``: K clear captures of seed S (default 2601) located three
-ways, interleaved: stage 9 behind its screen (the default), stage 9 on every capture
-without the screen and without the side test (the revision before the screen), and without
-stage 9; median times and their ratios in the same run.
+``--timing K [--timing-seed S]``: K clear captures of seed S (default 2601) located four
+ways, interleaved: stage 9 behind its screen (the default), the same without the side
+test's grid on the LoS sphere (``side_grid=False``), stage 9 on every capture without the
+screen and without the side test (the revision before the screen, but with H1's finer step
+on spheres beyond 4.8 m), and without stage 9; median and mean times and their ratios in
+the same run.
 """
 
 from __future__ import annotations
@@ -155,7 +157,9 @@ def main() -> None:
         sch = loc.options.off_sphere_schedule
         every = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, screen=False,
                                                                          side=False))
-        ways = (("screened", loc), ("every", every), ("off", loc.with_options(off_sphere=False)))
+        nogrid = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, side_grid=False))
+        ways = (("screened", loc), ("nogrid", nogrid), ("every", every),
+                ("off", loc.with_options(off_sphere=False)))
         t_of: dict[str, list[float]] = {w: [] for w, _ in ways}
         ran = 0
         for cap in caps:  # interleaved, so that all see the same machine load
@@ -165,12 +169,18 @@ def main() -> None:
                 t_of[w].append(time.perf_counter() - t)
                 ran += w == "screened" and "off_sphere" in r.timings_s
         med = {w: float(np.median(v)) for w, v in t_of.items()}
-        print(f"# timing, {k} clear captures of seed {ts}, interleaved: median locate "
-              f"{med['screened'] * 1000:.0f} ms with stage 9 screened (it ran on {ran}), "
-              f"{med['every'] * 1000:.0f} ms with stage 9 on every capture (no screen, no side "
-              f"test: the previous revision's), {med['off'] * 1000:.0f} ms without; ratios "
-              f"screened/off {med['screened'] / med['off']:.2f}, every/off "
-              f"{med['every'] / med['off']:.2f}", flush=True)
+        mean = {w: float(np.mean(v)) for w, v in t_of.items()}
+        print(f"# timing, {k} clear captures of seed {ts}, interleaved (stage 9 ran on {ran} of "
+              f"them behind the screen): median / mean locate {med['screened'] * 1000:.0f} / "
+              f"{mean['screened'] * 1000:.0f} ms with stage 9 screened, "
+              f"{med['nogrid'] * 1000:.0f} / {mean['nogrid'] * 1000:.0f} ms screened without "
+              f"the side test's sphere grid, {med['every'] * 1000:.0f} / "
+              f"{mean['every'] * 1000:.0f} ms on every capture (no screen, no side test: the "
+              f"previous revision's stage 9), {med['off'] * 1000:.0f} / "
+              f"{mean['off'] * 1000:.0f} ms without", flush=True)
+        print("# ratios to without, median / mean: " + ", ".join(
+            f"{w} {med[w] / med['off']:.2f} / {mean[w] / mean['off']:.2f}"
+            for w in ("screened", "nogrid", "every")), flush=True)
     if "--other-body" in args:  # the body of another size than the locator's H1 assumes
         w, d, h = (float(v) for v in args[args.index("--other-body") + 1].split(","))
         s = int(args[args.index("--other-seed") + 1]) if "--other-seed" in args else 2201

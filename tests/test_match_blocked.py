@@ -158,8 +158,8 @@ def test_holder_body_beside_the_receiver_is_not_ok_far_off(world: World,
     """Regression, foreign set e-h #5: ``ok`` 1.86 m off with the LoS clear. The body blocks
     the x = 0 wall's echoes; the sphere's answer sits at x = 0.02 m, where that wall's echo
     merges with the LoS, the truth its mirror image in the plane x = x_T. The side test (a
-    body beside the receiver at the mirror image) makes it ``ambiguous``, the truth an
-    alternative."""
+    body beside the receiver at the mirror image) makes it ``ambiguous``, an alternative
+    near the truth."""
     cap = _holder_case(world, *HOLDER_BESIDE)
     assert not cap.los_blocked
     sch = locator.options.off_sphere_schedule
@@ -172,7 +172,9 @@ def test_holder_body_beside_the_receiver_is_not_ok_far_off(world: World,
     assert "body beside it" in r.message
     near = [np.linalg.norm(a - cap.position_m) for a in [r.position_m, *r.alternatives_m]
             if a is not None]
-    assert min(near) < 0.10, near
+    # within the issue's 30 cm (with one coarse gap in the side test, 0.45 m, the refined
+    # alternative is 0.19-0.23 m off; with three, 0.01-0.07 m, at 2.8x the cost)
+    assert min(near) < 0.30, near
 
 
 def _resolution(locator: Locator) -> float:

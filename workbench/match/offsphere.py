@@ -105,6 +105,10 @@ class OffSphereSchedule:
     #: and their mirror images (measured: held-out e-h 1607 #10, ``ok`` 1.27 m off, the
     #: truth neither a mode nor a mirror of one).
     side_grid: bool = True
+    #: Gaps of the side test's coarse grid (the middle one of ``coarse_gaps_m``: the sphere
+    #: grid x 8 directions x 3 gaps cost 2.8x the whole locate on average; every gap is
+    #: fitted about each mode).
+    side_coarse_gaps_m: tuple[float, ...] = (0.45,)
     #: The body's size (across, along the base-station direction, height), m.
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
@@ -500,7 +504,7 @@ def side_search(model: RayModel, starts: np.ndarray, *, base_m: np.ndarray,
                 axis: np.ndarray, sch: OffSphereSchedule) -> list[OffSphereFit]:
     """H0 with a body beside the receiver (the LoS clear, some echoes blocked): at each
     start (the LoS sphere's grid and :func:`side_starts`), the body along each of
-    :data:`SIDE_DIRECTIONS` at each gap of ``coarse_gaps_m`` (coarse signature); the best
+    :data:`SIDE_DIRECTIONS` at each gap of ``side_coarse_gaps_m`` (coarse signature); the best
     ``side_modes`` starts at least ``separation_m`` apart refined like H1's modes (every
     gap of ``gaps_m`` tried there). Best first; [] without starts."""
     if len(starts) == 0:
@@ -508,7 +512,7 @@ def side_search(model: RayModel, starts: np.ndarray, *, base_m: np.ndarray,
     h = _scorer(model, base_m=base_m, room_m=room_m, speed_m_s=speed_m_s,
                 ctx_coarse=ctx_coarse, ctx=ctx, table_coarse=table_coarse, table=table,
                 axis=axis, sch=sch)
-    gaps = np.asarray(sch.coarse_gaps_m, dtype=float)
+    gaps = np.asarray(sch.side_coarse_gaps_m, dtype=float)
     nd, ng = len(SIDE_DIRECTIONS), gaps.size
     xs = np.repeat(starts, nd * ng, axis=0)
     ds = np.tile(np.repeat(SIDE_DIRECTIONS, ng, axis=0), (len(starts), 1))
