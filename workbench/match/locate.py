@@ -588,11 +588,11 @@ class Locator:
         room = np.asarray(self.scene.room.size_m, dtype=float)
         near = opt.separation_m  # a side fit near the answer cannot be its rival
         x = side_starts(starts, base, room)
-        if sch.side_grid:  # the LoS sphere at H1's step (offsphere.image_candidates)
+        if sch.side_grid:  # the LoS sphere, candidates within the first lattice's reach
             r = float(np.linalg.norm(dec.best.position_m - base))
             x = np.vstack([x, sphere_grid(base, r, room, step_rad=min(
-                sch.step_rad, 2.0 * sch.lattices[0][0] / r), min_height_m=opt.min_height_m,
-                max_height_m=opt.max_height_m).positions])
+                2.0 * sch.step_rad, 2.0 * sch.side_lattices[0][0] / r),
+                min_height_m=opt.min_height_m, max_height_m=opt.max_height_m).positions])
         x = x[np.linalg.norm(x - dec.best.position_m, axis=1) > near]
         fits = side_search(self.model, x, base_m=base,
                            room_m=room, speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c,

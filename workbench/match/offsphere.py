@@ -53,11 +53,20 @@ test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 third dimension, and its body is an assumption; measured on development seed 2001, an
 H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
-The search runs where H0 is in doubt (``los_blocked``, or a best fit with chi^2 above
-``trigger_chi2`` per sample). The default, 0, is every capture: blocked captures whose
-wrong fit on the sphere has chi^2 0.79 and 0.91 per sample (unseen seeds 2101 and 2102,
-87 cm and 141 cm off) are as good fits as clear ones (0.34-1.3), so no chi^2 level
-separates them; the H1-against-H0 test is the detection.
+Where the search runs (:func:`screen`): no chi^2 level alone separates blocked captures
+from clear ones (wrong fits on the sphere with chi^2 0.79 and 0.91 per sample, seeds 2101
+and 2102, 87 cm and 141 cm off, against 0.34-1.3 for clear ones), so the screen adds a
+geometric fact: the sphere's answer sits where two of its paths arrive as one peak, which
+is where a blocked LoS (or a blocked wall echo) puts it. Without the screen
+(``screen=False``) the search runs where stage 8 rejected the fit or its chi^2 exceeds
+``trigger_chi2`` (0: every capture).
+
+The side test (:func:`side_search`, :func:`judge_side`): the LoS clear, a body *beside*
+the receiver blocking some wall echoes (foreign set e-h #5: ``ok`` 1.86 m off at the x = 0
+wall, the truth its mirror in the plane x = x_T). Searched at the refined modes, their
+mirror images in the base station's vertical planes (:func:`side_starts`) and a grid on
+the LoS sphere, the body in eight directions; a far side fit not clearly worse than the
+answer makes it ``ambiguous``.
 Where the LoS sphere holds no point of the room (the first arrival is longer than the
 room allows: status ``no_los`` before), H0 is impossible and H1 is judged on its own:
 located if its fit passes the test and is unambiguous, ``no_los`` as before otherwise.
@@ -109,6 +118,12 @@ class OffSphereSchedule:
     #: grid x 8 directions x 3 gaps cost 2.8x the whole locate on average; every gap is
     #: fitted about each mode).
     side_coarse_gaps_m: tuple[float, ...] = (0.45,)
+    #: The side test's lattices: one wider first (its sphere grid is twice as coarse as
+    #: H1's, candidates up to 0.24 m apart), then H1's.
+    side_lattices: tuple[tuple[float, float, bool], ...] = ((0.12, 0.04, False),
+                                                            (0.06, 0.02, False),
+                                                            (0.01, 0.005, True),
+                                                            (0.0025, 0.00125, True))
     #: The body's size (across, along the base-station direction, height), m.
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
@@ -413,7 +428,8 @@ def _pick(xs: np.ndarray, val: np.ndarray, sch: OffSphereSchedule, n: int) -> li
 
 
 def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.ndarray,
-            sch: OffSphereSchedule) -> OffSphereFit:
+            sch: OffSphereSchedule,
+            lattices: tuple[tuple[float, float, bool], ...] | None = None) -> OffSphereFit:
     """One mode refined: the gap, a local lattice (coarse), the gap again, and the shrinking
     lattices at full rate (``lattices``); the body along ``direction`` (None: towards the
     base station)."""
@@ -429,7 +445,7 @@ def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.
         return float(all_gaps[int(np.argmax(v))])
 
     g0 = best_gap(x0)
-    for n, (half, step, full) in enumerate(sch.lattices):
+    for n, (half, step, full) in enumerate(sch.lattices if lattices is None else lattices):
         pts = _lattice(x0, half, step)
         pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)]
         v = h(pts, np.full(len(pts), g0), dirs(len(pts)), full, full)
@@ -520,7 +536,7 @@ def side_search(model: RayModel, starts: np.ndarray, *, base_m: np.ndarray,
     val = h(xs, gs, ds, False, False)
     best = val.reshape(len(starts), nd * ng).argmax(axis=1) + np.arange(len(starts)) * nd * ng
     picked = best[_pick(starts, val[best], sch, sch.side_modes)]
-    fits = [_refine(h, xs[j], ds[j], room_m, sch) for j in picked]
+    fits = [_refine(h, xs[j], ds[j], room_m, sch, sch.side_lattices) for j in picked]
     fits.sort(key=lambda f: f.chi2)
     return fits
 
