@@ -43,8 +43,13 @@ from workbench.match import Locator
 from workbench.physics.synth import synthesise_capture
 from workbench.scene import Room, Scene, load_scene
 from workbench.study.calibrate import calibrate
+from workbench.study.fitparams import stated_value
 from workbench.study.objective import CalCapture
 from workbench.study.params import tilted
+
+#: The parameters whose z-scores the summary lists (the transducers are tied: their
+#: fitted pair approximates the true pair's product, not each one).
+Z_NAMES = ("temperature_c", "room.size_m.x", "room.size_m.y", "room.size_m.z", "room.reflection.z0")
 
 
 def true_world(stated: Scene) -> Scene:
@@ -123,16 +128,19 @@ def located(scene: Scene, caps: list[CalCapture]) -> dict[str, float]:
 
 
 def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
-    from workbench.study.fitparams import stated_value
-
     print(f"  {res.mode}: {len(res.used)} used, {len(res.rejected)} rejected, chi2/sample "
           f"{res.chi2_before:.3f} -> {res.chi2_after:.3f}, {res.elapsed_s:.0f} s, "
           f"{res.evaluations} evaluations")
     for n, v in res.values.items():
         t = stated_value(world, n)
         flag = " (as stated: undetermined)" if n in res.undetermined else ""
+        sg = res.sigma.get(n, float("nan"))
+        parts = res.sigma_parts.get(n, {})
+        fixed = np.sqrt(sum(x ** 2 for k, x in parts.items() if k.startswith("fixed")))
         print(f"    {n:36s} stated {res.stated_values[n]:10.4f}  fitted {v:10.4f} "
-              f"+- {res.sigma.get(n, float('nan')):8.4f}  truth {t:10.4f}  error {v - t:+9.4f}{flag}")
+              f"+- {sg:8.4f}  truth {t:10.4f}  error {v - t:+9.4f}  z {(v - t) / sg:+6.2f}"
+              f"  (noise {parts.get('noise', np.nan):.4f}, spread {parts.get('spread', np.nan):.4f},"
+              f" fixed {fixed:.4f}){flag}")
     for w in res.warnings:
         print("    warning:", w)
 
@@ -146,6 +154,10 @@ def main() -> int:
                     help="comma-separated seeds of the self-calibration walks")
     ap.add_argument("--simulator", default="own", choices=["own", "foreign"])
     ap.add_argument("--fit", nargs="*", default=None)
+    ap.add_argument("--eval-seed", type=int, default=1002,
+                    help="seed of the separate set (1002: the committed figures')")
+    ap.add_argument("--max-captures", type=int, default=80,
+                    help="calibrate's --max-captures (default 80)")
     args = ap.parse_args()
     shipped = load_scene("dijk2003-office")
     gam = list(shipped.room.reflection)
@@ -156,8 +168,8 @@ def main() -> int:
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine)")
     print(f"simulator: {args.simulator}; world = issue 10's mismatched office; stated = "
           f"{stated.name}")
-    ev = synth(args.simulator, world, positions(args.eval, np.random.default_rng(1002), size),
-               1002 + 50, True)
+    ev = synth(args.simulator, world, positions(args.eval, np.random.default_rng(args.eval_seed), size),
+               args.eval_seed + 50, True)
     print("separate set synthesised", flush=True)
     base = {"true parameters": located(world.replace(receiver_axis=stated.receiver_axis), ev),
             "stated scene": located(stated, ev)}
@@ -172,12 +184,13 @@ def main() -> int:
         base["survey-fitted scene"] = located(res.scene, ev)
         sys.stdout.flush()
     summary = []
+    zs: list[dict[str, float]] = []
     if args.walk:
         for seed in [int(v) for v in args.walk_seeds.split(",") if v.strip()]:
             caps = synth(args.simulator, world, walk(args.walk, np.random.default_rng(seed), size),
                          seed + 50, False)
             t, cpu = time.perf_counter(), time.process_time()
-            res = calibrate(stated, caps, fit=args.fit, mode="self")
+            res = calibrate(stated, caps, fit=args.fit, mode="self", max_captures=args.max_captures)
             wall, cpu = time.perf_counter() - t, time.process_time() - cpu
             print(f"self-calibration from a walk of {len(caps)} captures, seed {seed} ({wall:.0f} s "
                   f"wall, {cpu:.0f} s CPU, one process):")
@@ -187,8 +200,10 @@ def main() -> int:
             t_err = res.values["temperature_c"] - world.air.temperature_c
             summary.append((seed, res.values["temperature_c"], res.sigma.get("temperature_c", np.nan),
                             t_err, row, wall, cpu))
+            zs.append({n: (res.values[n] - stated_value(world, n)) / res.sigma[n]
+                       for n in Z_NAMES if n in res.sigma and n not in res.undetermined})
             sys.stdout.flush()
-    print(f"separate set of {args.eval} captures (seed 1002):")
+    print(f"separate set of {args.eval} captures (seed {args.eval_seed}):")
     for k, v in base.items():
         print(f"  {k:26s} ok {v['ok']:2d}  ambiguous {v['ambiguous']:2d}  median {v['median_cm']:6.2f} cm"
               f"  ok > 30 cm {v['ok_over_30cm']}  max ok {v['max_ok_cm']:.1f} cm")
@@ -199,7 +214,7 @@ def main() -> int:
               "under 10 min):")
         for seed, tv, sg, te, row, wall, cpu in summary:
             met = (abs(te) <= 1.0 and row["ok"] >= true_ok - 2 and row["median_cm"] <= 2.0
-                   and row["ok_over_30cm"] == 0 and wall < 600)
+                   and row["ok_over_30cm"] == 0 and cpu < 600)
             print(f"  walk {seed}: temperature {tv:.2f} +- {sg:.2f} C (error {te:+.2f}, z {te / sg:+.1f})"
                   f"  ok {row['ok']}  median {row['median_cm']:.2f} cm  ok > 30 cm "
                   f"{row['ok_over_30cm']}  {wall:.0f} s wall / {cpu:.0f} s CPU  "
@@ -207,6 +222,13 @@ def main() -> int:
         z = np.array([r[3] / r[2] for r in summary])
         print(f"  temperature z-scores: rms {np.sqrt(np.mean(z ** 2)):.2f} over {z.size} walks "
               "(about 1 when the stated uncertainty is honest)")
+        print("  z = (fitted - truth) / stated sigma per walk (CPU time: the speed target is judged "
+              "on it, one process):")
+        for n in Z_NAMES:
+            vals = [z_[n] for z_ in zs if n in z_]
+            if vals:
+                print(f"    {n:24s} " + "  ".join(f"{v:+6.2f}" for v in vals)
+                      + f"   rms {np.sqrt(np.mean(np.square(vals))):.2f}")
     sys.stdout.flush()
     return 0
 

@@ -56,7 +56,10 @@ def test_survey_recovers_temperature_and_room_length(office):
                     mode="survey")
     assert res.values["temperature_c"] == pytest.approx(21.5, abs=0.3)
     assert res.values["room.size_m.y"] == pytest.approx(7.69, abs=0.005)
-    assert 0 < res.sigma["temperature_c"] < 0.5 and res.chi2_after < res.chi2_before
+    noise = res.sigma_parts["temperature_c"]["noise"]
+    assert 0 < noise < 0.5 and res.chi2_after < res.chi2_before
+    # the stated +- adds the room's x and z, held at their stated sizes (1 cm each)
+    assert noise <= res.sigma["temperature_c"] < 2.0
     assert res.scene.air.temperature_c == res.values["temperature_c"]
     assert res.scene.room.size_m[1] == res.values["room.size_m.y"]
 

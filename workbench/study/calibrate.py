@@ -93,6 +93,11 @@ class CalibrationResult:
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
     evaluations: int = 0
+    #: Each fitted parameter's uncertainty in parts (natural units): ``noise`` (the
+    #: curvature over the noise model), ``spread`` (jackknife over the captures, with the
+    #: prior's share) and ``fixed: NAME`` (a fixed parameter at its tolerance); ``sigma``
+    #: is their honest total (:func:`_uncertainty`).
+    sigma_parts: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def report(self) -> dict[str, Any]:
         """A JSON-serialisable report."""
@@ -100,6 +105,8 @@ class CalibrationResult:
             "mode": self.mode, "scene": self.stated.name,
             "parameters": {n: {"stated": self.stated_values[n], "fitted": self.values.get(n),
                                "sigma": _finite(self.sigma.get(n)), "unit": FIT_PARAMETERS[n].unit,
+                               "sigma_parts": {k: _finite(v) for k, v in
+                                               self.sigma_parts.get(n, {}).items()},
                                "determined": n not in self.undetermined,
                                **({"reason": self.undetermined[n]} if n in self.undetermined else {})}
                            for n in self.stated_values},
@@ -131,8 +138,14 @@ def header_lines(fit: Any) -> list[str]:
         if n in fit.undetermined:
             lines.append(f"  {n} = {v0:g} {unit} (as stated: {fit.undetermined[n]})")
         else:
+            parts = getattr(fit, "sigma_parts", {}).get(n)
+            why = ""
+            if parts:
+                fixed = float(np.sqrt(sum(v**2 for k, v in parts.items() if k.startswith("fixed"))))
+                why = (f"; from the noise {parts['noise']:.2g}, the captures' spread "
+                       f"{parts['spread']:.2g}, the fixed parameters {fixed:.2g}")
             lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
-                         f"(stated {v0:g})")
+                         f"(stated {v0:g}{why})")
     for group in fit.tied:
         lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
     lines.append("Captures used (seq): " + _ranges(fit.used))
@@ -214,6 +227,9 @@ class _Problem:
         #: The prior rows' weight against the data's: sqrt of how many samples make one
         #: independent one (the data overcount their information by that much).
         self.prior_weight = 1.0
+        #: A change applied to every scene the problem builds (a fixed parameter moved by
+        #: its tolerance, :func:`_uncertainty`); None for none.
+        self.modify: Callable[[Scene], Scene] | None = None
 
     def values(self, xg: np.ndarray) -> dict[str, float]:
         out: dict[str, float] = {}
@@ -223,7 +239,8 @@ class _Problem:
         return out
 
     def scene(self, xg: np.ndarray) -> Scene:
-        return apply_offsets(self.stated, self.values(xg))
+        s = apply_offsets(self.stated, self.values(xg))
+        return self.modify(s) if self.modify is not None else s
 
     def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Receiver positions and axes. With free positions, a capture's position is its
@@ -484,22 +501,29 @@ def _chi2(prob: _Problem, x: np.ndarray) -> np.ndarray:
     return np.array([float(np.sum(r * r)) / r.size for r in prob.per_capture(x)])
 
 
-def _sigma(prob: _Problem, x: np.ndarray, width: float) -> np.ndarray:
-    """1-sigma uncertainty of each global variable (dimensionless units).
-
-    The posterior's curvature at ``x``: the data's Gauss-Newton information, its
-    per-capture nuisances (position, tilt) marginalised through the Schur complement
-    of their blocks and divided by s2 (the reduced chi^2 when above 1, times the
-    samples per independent sample ``width``), plus the priors' precision.
-    """
+def _jacobian(prob: _Problem, x: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
+    """The data's Jacobian (finite differences, grouped by sparsity) and residuals at ``x``."""
     from scipy.optimize._numdiff import approx_derivative
 
     lo, hi = prob.bounds()
     x = _inside(prob, x)
     jac = approx_derivative(prob.data, x, method="2-point", rel_step=0.05,
                             sparsity=prob.sparsity(data_only=True), bounds=(lo, hi))
-    jac = sparse.csr_matrix(jac)
-    f = prob.data(x)
+    return sparse.csr_matrix(jac), prob.data(x)
+
+
+def _sigma(prob: _Problem, x: np.ndarray, width: float, *,
+           jacobian: tuple[sparse.csr_matrix, np.ndarray] | None = None) -> np.ndarray:
+    """1-sigma uncertainty of each global variable (dimensionless units), from the noise model.
+
+    The posterior's curvature at ``x``: the data's Gauss-Newton information, its
+    per-capture nuisances (position, tilt) marginalised through the Schur complement
+    of their blocks and divided by s2 (the reduced chi^2 when above 1, times the
+    samples per independent sample ``width``), plus the priors' precision. This
+    describes the noise only: it knows nothing of the model's mismatch to the world
+    (:func:`_uncertainty` adds the spread over captures and the fixed parameters').
+    """
+    jac, f = jacobian if jacobian is not None else _jacobian(prob, x)
     dof = max(f.size - x.size, 1)
     s2 = max(float(f @ f) / dof, 1.0) * width
     # cov_gg = (A - sum_i B_i D_i^-1 B_i^T)^-1, A = J_g^T J_g, B_i = J_g^T J_i, D_i = J_i^T J_i.
@@ -529,6 +553,111 @@ def _sigma(prob: _Problem, x: np.ndarray, width: float) -> np.ndarray:
     d = np.diag(cov)
     zero = (np.diag(jg.T @ jg) <= 1e-300) & (precision == 0)
     return np.where(zero | ~np.isfinite(d) | (d <= 0), np.inf, np.sqrt(np.abs(d)))
+
+
+@dataclass
+class Uncertainty:
+    """1-sigma uncertainties of the globals (the fit's units), and their parts.
+
+    noise: the curvature over the noise model (:func:`_sigma`); spread: the delete-one
+    jackknife over captures plus the priors' share; fixed: the parameters the fit holds
+    fixed, moved by their tolerances (name -> shift of every global per sigma); total:
+    sqrt(spread^2 + fixed^2), at least the noise's.
+    """
+
+    noise: np.ndarray
+    spread: np.ndarray
+    fixed: dict[str, np.ndarray]
+    total: np.ndarray
+    captures: int
+
+
+#: Parameters of the model that no fit moves, with the tolerance (1 sigma) of their
+#: stated values: the humidity is rarely measured (a room is at 20-80 %RH).
+CONSIDER_SIGMA: dict[str, float] = {"humidity_pct": 15.0}
+
+
+def _setter(name: str, value: float) -> Callable[[Scene], Scene]:
+    return lambda s: apply_offsets(s, {name: value})
+
+
+def _considered(prob: _Problem) -> dict[str, Callable[[Scene], Scene]]:
+    """The fixed parameters of ``prob``, each a change of the scene by its tolerance: the
+    humidity (unless every frame measured it), every fittable parameter not fitted (but
+    the base station, whose stated position and axis define the frame the room is fitted
+    in) at its prior, and for each tied transducer pair the split the tie forbids (each
+    transducer has its own tolerance; their difference is unseen at first order, since
+    eq. 3 is symmetric in h_T and h_R, so the change is a finite one of 1 sigma)."""
+    out: dict[str, Callable[[Scene], Scene]] = {}
+    if not all(c.humidity_pct is not None for c in prob.caps):
+        dh = CONSIDER_SIGMA["humidity_pct"]
+        out["humidity_pct"] = lambda s: s.with_air(humidity_pct=float(np.clip(
+            s.air.humidity_pct + dh if s.air.humidity_pct + dh <= 100 else s.air.humidity_pct - dh,
+            0.0, 100.0)))
+    fitted = {n for vs in prob.variables for n in vs}
+    for n, p in FIT_PARAMETERS.items():
+        if n in fitted or n.startswith("base_station.") or not np.isfinite(p.prior_sigma):
+            continue
+        if n.startswith("transducers."):
+            which = n.split(".")[1]
+            if getattr(prob.stated, which).kind != "resonator":
+                continue
+        v0 = stated_value(prob.stated, n)
+        v = v0 + p.prior_sigma if v0 + p.prior_sigma <= p.upper else v0 - p.prior_sigma
+        out[n] = _setter(n, v)
+    for group in (vs for vs in prob.variables if len(vs) == 2 and vs[0].startswith("transducers.")):
+        half = FIT_PARAMETERS[group[0]].prior_sigma / np.sqrt(2.0)
+
+        def split(s: Scene, group: list[str] = group, half: float = half) -> Scene:
+            return apply_offsets(s, {group[0]: stated_value(s, group[0]) + half,
+                                     group[1]: stated_value(s, group[1]) - half})
+        out["split of " + " and ".join(group)] = split
+    return out
+
+
+def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
+    """The honest uncertainty of the globals at ``x`` (see :mod:`workbench.study.uncertainty`):
+    the noise model's curvature, the spread over the captures (delete-one jackknife,
+    each capture's nuisances projected out of its block) and the fixed parameters'
+    tolerances, in the objective's own weighting (data over ``width``, priors)."""
+    from .uncertainty import consider_shifts, jackknife_cov, project_out
+
+    jac, f = _jacobian(prob, x)
+    noise = _sigma(prob, x, width, jacobian=(jac, f))
+    ng = prob.n_global
+    x_in = _inside(prob, x)
+    live = [i for i in range(len(prob.caps)) if prob.weights[i] > 0]
+    changes = _considered(prob)
+    columns: dict[str, np.ndarray] = {}
+    for name, change in changes.items():
+        prob.modify = change
+        try:
+            columns[name] = prob.data(x_in) - f
+        finally:
+            prob.modify = None
+    jg_all = jac[:, :ng].toarray()
+    jgs, rs, cols = [], [], {n: [] for n in columns}  # type: ignore[var-annotated]
+    for i in live:
+        r0, r1 = int(prob.rows[i]), int(prob.rows[i + 1])
+        c0 = ng + i * prob.per
+        ji = jac[r0:r1, c0:c0 + prob.per].toarray()
+        parts = project_out(ji, jg_all[r0:r1], f[r0:r1], *[c[r0:r1] for c in columns.values()])
+        jgs.append(parts[0] / np.sqrt(width))
+        rs.append(parts[1] / np.sqrt(width))
+        for n, c in zip(columns, parts[2:], strict=True):
+            cols[n].append(c / np.sqrt(width))
+    precision = np.zeros(ng)
+    precision[prob.prior_idx] = prob.prior_inv**2
+    if len(live) < 2:
+        inf = np.full(ng, np.inf)
+        return Uncertainty(noise, inf, {}, inf, len(live))
+    cov, h = jackknife_cov(jgs, rs, prior_precision=precision,
+                           prior_gradient=precision * x_in[:ng])
+    fixed = {n: consider_shifts(h, jgs, c) for n, c in cols.items()}
+    spread = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    var = np.diag(cov) + sum((d**2 for d in fixed.values()), np.zeros(ng))
+    total = np.where(np.isfinite(noise), np.maximum(np.sqrt(np.maximum(var, 0.0)), noise), np.inf)
+    return Uncertainty(noise, spread, fixed, total, len(live))
 
 
 def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
@@ -652,6 +781,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         x[[i for i, v in enumerate(variables) if v == ["temperature_c"]]] = x_temp
     undetermined: dict[str, str] = {}
     sig = np.zeros(0)
+    unc = Uncertainty(sig, sig, {}, sig, 0)  # set in the last round
     profile_t = mode == "self" and ["temperature_c"] in variables
     profiles: list[tuple[np.ndarray, np.ndarray]] = []
     for rnd in range(rounds + 1):
@@ -671,7 +801,11 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         _robust(prob, _chi2(prob, x), rejected)
         final = rnd == rounds
         if rnd >= rounds - 1:
-            sig = _sigma(prob, x, width)
+            if final:
+                unc = _uncertainty(prob, x, width)
+                sig = unc.noise
+            else:
+                sig = _sigma(prob, x, width)
             bad = [i for i, vs in enumerate(prob.variables)
                    if sig[i] * FIT_PARAMETERS[vs[0]].scale > FIT_PARAMETERS[vs[0]].resolution]
             if bad and not final:  # reset them and fit the others again without them
@@ -691,14 +825,27 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             break
         if mode == "self":
             x = _relocate(prob, x, scene, rejected, locate_options, tick("locate"))
-    values = prob.values(x[:prob.n_global])  # sig: computed at this x in the last round
+    values = prob.values(x[:prob.n_global])  # sig, unc: computed at this x in the last round
     sigma: dict[str, float] = {}
+    parts: dict[str, dict[str, float]] = {}
+    uncertain: list[str] = []
     for i, vs in enumerate(prob.variables):
         for n in vs:
-            sigma[n] = float(sig[i] * FIT_PARAMETERS[n].scale)
-            if sigma[n] > FIT_PARAMETERS[n].resolution:
-                undetermined[n] = (f"not determined by this recording: uncertainty {sigma[n]:.3g} "
+            sc = FIT_PARAMETERS[n].scale
+            noise = float(sig[i] * sc)
+            sigma[n] = float(unc.total[i] * sc)
+            parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
+                        **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()}}
+            # determined: by the recording's information (the noise's curvature); the
+            # stated +- is the honest total, which may still exceed the resolution
+            if noise > FIT_PARAMETERS[n].resolution:
+                undetermined[n] = (f"not determined by this recording: uncertainty {noise:.3g} "
                                    f"{FIT_PARAMETERS[n].unit} > {FIT_PARAMETERS[n].resolution:g}")
+            elif sigma[n] > FIT_PARAMETERS[n].resolution:
+                uncertain.append(f"{n}: fitted, but its uncertainty {sigma[n]:.3g} "
+                                 f"{FIT_PARAMETERS[n].unit} (the captures' spread and the fixed "
+                                 f"parameters) exceeds its resolution "
+                                 f"{FIT_PARAMETERS[n].resolution:g}")
     fitted_values = {n: v for n, v in values.items() if n not in undetermined}
     out_scene = apply_offsets(scene, fitted_values)
     why = scene_is_physical(out_scene)
@@ -720,6 +867,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         warnings.append(f"temperature_c set to the frames' median measured {np.median(temps):.2f} C")
     for n, why_ in undetermined.items():
         warnings.append(f"{n}: {why_}; left as stated")
+    warnings += uncertain
     pos, _ = prob.poses(x)
     positions = ({c.seq: [round(float(v), 4) for v in p] for c, p in zip(used, pos, strict=True)}
                  if mode == "self" else {})
@@ -727,7 +875,8 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         scene=out_scene, stated=scene, mode=mode,
         values={n: values.get(n, stated_values[n]) if n not in undetermined else stated_values[n]
                 for n in stated_values},
-        sigma=sigma, stated_values=stated_values, undetermined=undetermined, tied=tied,
+        sigma=sigma, sigma_parts=parts, stated_values=stated_values, undetermined=undetermined,
+        tied=tied,
         chi2_before=before, chi2_after=after,
         used=[c.seq for c, wi in zip(used, prob.weights, strict=True) if wi > 0],
         rejected=rejected, positions=positions, warnings=warnings,
