@@ -207,7 +207,8 @@ def test_self_mode_does_not_leave_the_temperature_undetermined_on_a_walk(office)
     res = calibrate(office, caps, fit=["temperature_c", "room.size_m"], mode="self")
     assert "temperature_c" not in res.undetermined, res.undetermined
     assert res.values["temperature_c"] == pytest.approx(21.5, abs=1.0)
-    assert 0 < res.sigma["temperature_c"] < 1.0
+    assert 0 < res.sigma_parts["temperature_c"]["noise"] < 1.0
+    assert abs(res.values["temperature_c"] - 21.5) <= 3 * res.sigma["temperature_c"]
     assert res.scene.air.temperature_c == res.values["temperature_c"]
     err = [np.linalg.norm(np.asarray(p) - pts[s]) for s, p in res.positions.items()]
     assert np.median(err) < 0.03
