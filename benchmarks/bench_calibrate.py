@@ -156,8 +156,6 @@ def main() -> int:
     ap.add_argument("--fit", nargs="*", default=None)
     ap.add_argument("--eval-seed", type=int, default=1002,
                     help="seed of the separate set (1002: the committed figures')")
-    ap.add_argument("--profile-walls", nargs="*", default=(),
-                    help="self mode: room sizes to profile (calibrate's profile_walls)")
     ap.add_argument("--max-captures", type=int, default=80,
                     help="calibrate's --max-captures (default 80)")
     args = ap.parse_args()
@@ -192,8 +190,7 @@ def main() -> int:
             caps = synth(args.simulator, world, walk(args.walk, np.random.default_rng(seed), size),
                          seed + 50, False)
             t, cpu = time.perf_counter(), time.process_time()
-            res = calibrate(stated, caps, fit=args.fit, mode="self", max_captures=args.max_captures,
-                            profile_walls=args.profile_walls)
+            res = calibrate(stated, caps, fit=args.fit, mode="self", max_captures=args.max_captures)
             wall, cpu = time.perf_counter() - t, time.process_time() - cpu
             print(f"self-calibration from a walk of {len(caps)} captures, seed {seed} ({wall:.0f} s "
                   f"wall, {cpu:.0f} s CPU, one process):")

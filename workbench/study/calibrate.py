@@ -497,57 +497,6 @@ def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: fl
     return np.concatenate([xg, x[prob.n_global:]]), grid, c
 
 
-#: The far walls' profile of self mode (:func:`_profile_size`): half-width and step (m) of
-#: the first round's grid and of the later rounds'.
-_SIZE_PROFILE = {"half": 0.02, "step": 0.004, "half_fine": 0.004, "step_fine": 0.001}
-
-
-def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step: float
-                  ) -> np.ndarray:
-    """Profile of the cost over one room size ``name``, each capture's position and tilt
-    fitted again at every grid value (on the captures :func:`_profile_temperature` uses).
-
-    Why: the captures were located with the stated room, so their positions absorb part
-    of a wall's error (a capture moved towards a wall stated too near explains its echo);
-    a scan with those positions held (:func:`_scan`) then prefers the stated wall, and
-    the local fit cannot cross the carrier's ripples (2 mm of size) to the truth: in
-    round 2 the far wall x = Lx stayed within 1.6 mm of its stated 3.73 m on every walk,
-    1 cm from the truth, while the survey (positions known) found it to 0.1 mm. Returns
-    the globals at the best grid value (parabola through it and its neighbours)."""
-    i_n = [i for i, vs in enumerate(prob.variables) if vs == [name]]
-    if not i_n:
-        return x
-    i = i_n[0]
-    live = np.flatnonzero(prob.weights > 0)
-    pick = live[np.unique(np.linspace(0, live.size - 1, min(int(_PROFILE["captures"]), live.size))
-                          .round().astype(int))]
-    sub = prob.subset(pick.tolist())
-    per, ng = prob.per, prob.n_global
-    xs = np.concatenate([x[:ng]] + [x[ng + j * per:ng + (j + 1) * per] for j in pick])
-    lo, hi = prob.bounds()
-    scale = FIT_PARAMETERS[name].scale
-    grid = x[i] + np.arange(-half, half + step / 2, step) / scale
-    grid = grid[(grid > lo[i]) & (grid < hi[i])]
-    costs = []
-    for v in grid:
-        y = xs.copy()
-        y[i] = v
-        y = _fit_nuisances(sub, y, max_nfev=int(_PROFILE["nfev"]))
-        f = sub(y)
-        costs.append(float(f @ f))
-    c = np.array(costs)
-    k = int(np.argmin(c))
-    best = float(grid[k])
-    if 0 < k < grid.size - 1:
-        den = c[k - 1] - 2 * c[k] + c[k + 1]
-        if den > 0:
-            d = step / scale
-            best += float(np.clip(0.5 * d * (c[k - 1] - c[k + 1]) / den, -d, d))
-    out = x.copy()
-    out[i] = best
-    return out
-
-
 def _chi2(prob: _Problem, x: np.ndarray) -> np.ndarray:
     return np.array([float(np.sum(r * r)) / r.size for r in prob.per_capture(x)])
 
@@ -726,8 +675,7 @@ def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
 def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str] | None = None,
               mode: str | None = None, rounds: int = 1, max_nfev: int = 10, max_captures: int = 80,
               progress: Callable[[str, int], None] | None = None,
-              locate_options: LocateOptions | None = None,
-              profile_walls: Sequence[str] = ()) -> CalibrationResult:
+              locate_options: LocateOptions | None = None) -> CalibrationResult:
     """Fit the scene's room-wide parameters to ``captures`` (see the module docstring).
 
     mode : "survey" (every used capture needs ``truth_m``), "self", or None:
@@ -736,8 +684,6 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         the recording (the others are listed as not needed): a walk's neighbouring
         captures say nearly the same, and the cost grows with their number.
     progress : called with (stage, count) as the work goes.
-    profile_walls : self mode: room sizes (e.g. ``"room.size_m.x"``) profiled with the
-        captures' positions fitted again at every grid value (:func:`_profile_size`).
     Raises :class:`CalibrationError` when the recording cannot support a fit.
     """
     t_start = time.perf_counter()
@@ -851,12 +797,6 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                           else (4 * _PROFILE["step"] / 2, _PROFILE["step"] / 2))
             x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
             profiles.append((grid, costs))
-            x = _fit(prob, x, max_nfev=max_nfev)
-        if mode == "self" and profile_walls:
-            hw, sw = ((_SIZE_PROFILE["half"], _SIZE_PROFILE["step"]) if rnd == 0
-                      else (_SIZE_PROFILE["half_fine"], _SIZE_PROFILE["step_fine"]))
-            for wall in profile_walls:
-                x = _profile_size(prob, x, wall, half=hw, step=sw)
             x = _fit(prob, x, max_nfev=max_nfev)
         _robust(prob, _chi2(prob, x), rejected)
         final = rnd == rounds
