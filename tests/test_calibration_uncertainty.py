@@ -91,3 +91,25 @@ def test_stated_uncertainty_covers_an_error_from_a_parameter_held_fixed(office):
     assert abs(err) <= 3 * res.sigma["temperature_c"] < 3.0, (err, res.sigma)
     assert parts["fixed: transducers.receiver.q"] > parts["noise"]
     assert res.sigma["temperature_c"] >= parts["noise"]
+
+
+def test_along_the_valley_only_the_priors_hold_the_temperature(office):
+    # Self mode's stated +- lets only the priors hold the sound speed's valley (the data
+    # hold it through second-order effects that a foreign world biases). Closed form:
+    # with the data pinning every other direction, the rooms' 1 cm priors give
+    # sigma_T = 1 cm / sqrt(sum_a (d(L_a - b_a)/dT)^2), about 0.72 C in the office
+    # (docs/calibration.md: 4.7 and 13.0 mm per C for x and y).
+    from workbench.study.calibrate import _Problem, along_valley, valley_free_cov
+    from workbench.study.objective import speed
+
+    variables = [["temperature_c"], ["room.size_m.x"], ["room.size_m.y"], ["room.size_m.z"]]
+    prob = _Problem(office, [], [], np.zeros((0, 3)), variables, True, None, None)  # type: ignore[arg-type]
+    v = along_valley(prob, np.zeros(4), office.air.temperature_c + 1.0)
+    a = np.random.default_rng(7).normal(size=(40, 4)) * 1e3  # data: strong in every direction
+    prior = np.array([0.0, 1.0, 1.0, 1.0])  # (1 cm / scale 1 cm)^-2; none on the temperature
+    cov = valley_free_cov(a.T @ a, prior, v)
+    ratio = speed(office.air.temperature_c + 1.0) / speed(office.air.temperature_c) - 1.0
+    dl = (np.asarray(office.room.size_m) - np.asarray(office.base_position_m)) * ratio
+    assert np.sqrt(cov[0, 0]) == pytest.approx(0.01 / np.sqrt(np.sum(dl**2)), rel=1e-3)
+    assert np.sqrt(cov[0, 0]) == pytest.approx(0.72, abs=0.02)
+    assert np.sqrt(np.linalg.inv(a.T @ a)[0, 0]) < 1e-3  # what the data alone would claim

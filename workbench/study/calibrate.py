@@ -143,7 +143,9 @@ def header_lines(fit: Any) -> list[str]:
             if parts:
                 fixed = float(np.sqrt(sum(v**2 for k, v in parts.items() if k.startswith("fixed"))))
                 why = (f"; from the noise {parts['noise']:.2g}, the captures' spread "
-                       f"{parts['spread']:.2g}, the fixed parameters {fixed:.2g}")
+                       f"{parts['spread']:.2g}, the fixed parameters {fixed:.2g}"
+                       + (f", the valley's priors {parts['valley']:.2g}" if "valley" in parts
+                          else ""))
             lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
                          f"(stated {v0:g}{why})")
     for group in fit.tied:
@@ -570,6 +572,9 @@ class Uncertainty:
     fixed: dict[str, np.ndarray]
     total: np.ndarray
     captures: int
+    #: Self mode: the uncertainty with the data's hold along the sound speed's valley
+    #: removed (:func:`valley_free_cov`), None when there is no valley; total is at least it.
+    valley: np.ndarray | None = None
 
 
 #: Parameters of the model that no fit moves, with the tolerance (1 sigma) of their
@@ -656,8 +661,41 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
     fixed = {n: consider_shifts(h, jgs, c) for n, c in cols.items()}
     spread = np.sqrt(np.maximum(np.diag(cov), 0.0))
     var = np.diag(cov) + sum((d**2 for d in fixed.values()), np.zeros(ng))
-    total = np.where(np.isfinite(noise), np.maximum(np.sqrt(np.maximum(var, 0.0)), noise), np.inf)
-    return Uncertainty(noise, spread, fixed, total, len(live))
+    total = np.maximum(np.sqrt(np.maximum(var, 0.0)), noise)
+    valley = None
+    it = [i for i, vs in enumerate(prob.variables) if vs == ["temperature_c"]]
+    fitted = {vs[0] for vs in prob.variables}
+    if prob.free_positions and it and {f"room.size_m.{a}" for a in "xyz"} <= fitted:
+        # the valley is flat to first order only when every wall the box can move moves
+        # with the sound speed; a size held fixed speaks at first order (and is a fixed
+        # parameter above)
+        t_now = prob.values(x_in[:ng])["temperature_c"]
+        v = along_valley(prob, x_in[:ng], t_now + 1.0) - x_in[:ng]
+        c_v = valley_free_cov(h - np.diag(precision), precision, v)
+        valley = np.sqrt(np.maximum(np.diag(c_v), 0.0))
+        total = np.maximum(total, valley)
+    total = np.where(np.isfinite(noise), total, np.inf)
+    return Uncertainty(noise, spread, fixed, total, len(live), valley)
+
+
+def valley_free_cov(h_data: np.ndarray, precision: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The covariance when the data say nothing along direction ``v`` and the priors do.
+
+    In self mode the data hold the sound speed's valley (:func:`along_valley`: the
+    temperature, the far walls and every position scaled together) only through
+    second-order effects (rays off several surfaces, overlapping rays' interference,
+    absorption), which is where a model differs from the world: on foreign walks the
+    fitted temperature was 0.5-1.1 C off while the data claimed 0.01-0.1 C, and the
+    captures agreed with each other (their jackknife spread was as small). So the
+    stated uncertainty takes the valley coordinate as a nuisance for the data (the
+    Schur complement of the data's information ``h_data`` about v,
+    h - (h v)(h v)^T / v^T h v) and lets only the priors ``precision`` (diagonal) hold
+    it: in the paper's office the rooms' 1 cm give the temperature about 0.7 C.
+    """
+    hv = h_data @ v
+    den = float(v @ hv)
+    h_perp = h_data - np.outer(hv, hv) / den if den > 0 else h_data
+    return np.linalg.pinv(h_perp + np.diag(precision), rcond=1e-12, hermitian=True)
 
 
 def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
@@ -835,7 +873,8 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             noise = float(sig[i] * sc)
             sigma[n] = float(unc.total[i] * sc)
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
-                        **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()}}
+                        **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
+                        **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
             # determined: by the recording's information (the noise's curvature); the
             # stated +- is the honest total, which may still exceed the resolution
             if noise > FIT_PARAMETERS[n].resolution:
