@@ -140,7 +140,8 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
         print(f"    {n:36s} stated {res.stated_values[n]:10.4f}  fitted {v:10.4f} "
               f"+- {sg:8.4f}  truth {t:10.4f}  error {v - t:+9.4f}  z {(v - t) / sg:+6.2f}"
               f"  (noise {parts.get('noise', np.nan):.4f}, spread {parts.get('spread', np.nan):.4f},"
-              f" fixed {fixed:.4f}){flag}")
+              f" fixed {fixed:.4f}"
+              + (f", valley {parts['valley']:.4f}" if "valley" in parts else "") + f"){flag}")
     for w in res.warnings:
         print("    warning:", w)
 
