@@ -882,8 +882,8 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                                    f"{FIT_PARAMETERS[n].unit} > {FIT_PARAMETERS[n].resolution:g}")
             elif sigma[n] > FIT_PARAMETERS[n].resolution:
                 uncertain.append(f"{n}: fitted, but its uncertainty {sigma[n]:.3g} "
-                                 f"{FIT_PARAMETERS[n].unit} (the captures' spread and the fixed "
-                                 f"parameters) exceeds its resolution "
+                                 f"{FIT_PARAMETERS[n].unit} (the captures' spread, the fixed "
+                                 f"parameters, in self mode the valley) exceeds its resolution "
                                  f"{FIT_PARAMETERS[n].resolution:g}")
     fitted_values = {n: v for n, v in values.items() if n not in undetermined}
     out_scene = apply_offsets(scene, fitted_values)
