@@ -57,6 +57,11 @@ class Hypothesis:
     history: list[Step] = field(default_factory=list)
     coasted_run: int = 0  # captures in a row without a measurement
     chi2_recent: list[float] = field(default_factory=list)
+    #: False for a birth whose place the reported track could not have reached (a jump);
+    #: it is reported only once its fixes fitted best ``wins`` captures in a row
+    #: (:class:`~workbench.track.TrackOptions`, ``confirm_captures``).
+    confirmed: bool = True
+    wins: int = 0
 
     @classmethod
     def born(cls, position_m: np.ndarray, position_cov: np.ndarray, *, motion: MotionModel,

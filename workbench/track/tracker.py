@@ -79,6 +79,15 @@ class TrackOptions:
     lost_chi2_ratio : a local fit this many times worse (chi^2 per sample) than
         the hypothesis' recent median triggers a full search.
     max_coast : captures in a row without a measurement before a track is lost.
+    associate_full_fixes : a locally measured hypothesis takes a full search's fix
+        inside its gate instead of its local fix where that fix's posterior (fit and
+        motion) is higher (:meth:`Tracker._associate`); False: every full search's fix
+        no hypothesis is near (``merge_m``) is a birth.
+    confirm_captures : a birth the reported track could not have reached at the motion
+        model's top speed (a jump: :meth:`Tracker._reach`) is reported only after its
+        fixes fitted best this many measured captures in a row (its birth capture
+        included); until then it is a rival (status ``ambiguous`` where it is as
+        likely). 1: no confirmation.
     """
 
     rate_hz: float = 10.0
@@ -95,6 +104,8 @@ class TrackOptions:
     full_every: int = 5
     lost_chi2_ratio: float = 2.0
     max_coast: int = 20
+    associate_full_fixes: bool = True
+    confirm_captures: int = 3
 
     def validated(self) -> TrackOptions:
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -104,8 +115,10 @@ class TrackOptions:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} must be positive, got {v}")
-        if self.max_hypotheses < 1 or self.max_coast < 1 or self.full_every < 0:
-            raise ParameterError("max_hypotheses and max_coast must be >= 1, full_every >= 0")
+        if self.max_hypotheses < 1 or self.max_coast < 1 or self.full_every < 0 \
+                or self.confirm_captures < 1:
+            raise ParameterError("max_hypotheses, max_coast and confirm_captures must be >= 1, "
+                                 "full_every >= 0")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
             raise ParameterError("birth_evidence and ambiguity_evidence must be >= 1, "
                                  "lost_chi2_ratio > 1")
@@ -240,7 +253,36 @@ class Tracker:
         s = self._innovation_cov(h)
         return float(max(o.min_search_m, o.gate_sigma * np.sqrt(np.max(np.linalg.eigvalsh(s)))))
 
-    def _births(self, fixes: list[Fix], ev: Evidence, seq: int, chi2_min: float) -> None:
+    def _leader(self) -> Hypothesis | None:
+        """The hypothesis reported: the likeliest confirmed one (else the likeliest)."""
+        if not self.hypotheses:
+            return None
+        return max(self.hypotheses, key=lambda h: (h.confirmed, h.log_w))
+
+    def _reach(self, h: Hypothesis, dt: float) -> float:
+        """How far from a hypothesis' position the receiver can be now: the motion model's
+        top speed over the time since the last capture (at least one capture period), plus
+        3 sigma of the position and the merge distance."""
+        o = self.options
+        t = max(dt, 1.0 / o.rate_hz)
+        sd = float(np.sqrt(np.max(np.linalg.eigvalsh(h.position_cov))))
+        return o.motion.max_speed_mps * t + 3.0 * sd + o.merge_m
+
+    def _confirm(self, scores: dict[int, float]) -> None:
+        """An unconfirmed hypothesis (a jump) counts the measured captures in a row where
+        its fix fitted best; ``confirm_captures`` of them confirm it."""
+        if not scores:
+            return
+        top = max(scores.values())
+        for h in self.hypotheses:
+            if h.confirmed or id(h) not in scores:
+                continue
+            h.wins = h.wins + 1 if scores[id(h)] >= top else 0
+            if h.wins >= self.options.confirm_captures:
+                h.confirmed = True
+
+    def _births(self, fixes: list[Fix], ev: Evidence, seq: int, chi2_min: float,
+                dt: float = 0.0) -> None:
         """New hypotheses at the full search's fixes that no hypothesis explains.
 
         A birth starts ``birth_evidence`` behind the best hypothesis after this
@@ -254,6 +296,7 @@ class Tracker:
         o = self.options
         disp = max(1.0, chi2_min)
         top = max((h.log_w for h in self.hypotheses), default=0.0)
+        leader = self._leader()
         for f in fixes:
             if any(np.linalg.norm(h.position_m - f.position_m) < o.merge_m for h in self.hypotheses):
                 continue
@@ -262,7 +305,47 @@ class Tracker:
             h = Hypothesis.born(f.position_m, self._fix_cov(f.position_m), motion=o.motion, seq=seq,
                                 log_w=log_w)
             h.chi2_recent.append(f.chi2)
+            if leader is not None and o.confirm_captures > 1 \
+                    and np.linalg.norm(f.position_m - leader.position_m) > self._reach(leader, dt):
+                h.confirmed, h.wins = False, int(f.chi2 <= chi2_min)
             self.hypotheses.append(h)
+
+    def _score(self, h: Hypothesis, f: Fix, k_eff: float, chi2_min: float) -> float:
+        """A fix's log posterior for a hypothesis: its fit against the capture's best, and
+        its Mahalanobis distance from the hypothesis' prediction (the weights' terms)."""
+        r_cov = self._fix_cov(f.position_m) if f.cov is None else f.cov
+        m2, _ = h.innovation(f.position_m, r_cov)
+        return -0.5 * k_eff * (f.chi2 - chi2_min) / max(1.0, chi2_min) - 0.5 * m2
+
+    def _associate(self, fixes: list[tuple[Hypothesis, Fix]], free: list[Fix], k_eff: float,
+                   chi2_min: float) -> list[tuple[Hypothesis, Fix]]:
+        """Each locally measured hypothesis takes, of its local fix and the full search's
+        fixes inside its gate, the one of the highest posterior (fit and motion together);
+        a full search's fix so taken is consumed (``free`` shrinks), not born.
+
+        The local search covers the prediction's 3 sigma; after a sharp turn (a walker
+        turning at a wall, 10 m/s^2) the truth lies outside it and the local fix sits on
+        the best fit inside (seed 1203, capture 58: 16 cm off, chi^2 1.07, where the
+        full search's fix 1 cm from the truth fits 0.83). As a birth that fix started
+        ln 1000 behind and the track stayed off for captures; as the same hypothesis'
+        other possible measurement it pays only its distance from the prediction.
+        """
+        o = self.options
+        out = []
+        for h, f in fixes:
+            best, score = f, self._score(h, f, k_eff, chi2_min)
+            j_best = -1
+            for j, g in enumerate(free):
+                m2, _ = h.innovation(g.position_m, self._fix_cov(g.position_m))
+                if m2 > o.gate_sigma**2 * 3.0:
+                    continue
+                sc = self._score(h, g, k_eff, chi2_min)
+                if sc > score:
+                    best, score, j_best = g, sc, j
+            if j_best >= 0:
+                free.pop(j_best)
+            out.append((h, best))
+        return out
 
     def _prune(self) -> None:
         o = self.options
@@ -321,7 +404,7 @@ class Tracker:
             if any(h.log_w > top - reach for h in unsearched):
                 need_full = True
             if fixes:
-                h0, f0 = max(fixes, key=lambda t: t[0].log_w)
+                h0, f0 = max(fixes, key=lambda t: (t[0].confirmed, t[0].log_w))
                 ref = float(np.median(h0.chi2_recent)) if h0.chi2_recent else f0.chi2
                 if f0.chi2 > o.lost_chi2_ratio * max(ref, 0.5) or f0.edge:
                     need_full = True
@@ -358,7 +441,10 @@ class Tracker:
                     if d2[j] <= o.gate_sigma**2 * 3.0:
                         fixes.append((h, free.pop(j)))
                         measured.add(id(h))
+                if o.associate_full_fixes and free:
+                    fixes = self._associate(fixes, free, ev.k_eff, chi2_min)
                 full_fixes = free
+                self._confirm({id(h): -f.chi2 for h, f in fixes})
                 for h, f in fixes:  # 4. update and weigh
                     r_cov = self._fix_cov(f.position_m) if f.cov is None else f.cov
                     m2, _ = h.innovation(f.position_m, r_cov)
@@ -372,7 +458,7 @@ class Tracker:
                         # hypothesis the capture measured)
                         h.log_w -= np.log(o.birth_evidence)
                         h.coast(seq)
-                self._births(full_fixes, ev, seq, chi2_min)
+                self._births(full_fixes, ev, seq, chi2_min, dt)
             else:
                 for h in self.hypotheses:
                     h.coast(seq)
@@ -389,11 +475,11 @@ class Tracker:
             return TrackUpdate(seq=seq, status=status, message=ev.message or "no track",
                                searched=searched, gap=gap, d_los_m=ev.d_los_m, result=result,
                                elapsed_s=time.perf_counter() - t_start)
-        best = self.hypotheses[0]
+        best = self._leader() or self.hypotheses[0]
         self.best_history.append((seq, best))
         coasted = bool(best.history[-1].coasted)
-        rivals = [h for h in self.hypotheses[1:]
-                  if h.log_w > best.log_w - np.log(o.ambiguity_evidence)
+        rivals = [h for h in self.hypotheses if h is not best
+                  and h.log_w > best.log_w - np.log(o.ambiguity_evidence)
                   and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m]
         alts = [h.position_m.copy() for h in rivals]
         if coasted:
