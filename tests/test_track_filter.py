@@ -252,3 +252,40 @@ def test_motion_model_is_filterpys_and_takes_a_vertical_noise():
     assert np.isclose(mv.initial_covariance(np.eye(3))[5, 5], 0.25**2)
     with pytest.raises(ParameterError):
         MotionModel(vertical_accel_std_mps2=-1.0)
+
+
+def test_a_far_mode_fitting_better_in_two_of_three_captures_does_not_take_over_seed_1302():
+    """Seed 1302, captures 74-82 (the foreign walk): a mode 3 cm from the x1 wall, 36 cm
+    above the floor, 3.1 m from the receiver, moving with it and fitting better than the
+    truth in most captures, took over the track (reported ``ok`` 3.1 m off). It cannot be
+    reached from the track at any walking speed: a jump, reported only after it has
+    fitted best 3 captures in a row. Here it fits best two captures of every three."""
+    truth = walk(50)
+    far = truth + np.array([2.4, 1.0, -0.8])
+    caps = []
+    for k, (x, d) in enumerate(zip(truth, far, strict=True)):
+        if 30 <= k < 42:
+            caps.append({"truth": x, "decoys": [(d, 1.2 if k % 3 == 2 else 0.85)]})
+        else:
+            caps.append({"truth": x})
+    ups = run(Tracker(Scripted()), caps)
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups, truth, strict=True))
+    assert all(u.status == "ok" for u in ups[:30] + ups[45:])
+    assert any(u.status == "ambiguous" for u in ups[30:42])  # the other place is reported
+
+
+def test_a_far_mode_that_fits_best_three_captures_in_a_row_takes_over():
+    """The other side of the rule above: a real jump (the old place no longer fits at
+    all) is re-acquired within 3 captures, also when the old place still fits a little."""
+    a = walk(30)
+    b = a[-1] + np.array([0.3, 2.0, 0.0]) + walk(20, start=(0, 0, 0))
+    caps = [{"truth": x} for x in a]
+    # after the jump the old track's continuation fits worse than the new place, but not
+    # so badly that the old hypothesis is dropped at once
+    cont = a[-1] + walk(21, start=(0, 0, 0))[1:]
+    caps += [{"truth": x, "decoys": [(c, 1.4)]} for x, c in zip(b, cont, strict=True)]
+    ups = run(Tracker(Scripted()), caps)
+    after = [np.linalg.norm(u.position_m - x) for u, x in zip(ups[30:], b, strict=True)]
+    assert after[2] < 0.05 and all(e < 0.05 for e in after[2:]), after[:5]
+    assert all(u.status == "ok" for u in ups[33:])
+

@@ -162,3 +162,40 @@ def test_the_frames_measured_air_sets_the_sound_speed(setup):
     stated, measured = radial_bias(False), radial_bias(True)
     assert stated < -0.004  # the stated 20 C: every fix short
     assert abs(measured) < abs(stated) - 0.003, (stated, measured)
+
+
+def _bench_walk_window(seed: int, start: int, stop: int, n: int = 200):
+    """Captures start..stop-1 of benchmarks/bench_track.py's walk ``seed``, exactly: the
+    random draws of the captures before ``start`` are made without their synthesis."""
+    scene = load_scene("dijk2003-office")
+    world = foreign.mismatched_office(scene)
+    rng = np.random.default_rng(seed)
+    path = foreign.walk(world, n, 10.0, 0.8, rng)
+    caps = []
+    for k in range(stop):
+        if k < start:  # foreign.tilted's and World.capture's draws (t0, headroom, noise)
+            rng.normal(size=3)
+            rng.uniform()
+            rng.uniform()
+            rng.normal(size=world.n_samples)
+            continue
+        axis = foreign.tilted(scene.receiver_axis, 4.0, rng)
+        caps.append(world.capture(path[k], axis=axis, snr_db=24.0, seed=rng, t0_s=(0.0, 200e-6)))
+    return path[start:stop], caps
+
+
+def test_the_track_does_not_slide_along_the_azimuth_ridge_seed_12(setup):
+    """Seed 12's walk, captures 108-127 (the benchmark's mismatched office): at 121 the
+    full search's fix 22 cm off on the ridge along the azimuth about the base station
+    (fitting as well as the truth) was the track's only measurement, with the stated 2 cm
+    across the line of sight; the track snapped onto it and followed the ridge to 46 cm,
+    every answer ``ok``. Now a full search's fix competes with the local fix by fit and
+    motion together, and the track stays within centimetres."""
+    scene, _, loc = setup
+    path, caps = _bench_walk_window(12, 108, 128)
+    tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    ups = [tr.update(c, seq=108 + k) for k, c in enumerate(caps)]
+    err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path, strict=True)])
+    ok = np.array([u.status == "ok" for u in ups])
+    assert ok.sum() >= 18
+    assert err[ok].max() < 0.12, np.round(err * 100, 1)
