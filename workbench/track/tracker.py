@@ -19,15 +19,19 @@ be. One capture, as a list of named stages:
    jump, or a lost track), when a hypothesis that may take over is too
    uncertain for a local search (a birth: its velocity is unknown), and every
    ``full_every`` captures: the locator's whole grid search, whose modes
-   update the hypotheses whose gates they fall in, and become new hypotheses
-   (births) with a penalty otherwise.
+   update the hypotheses whose gates they fall in (a locally measured
+   hypothesis takes a mode in its gate instead of its local fix where the
+   mode's fit and motion together are better), and become new hypotheses
+   (births) with a penalty otherwise. A birth the reported track could not
+   have reached at the motion model's top speed (a jump) must fit best
+   ``confirm_captures`` captures in a row before it is reported.
 4. **Update and weigh** (:mod:`workbench.track.hypotheses`): Kalman update with
    the fix, and the log weight gains the capture's evidence for the hypothesis
    (a hypothesis without a fix in a measured capture pays a miss).
 5. **Prune**: hypotheses that converged on one another are merged, those far
    less likely than the best are dropped, at most ``max_hypotheses`` are kept;
    a hypothesis that coasted for ``max_coast`` captures in a row is lost.
-6. **Report** the best hypothesis: position, velocity, covariance, a 1-sigma
+6. **Report** the best confirmed hypothesis: position, velocity, covariance, a 1-sigma
    accuracy radius, and a status: ``ok``, ``ambiguous`` (another hypothesis,
    far from the best, within a likelihood ratio of ``ambiguity_evidence``),
    ``coasted`` (predicted over, not measured), or the locator's status where
@@ -184,8 +188,8 @@ class TrackUpdate:
     covariance); coasted: predicted over, not measured; searched: "local",
     "full" or "none"; alternatives_m: other hypotheses' positions that fit
     nearly as well, with alternatives_log_ratio, the log likelihood ratio of each
-    against the best (negative); gap: captures missing (by sequence number)
-    before this one.
+    against the best (negative, or positive for a jump not yet confirmed); gap:
+    captures missing (by sequence number) before this one.
     """
 
     seq: int
