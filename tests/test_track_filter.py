@@ -272,6 +272,12 @@ def test_a_far_mode_fitting_better_in_two_of_three_captures_does_not_take_over_s
     assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups, truth, strict=True))
     assert all(u.status == "ok" for u in ups[:30] + ups[45:])
     assert any(u.status == "ambiguous" for u in ups[30:42])  # the other place is reported
+    tr = Tracker(Scripted())
+    for k, c in enumerate(caps[:38]):
+        u = tr.update(c, seq=k)
+    # the far place is likelier by its fits, but the reported track is the confirmed one
+    assert tr.hypotheses[0].log_w > tr.best.log_w and not tr.hypotheses[0].confirmed
+    assert np.allclose(tr.best.position_m, u.position_m)
 
 
 def test_a_far_mode_that_fits_best_three_captures_in_a_row_takes_over():

@@ -257,6 +257,12 @@ class Tracker:
         s = self._innovation_cov(h)
         return float(max(o.min_search_m, o.gate_sigma * np.sqrt(np.max(np.linalg.eigvalsh(s)))))
 
+    @property
+    def best(self) -> Hypothesis | None:
+        """The hypothesis the last update reported (None: no track). Not always
+        ``hypotheses[0]``, the likeliest: a jump not yet confirmed may be likelier."""
+        return self._leader()
+
     def _leader(self) -> Hypothesis | None:
         """The hypothesis reported: the likeliest confirmed one (else the likeliest)."""
         if not self.hypotheses:
