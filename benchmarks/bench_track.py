@@ -12,11 +12,15 @@ about 4 deg, SNR 24 dB, sampling 0-200 us after emission, and a walk at about
 own) and tracked, in the same run, on the same captures; then tracked with
 --smooth. Every capture that is not ``ok`` counts as a miss in the p90 (as
 issue 12 asks). Seeds: 12 and 1201-1203 were looked at while developing the
-tracker (round 1: 12; round 2: all four); 1301-1303 were held out, run once for
-the table. Wall-clock times on a shared machine are inflated by its load
-(printed per seed); the CPU time of the process (``time.process_time``, with
-NUMBA_NUM_THREADS=1) is what the capture costs, and both ratios are measured
-interleaved, capture by capture, in the same run.
+tracker (round 1: 12; round 2: all four; round 3: 12, 1201, 1203, 1302 printed
+capture by capture); 1301-1303 were held out in round 2, run once for its table (and
+looked at since); 1501-1503 were held out in round 3, run once for its table. The
+untracked locator runs stage 9 (off the LoS sphere, on main since round 2's end); the
+tracker's full searches do not (``LocatorMeasurer.full_off_sphere``). Wall-clock
+times on a shared machine are inflated by its load (printed per seed); the CPU
+time of the process (``time.process_time``, with NUMBA_NUM_THREADS=1) is what the
+capture costs, and both ratios are measured interleaved, capture by capture, in
+the same run.
 """
 
 from __future__ import annotations
