@@ -361,7 +361,7 @@ class TrackingLayer:
             tracker = self._ensure_tracker()
             upd = tracker.update(frame, seq=frame.seq)
             _forget_history(tracker)
-            best = tracker.hypotheses[0] if tracker.hypotheses else None
+            best = tracker.best  # the reported hypothesis: an unconfirmed jump may be likelier
             new_track = best is not None and best is not self._best
             word = track_word(upd, had_track=self._best is not None, new_track=new_track)
             if new_track:
