@@ -161,8 +161,12 @@ def main() -> None:
         sch = loc.options.off_sphere_schedule
         every = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, screen=False,
                                                                          side=False))
-        nogrid = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, side_grid=False))
-        ways = (("screened", loc), ("nogrid", nogrid), ("every", every),
+        screened = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, screen=True))
+        nogrid = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, screen=True,
+                                                                          side_grid=False))
+        unscreened = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, screen=False))
+        ways = (("screened", screened), ("nogrid", nogrid), ("unscreened", unscreened),
+                ("every", every),
                 ("off", loc.with_options(off_sphere=False)))
         t_of: dict[str, list[float]] = {w: [] for w, _ in ways}
         ran = 0
@@ -178,13 +182,15 @@ def main() -> None:
               f"them behind the screen): median / mean locate {med['screened'] * 1000:.0f} / "
               f"{mean['screened'] * 1000:.0f} ms with stage 9 screened, "
               f"{med['nogrid'] * 1000:.0f} / {mean['nogrid'] * 1000:.0f} ms screened without "
-              f"the side test's sphere grid, {med['every'] * 1000:.0f} / "
+              f"the side test's sphere grid, {med['unscreened'] * 1000:.0f} / "
+              f"{mean['unscreened'] * 1000:.0f} ms unscreened (the default), "
+              f"{med['every'] * 1000:.0f} / "
               f"{mean['every'] * 1000:.0f} ms on every capture (no screen, no side test: the "
               f"previous revision's stage 9), {med['off'] * 1000:.0f} / "
               f"{mean['off'] * 1000:.0f} ms without", flush=True)
         print("# ratios to without, median / mean: " + ", ".join(
             f"{w} {med[w] / med['off']:.2f} / {mean[w] / mean['off']:.2f}"
-            for w in ("screened", "nogrid", "every")), flush=True)
+            for w in ("screened", "nogrid", "unscreened", "every")), flush=True)
     if "--other-body" in args:  # the body of another size than the locator's H1 assumes
         w, d, h = (float(v) for v in args[args.index("--other-body") + 1].split(","))
         s = int(args[args.index("--other-seed") + 1]) if "--other-seed" in args else 2201

@@ -21,7 +21,7 @@ from workbench.match import Locator
 from workbench.scene import load_scene
 from workbench.study.calibrate import CalibrationError
 from workbench.study.objective import CalCapture
-from workbench.study.online import OnlineCalibrator, OnlineOptions, fit_lines
+from workbench.study.online import OnlineCalibrator, OnlineOptions, fit_lines, keep_previous
 from workbench.testing import World, mismatched_office, tilted, walk
 
 N_WALK = 36
@@ -67,7 +67,10 @@ def test_temperature_moves_toward_the_truth_and_chi2_improves(stated, refined):
     t = cur.values["temperature_c"]
     assert "temperature_c" not in cur.undetermined
     assert abs(t - TRUE_T) < abs(stated.air.temperature_c - TRUE_T) - 0.3, t
-    assert 0 < cur.sigma["temperature_c"] < 0.5
+    # the stated +- is calibrate's honest one (the captures' spread, the fixed parameters,
+    # the valley's priors): it covers the error
+    assert 0 < cur.sigma["temperature_c"] < 2.0
+    assert abs(t - TRUE_T) <= 3 * cur.sigma["temperature_c"], (t, cur.sigma["temperature_c"])
     assert cur.chi2_after < cur.chi2_stated
     assert cur.chi2_after <= cur.chi2_previous
     # the fitted scene carries the determined values, the others as stated
@@ -250,4 +253,24 @@ def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_with
     for k, a in enumerate("xyz"):
         n = f"room.size_m.{a}"
         assert abs(f.values[n] - stated.room.size_m[k]) <= 0.02, (n, f.values[n])
-        assert f.sigma[n] <= 0.01 + 1e-9  # the prior bounds the uncertainty
+        assert f.sigma[n] <= 0.02  # the prior (1 cm) and the fixed parameters bound it
+
+
+def test_a_window_that_cannot_decide_keeps_the_previous_revisions_value():
+    """Held-out walk 1401 (bench_track_refine): the last refit's window found the
+    temperature at the edge of its profile and put 21.1 C back to the stated 20 C. A
+    parameter an earlier revision determined keeps that value and its +-; one nobody
+    determined stays as stated; a tied pair is kept only as a pair."""
+    prev = SimpleNamespace(values={"temperature_c": 21.1, "room.size_m.x": 3.74, "a": 1.0, "b": 2.0},
+                           sigma={"temperature_c": 0.3, "room.size_m.x": 0.004, "a": 0.1, "b": 0.1},
+                           undetermined={"room.size_m.x": "as stated"})
+    variables = [["temperature_c"], ["room.size_m.x"], ["a", "b"], ["room.size_m.y"]]
+    undetermined = {"temperature_c": "edge", "room.size_m.x": "edge", "a": "edge",
+                    "room.size_m.y": "edge"}
+    values = {"temperature_c": 19.0, "room.size_m.x": 3.70, "a": 0.0, "b": 0.0, "room.size_m.y": 7.7}
+    sigma = {n: 9.0 for n in values}
+    kept = keep_previous(variables, undetermined, values, sigma, prev)
+    assert kept == {"temperature_c": "edge"}
+    assert values["temperature_c"] == 21.1 and sigma["temperature_c"] == 0.3
+    assert set(undetermined) == {"room.size_m.x", "a", "room.size_m.y"}
+    assert keep_previous(variables, dict(undetermined), dict(values), dict(sigma), None) == {}

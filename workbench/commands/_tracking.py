@@ -80,19 +80,51 @@ def measurer_for(locator: Locator) -> LocatorMeasurer:
 def tracked_rows(args: argparse.Namespace, locator: Locator,
                  frames: Iterator[CaptureFrame | AnnotationFrame],
                  emit: Callable[[dict[str, Any]], None],
-                 refiner: Any = None) -> list[dict[str, Any]]:
+                 refiner: Any = None, rows: list[dict[str, Any]] | None = None
+                 ) -> list[dict[str, Any]]:
     """Track every capture of ``frames``; ``emit`` each row as it is made (or, with
-    --smooth, all of them at the end); returns the rows.
+    --smooth, all of them at the end); returns the rows, appended to ``rows`` if given
+    (so that a caller interrupted by Ctrl-C still has every row made so far; with
+    --smooth the captures tracked before the interrupt are smoothed and emitted, then
+    the interrupt goes on).
 
     ``refiner`` (``--refine-room``, :class:`~workbench.commands._refine.Refiner`): each
     tracked capture is offered to it, rows get ``scene_revision``, and when a refit is
     accepted the tracker measures the later captures with its scene (keeping its
     hypotheses)."""
     tracker = Tracker(measurer_for(locator), TrackOptions(rate_hz=args.rate_hz))
+    rows = [] if rows is None else rows
+    kept: list[tuple[list[float] | None, int, int | None]] = []
+    try:
+        _track(args, tracker, locator, frames, emit, refiner, rows, kept)
+    except KeyboardInterrupt:
+        if args.smooth:
+            _emit_smoothed(tracker, kept, emit, rows)
+        raise
+    if args.smooth:
+        _emit_smoothed(tracker, kept, emit, rows)
+    return rows
+
+
+def _emit_smoothed(tracker: Tracker, kept: list[tuple[list[float] | None, int, int | None]],
+                   emit: Callable[[dict[str, Any]], None], rows: list[dict[str, Any]]) -> None:
+    for upd, (truth, n, revision) in zip(smooth(tracker), kept, strict=True):
+        r = row(upd, truth, n)
+        if revision is not None:
+            r["scene_revision"] = revision
+        rows.append(r)
+        emit(r)
+
+
+def _track(args: argparse.Namespace, tracker: Tracker, locator: Locator,
+           frames: Iterator[CaptureFrame | AnnotationFrame],
+           emit: Callable[[dict[str, Any]], None], refiner: Any,
+           rows: list[dict[str, Any]],
+           kept: list[tuple[list[float] | None, int, int | None]]) -> None:
+    """The forward pass of :func:`tracked_rows`: rows (or, with --smooth, what the
+    smoothed rows need) in ``rows`` / ``kept``."""
     by_air: dict[Any, Locator] = {}
     truths: dict[int, list[float]] = {}
-    rows: list[dict[str, Any]] = []
-    kept: list[tuple[list[float] | None, int, int | None]] = []
     n_frames = 0
     for fr in frames:
         if isinstance(fr, AnnotationFrame):
@@ -125,11 +157,3 @@ def tracked_rows(args: argparse.Namespace, locator: Locator,
         n_frames += 1
         if args.frames is not None and n_frames >= args.frames:
             break
-    if args.smooth:
-        for upd, (truth, n, revision) in zip(smooth(tracker), kept, strict=True):
-            r = row(upd, truth, n)
-            if revision is not None:
-                r["scene_revision"] = revision
-            rows.append(r)
-            emit(r)
-    return rows

@@ -243,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         if args.track:  # a motion model and hypotheses bound each search (docs/tracking.md)
-            rows = _tracking.tracked_rows(args, locator, frames, emit, refiner)
+            _tracking.tracked_rows(args, locator, frames, emit, refiner, rows)
             frames = iter(())
         for fr in frames:
             if isinstance(fr, AnnotationFrame):

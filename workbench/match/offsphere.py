@@ -104,8 +104,12 @@ class OffSphereSchedule:
     side: bool = True
     #: Screen before stage 9 (:func:`screen`): search only where stage 8 rejected the
     #: sphere, its best fit is worse than the stated errors explain, or two of the
-    #: estimate's paths arrive as one peak. False: wherever ``trigger_chi2`` says.
-    screen: bool = True
+    #: estimate's paths arrive as one peak. False (the default): wherever
+    #: ``trigger_chi2`` says, i.e. every capture. The screen costs 1.14x a locate
+    #: without stage 9 against 2.9x (median, clear captures), but it skipped held-out
+    #: e-h 1907 #4 (chi^2 0.66, no merged paths), which it left ``ok`` 1.81 m off: the
+    #: issue's rule (never a far-off ``ok``) comes before the speed.
+    screen: bool = False
     #: The screen's level of the sphere's fit, chi^2 per sample (1: the stated errors').
     screen_chi2: float = 1.0
     #: Modes of the side test refined (its coarse best starts, ``separation_m`` apart).

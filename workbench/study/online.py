@@ -72,8 +72,8 @@ from .calibrate import (
     _pulse_width,
     _robust,
     _scan,
-    _sigma,
     _temperature_of,
+    _uncertainty,
     _variables,
     capture_speed,
     header_lines,
@@ -191,6 +191,31 @@ class OnlineFit:
                  f"Fit quality (weighted chi^2 per sample): before {self.chi2_stated:.3f}, "
                  f"after {self.chi2_after:.3f}."]
         return lines + header_lines(self)
+
+
+
+def keep_previous(variables: list[list[str]], undetermined: dict[str, str],
+                  values: dict[str, float], sigma: dict[str, float],
+                  previous: OnlineFit | None) -> dict[str, str]:
+    """Keep the previous revision's value of what this window could not determine.
+
+    For every fitted variable (a list of tied names) that is undetermined now but was
+    determined by ``previous``, its names move from ``undetermined`` (edited in place)
+    to the returned ``{name: why}``, and ``values`` / ``sigma`` (edited in place) take
+    the previous revision's. A parameter nobody determined stays undetermined (its
+    stated value), so a window that cannot decide never undoes an earlier one.
+    """
+    kept: dict[str, str] = {}
+    if previous is None:
+        return kept
+    for vs in variables:
+        if all(n in undetermined and n in previous.values and n not in previous.undetermined
+               for n in vs):
+            for n in vs:
+                kept[n] = undetermined.pop(n)
+                values[n] = previous.values[n]
+                sigma[n] = previous.sigma[n]
+    return kept
 
 
 class OnlineCalibrator:
@@ -401,16 +426,20 @@ class OnlineCalibrator:
         if np.any(prob.weights[[i for i in range(len(caps)) if i not in screened]] < 1):
             x = _fit(prob, x, max_nfev=self.options.max_nfev)
             robust()
-        sig = _sigma(prob, x, self._width)
+        # calibrate's honest uncertainty: determined by the noise's curvature, the stated
+        # +- the total (the captures' spread, the fixed parameters, the valley's priors)
+        unc = _uncertainty(prob, x, self._width)
+        sig = unc.noise
         values = prob.values(x[:prob.n_global])
         sigma: dict[str, float] = {}
         undetermined: dict[str, str] = {}
         for i, vs in enumerate(variables):
             for n in vs:
-                sigma[n] = float(sig[i] * FIT_PARAMETERS[n].scale)
-                if not sigma[n] <= FIT_PARAMETERS[n].resolution:
+                noise = float(sig[i] * FIT_PARAMETERS[n].scale)
+                sigma[n] = float(unc.total[i] * FIT_PARAMETERS[n].scale)
+                if not noise <= FIT_PARAMETERS[n].resolution:
                     undetermined[n] = (f"not determined by the window: uncertainty "
-                                       f"{sigma[n]:.3g} {FIT_PARAMETERS[n].unit} > "
+                                       f"{noise:.3g} {FIT_PARAMETERS[n].unit} > "
                                        f"{FIT_PARAMETERS[n].resolution:g}")
                 elif n == "temperature_c" and edge_t is not None:  # the profile's edge
                     c_t, half, step = edge_t
@@ -424,6 +453,13 @@ class OnlineCalibrator:
                         undetermined[n] = (f"not determined by the window: at the edge of "
                                            f"the range scanned (stated +- {half:g} "
                                            f"{FIT_PARAMETERS[n].unit})")
+        # a window that cannot decide a parameter an earlier revision determined keeps
+        # that revision's value (and its +-) rather than going back to the stated one
+        # (measured: held-out walk 1401's last refit put 21.1 C back to the stated 20 C)
+        kept = keep_previous(variables, undetermined, values, sigma, prev)
+        for i, vs in enumerate(variables):
+            if vs[0] in kept:
+                x[i] = (values[vs[0]] - stated_values[vs[0]]) / FIT_PARAMETERS[vs[0]].scale
         chi2_after_caps = _chi2(prob, x)
         w = prob.weights > 0
         sizes = np.array([m.size for m in meas], dtype=float)
@@ -450,6 +486,8 @@ class OnlineCalibrator:
         accepted = not reason
         for n, why in undetermined.items():
             warnings.append(f"{n}: {why}; left as stated")
+        for n, why in kept.items():
+            warnings.append(f"{n}: {why}; kept at revision {self.revision}'s value")
         return OnlineFit(
             revision=self.revision + 1 if accepted else self.revision, accepted=accepted,
             scene=out_scene if accepted else self.scene_now,
