@@ -31,12 +31,11 @@ import sys
 import time
 
 import numpy as np
+from bench_track_live import walk_captures
 
 sys.path.insert(0, os.path.dirname(__file__))
 
 from workbench.match import Locator  # noqa: E402
-from workbench.scene import load_scene  # noqa: E402
-from workbench.testing import foreign  # noqa: E402
 from workbench.track import Tracker, TrackOptions, smooth  # noqa: E402
 from workbench.track.measure import LocatorMeasurer  # noqa: E402
 
@@ -58,14 +57,7 @@ def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray,
 
 
 def run(seed: int, n: int) -> None:
-    scene = load_scene("dijk2003-office")
-    world = foreign.mismatched_office(scene)
-    rng = np.random.default_rng(seed)
-    path = foreign.walk(world, n, 10.0, 0.8, rng)
-    caps = []
-    for x in path:
-        axis = foreign.tilted(scene.receiver_axis, 4.0, rng)
-        caps.append(world.capture(x, axis=axis, snr_db=24.0, seed=rng, t0_s=(0.0, 200e-6)))
+    scene, path, caps = walk_captures(seed, n)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
     # untracked and tracked alternate capture by capture, so both see the same machine

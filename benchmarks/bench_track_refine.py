@@ -32,10 +32,10 @@ import sys
 import time
 
 import numpy as np
+from bench_track_live import walk_captures
 
 from workbench.commands._tracking import measurer_for
 from workbench.match import Locator
-from workbench.scene import load_scene
 from workbench.study.fitparams import stated_value
 from workbench.study.objective import CalCapture
 from workbench.study.online import OnlineCalibrator, OnlineOptions
@@ -55,15 +55,8 @@ def stats(name: str, err: np.ndarray, ok: np.ndarray) -> str:
 
 
 def run(seed: int, n: int, every: int, window: int) -> None:
-    scene = load_scene("dijk2003-office")
-    world = foreign.mismatched_office(scene)
-    truth = world.as_scene(scene)
-    rng = np.random.default_rng(seed)
-    path = foreign.walk(world, n, 10.0, 0.8, rng)
-    caps = []
-    for x in path:
-        axis = foreign.tilted(scene.receiver_axis, 4.0, rng)
-        caps.append(world.capture(x, axis=axis, snr_db=24.0, seed=rng, t0_s=(0.0, 200e-6)))
+    scene, path, caps = walk_captures(seed, n)  # bench_track.py's walk, the same captures
+    truth = foreign.mismatched_office(scene).as_scene(scene)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
     load0 = os.getloadavg()[0]

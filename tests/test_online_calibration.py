@@ -69,8 +69,9 @@ def test_temperature_moves_toward_the_truth_and_chi2_improves(stated, refined):
     assert abs(t - TRUE_T) < abs(stated.air.temperature_c - TRUE_T) - 0.3, t
     # the stated +- is calibrate's honest one (the captures' spread, the fixed parameters,
     # the valley's priors): it covers the error
-    assert 0 < cur.sigma["temperature_c"] < 2.0
-    assert abs(t - TRUE_T) <= 3 * cur.sigma["temperature_c"], (t, cur.sigma["temperature_c"])
+    # (a 24-capture window: about 2 C, where the noise alone claimed 0.1)
+    assert 0 < cur.sigma["temperature_c"] < 5.0
+    assert abs(t - TRUE_T) <= 2 * cur.sigma["temperature_c"], (t, cur.sigma["temperature_c"])
     assert cur.chi2_after < cur.chi2_stated
     assert cur.chi2_after <= cur.chi2_previous
     # the fitted scene carries the determined values, the others as stated
