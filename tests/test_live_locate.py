@@ -54,3 +54,33 @@ def test_live_locate_equals_recorded_locate(tmp_path):
         assert a["error_m"] < 0.05
     assert rows_live[-1]["summary"]["frames"] == 3
     assert rows_live[-1]["summary"]["lost_captures"] == 0
+
+
+def test_tracked_live_rows_are_in_the_summary_after_ctrl_c():
+    """``locate --serial --track`` stopped by Ctrl-C: the summary counted 0 frames (the
+    tracked rows were handed back only at the end of the stream), now every row printed."""
+    import signal
+
+    dev = subprocess.Popen(
+        [sys.executable, "-m", "workbench", "emulate", "dijk2003-office", "--pty", "--rx", "2.6",
+         "1.7", "1.27", "--rate-hz", "5", "--seed", "8"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert dev.stdout is not None
+        m = re.fullmatch(r"device: (\S+)\n", dev.stdout.readline())
+        assert m
+        loc = subprocess.Popen([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
+                                "--serial", m.group(1), "--track", "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        assert loc.stdout is not None
+        rows = [json.loads(loc.stdout.readline()) for _ in range(3)]
+        loc.send_signal(signal.SIGINT)
+        rest, _ = loc.communicate(timeout=TIMEOUT)
+        rows += [json.loads(x) for x in rest.splitlines()]
+    finally:
+        dev.terminate()
+        dev.communicate(timeout=TIMEOUT)
+    summary = rows[-1]["summary"]
+    assert "status" in rows[0] and "velocity_mps" in rows[0]
+    assert summary["frames"] == len(rows) - 1 >= 3
+    assert summary["located"] >= 3
