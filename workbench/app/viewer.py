@@ -65,8 +65,11 @@ GIZMO_SCALE_PX = 150.0
 MAP_INTERVAL_S = 1.0
 
 #: a live source's LoS sphere (a mesh clipped to the room and its colours, ~20 ms, a few
-#: hundred kB to each browser) is repainted at most this often; the estimate is per capture
-SPHERE_INTERVAL_S = 0.25
+#: hundred kB to each browser) is repainted at most this often; the estimate is per capture.
+#: Measured: headless Chromium's memory grows by about 0.2 MB per repainted sphere (viser
+#: 1.1.1 disposes the old one; the growth is in the browser), 46 MB a minute in the
+#: 10-minute soak at 0.25 s; once a second is a quarter of that
+SPHERE_INTERVAL_S = 1.0
 
 #: keys of the jobs that run on the slow runner
 _SLOW = ("capture", "model", "repaint", "export", "obstacles")
