@@ -66,9 +66,11 @@ MAP_INTERVAL_S = 1.0
 
 #: a live source's LoS sphere (a mesh clipped to the room and its colours, ~20 ms, a few
 #: hundred kB to each browser) is repainted at most this often; the estimate is per capture.
-#: Measured: headless Chromium's memory grows by about 0.2 MB per repainted sphere (viser
-#: 1.1.1 disposes the old one; the growth is in the browser), 46 MB a minute in the
-#: 10-minute soak at 0.25 s; once a second is a quarter of that
+#: Once a second (was 0.25 s): a user needs no more, and headless Chromium's memory grew
+#: about 0.2 MB per repainted sphere in a viser-only experiment (viser 1.1.1 disposes the
+#: old one). The browser's growth in the soak did not fall with it (bench_track_viewer:
+#: 46 MB a minute at 0.25 s over 10 minutes, 70 MB a minute at 1 s over 3): most of it
+#: comes from elsewhere, not found yet
 SPHERE_INTERVAL_S = 1.0
 
 #: keys of the jobs that run on the slow runner
