@@ -85,8 +85,10 @@ def test_corner_base_station_truth_among_the_alternatives(office):
     assert min(np.linalg.norm(c - cap.truth_m) for c in cands) < 0.05
     assert min(np.linalg.norm(c - image) for c in cands) < 0.05
     # the mirror search of vertical mid-planes only (as before) misses it: the test
-    # proves something
-    old = LocateOptions(schedule=RefineSchedule(mirror_diagonals=False, mirror_axis_deg=180.0))
+    # proves something (stage 9 off: its side test, on every capture by default, starts
+    # from mirror images too and would find it by another road)
+    old = LocateOptions(schedule=RefineSchedule(mirror_diagonals=False, mirror_axis_deg=180.0),
+                        off_sphere=False)
     res_old = Locator(scene, old).locate(cap)
     assert min(np.linalg.norm(c - cap.truth_m)
                for c in [res_old.position_m, *res_old.alternatives_m]) > 0.1

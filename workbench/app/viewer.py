@@ -69,8 +69,9 @@ MAP_INTERVAL_S = 1.0
 #: Once a second (was 0.25 s): a user needs no more, and headless Chromium's memory grew
 #: about 0.2 MB per repainted sphere in a viser-only experiment (viser 1.1.1 disposes the
 #: old one). The browser's growth in the soak did not fall with it (bench_track_viewer:
-#: 46 MB a minute at 0.25 s over 10 minutes, 70 MB a minute at 1 s over 3): most of it
-#: comes from elsewhere, not found yet
+#: 46 MB a minute at 0.25 s over 10 minutes, 70 MB a minute at 1 s over 3): in the same
+#: experiment each GUI image update (the match and orientation maps) grew it by its decoded
+#: bitmap, 0.5 MB (viser revokes the image's URL), and line, mesh and markdown updates not
 SPHERE_INTERVAL_S = 1.0
 
 #: keys of the jobs that run on the slow runner

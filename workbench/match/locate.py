@@ -550,10 +550,18 @@ class Locator:
             alt = ModeFit(v.rival.position_m.copy(), self.model.speed_m_s, -v.rival.chi2,
                           chi2=v.rival.chi2)
             msg = f"{dec.message}; {v.message}" if dec.message else v.message
+            alts, ratios = list(dec.alternatives), list(dec.likelihood_ratios)
+            # a rival at an alternative already listed is that alternative (measured:
+            # golden cases listed one position twice, 0-2 mm apart): no duplicate
+            near = [i for i, a in enumerate(alts) if np.linalg.norm(
+                np.asarray(a.position_m) - alt.position_m) < self.options.separation_m]
+            if near:
+                ratios[near[0]] = min(ratios[near[0]], v.rival_ratio)  # L_best / L_alt
+            else:
+                alts.append(alt)
+                ratios.append(v.rival_ratio)
             return (dataclasses.replace(dec, status="ambiguous", message=msg,
-                                        alternatives=[*dec.alternatives, alt],
-                                        likelihood_ratios=[*dec.likelihood_ratios,
-                                                           v.rival_ratio]), None)
+                                        alternatives=alts, likelihood_ratios=ratios), None)
         if not v.blocked:
             return dec, None
         return (dataclasses.replace(dec, status="los_blocked", alternatives=[],
