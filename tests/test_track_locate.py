@@ -185,10 +185,9 @@ def _bench_walk_window(seed: int, start: int, stop: int, n: int = 200):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "not reproducible run to run: passed in 5 runs here (the file alone, with the tracker "
-    "tests, in a fresh venv), failed once in the full suite of a fresh-clone CI run at "
-    "126dfb3, sliding to 46 cm as before the fix; the source of the difference is not "
-    "found (see the closing note of this stop)"))
+    "depends on the tests run before it: passes alone, with the tracker tests, with "
+    "test_jit and in a fresh venv (6 runs); fails in the full suite (both fresh-clone CI "
+    "runs of this stop), sliding to 46 cm as before the fix; the state is not found"))
 def test_the_track_does_not_slide_along_the_azimuth_ridge_seed_12(setup):
     """Seed 12's walk, captures 108-127 (the benchmark's mismatched office): at 121 the
     full search's fix 22 cm off on the ridge along the azimuth about the base station
