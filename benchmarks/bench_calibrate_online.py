@@ -33,6 +33,18 @@ from workbench.study.online import OnlineCalibrator, OnlineOptions
 from workbench.testing import mismatched_office, tilted, walk
 
 
+def parameter_lines(f, truth) -> list[str]:
+    """One line per parameter of a refit ``f``: stated, fitted +- sigma, the truth (a
+    scene) and the error (also used by bench_track_refine.py)."""
+    out = []
+    for n in f.stated_values:
+        tv = stated_value(truth, n)
+        tag = "  (undetermined: as stated)" if n in f.undetermined else ""
+        out.append(f"    {n:22s} stated {f.stated_values[n]:9.4f}  fitted {f.values[n]:9.4f} "
+                   f"+- {f.sigma[n]:8.4f}  truth {tv:9.4f}  error {f.values[n] - tv:+8.4f}{tag}")
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--captures", type=int, default=60)
@@ -81,11 +93,8 @@ def main() -> int:
                   f"{len(f.used)} used, {len(f.rejected)} rejected; chi2/sample stated "
                   f"{f.chi2_stated:.3f}, previous {f.chi2_previous:.3f}, fitted {f.chi2_after:.3f}; "
                   f"{refits[-1][2]:.1f} s wall, {refits[-1][3]:.1f} s CPU", flush=True)
-            for n in f.stated_values:
-                tv = stated_value(truth, n)
-                tag = "  (undetermined: as stated)" if n in f.undetermined else ""
-                print(f"    {n:22s} stated {f.stated_values[n]:9.4f}  fitted {f.values[n]:9.4f} "
-                      f"+- {f.sigma[n]:8.4f}  truth {tv:9.4f}  error {f.values[n] - tv:+8.4f}{tag}")
+            for line in parameter_lines(f, truth):
+                print(line, flush=True)
     loc_med = float(np.median(t_loc))
     add_med = float(np.median(t_add))
     cpu = [r[3] for r in refits]

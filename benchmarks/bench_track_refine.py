@@ -32,6 +32,7 @@ import sys
 import time
 
 import numpy as np
+from bench_calibrate_online import parameter_lines
 from bench_track_live import walk_captures
 
 from workbench.commands._tracking import measurer_for
@@ -93,12 +94,8 @@ def run(seed: int, n: int, every: int, window: int) -> None:
             print(f"refit after capture {k}: {what}; {len(f.used)} used, {len(f.rejected)} "
                   f"rejected; chi2/sample stated {f.chi2_stated:.3f}, previous "
                   f"{f.chi2_previous:.3f}, fitted {f.chi2_after:.3f}; {cpu:.1f} s CPU", flush=True)
-            for p in f.stated_values:
-                tv = stated_value(truth, p)
-                tag = "  (undetermined: as stated)" if p in f.undetermined else ""
-                print(f"    {p:22s} stated {f.stated_values[p]:9.4f}  fitted {f.values[p]:9.4f}"
-                      f" +- {f.sigma[p]:8.4f}  truth {tv:9.4f}  error {f.values[p] - tv:+8.4f}"
-                      f"{tag}", flush=True)
+            for line in parameter_lines(f, truth):
+                print(line, flush=True)
     walked = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     print(f"# walk seed {seed}: {n} captures at 10 Hz, {walked:.1f} m; load average "
           f"{load0:.1f} -> {os.getloadavg()[0]:.1f}")

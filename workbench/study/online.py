@@ -193,7 +193,6 @@ class OnlineFit:
         return lines + header_lines(self)
 
 
-
 def keep_previous(variables: list[list[str]], undetermined: dict[str, str],
                   values: dict[str, float], sigma: dict[str, float],
                   previous: OnlineFit | None) -> dict[str, str]:
