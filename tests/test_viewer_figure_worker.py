@@ -34,6 +34,7 @@ from workbench.capture import (
     CaptureFrame,
     ReplaySource,
     SerialSource,
+    SourceState,
     encode_frame,
 )
 from workbench.capture.decoder import read_usig
@@ -215,6 +216,9 @@ def test_captures_skipped_by_the_viewer_under_load_every_capture_is_tracked(
                         require_client=False, track=True)
     v.start()
     try:
+        # pyserial flushes the port's input when it opens it: bytes written before the
+        # viewer's reader has the port open are lost (CI's loaded run lost the first)
+        assert v.source is not None and v.source.wait_for_state(SourceState.CONNECTED, 60)
         th = pty.write(wire)  # a burst: 24 captures as fast as the pty takes them
         th.join(60)
         assert wait_for(lambda: len(v.seqs) >= N_CAPTURES or bool(v.errors), 240), (
@@ -261,6 +265,7 @@ def live(office: Scene) -> Iterator[tuple[RecordingViewer, Pty]]:
                         require_client=True, track=True)
     v.start()
     try:
+        assert v.source is not None and v.source.wait_for_state(SourceState.CONNECTED, 60)
         yield v, pty
     finally:
         v.stop()
