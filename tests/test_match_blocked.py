@@ -22,8 +22,9 @@ from workbench.match.blocked import fit_p_value, los_check
 from workbench.match.decide import Decision
 from workbench.match.offsphere import screen
 from workbench.match.refine import ModeFit
+from workbench.match.schedule import RefineSchedule
 from workbench.scene import Scene
-from workbench.testing import ForeignCapture, World, holder_capture
+from workbench.testing import ForeignCapture, World, holder_capture, person, random_positions
 from workbench.testing.foreign import BoxObstacle
 
 
@@ -227,3 +228,52 @@ def test_screen_skips_a_clear_capture(world: World, office: Scene, locator: Loca
     # (chi^2 0.66, no merged paths) and left it ok 1.81 m off
     assert not locator.options.off_sphere_schedule.screen
     assert "off_sphere" in locator.locate(cap.samples, t0_s=cap.t0_s).timings_s
+
+
+def _foreign_holder_set(world: World, seed: int, n: int) -> list[ForeignCapture]:
+    """``benchmarks/bench_foreign.py``'s set e-h drawn the way it draws it (its ``holder``
+    maker, the same calls on the same generator): the holder's body 0.45 m behind the
+    receiver, facing a random direction."""
+    rng = np.random.default_rng(seed)
+    size, base = np.asarray(world.room_m), np.asarray(world.base_position_m)
+    out = []
+    for _ in range(n):
+        while True:
+            p = random_positions(world, 1, rng)[0]
+            phi = rng.uniform(0.0, 2 * np.pi)
+            f = np.array([np.cos(phi), np.sin(phi)])
+            c = p[:2] - 0.45 * f
+            body = person(float(c[0]), float(c[1]), facing="y" if abs(f[1]) >= abs(f[0]) else "x",
+                          name="holder")
+            if np.all(c > 0.3) and np.all(c < size[:2] - 0.3) and not body.contains(base):
+                break
+        out.append(world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
+                                 extra_obstacles=(body,)))
+    return out
+
+
+def test_foreign_e_h_1707_4_holder_beside_is_not_ok_33_cm_off(world: World, office: Scene,
+                                                            locator: Locator) -> None:
+    """Regression, held-out ``bench_foreign.py --reseed 700`` set e-h (seed 1707) capture 4:
+    ``ok`` 33 cm off with the LoS clear (the holder's body on the receiver's +x side). Its
+    answer was a local optimum on the LoS sphere (chi^2 0.74); the truth, 33 cm away, fits
+    better (0.64) but lies inside the answer's 0.5 m mode separation, so no mode started
+    there. The inner modes (``RefineSchedule.inner_modes``, stage 6d) refine it: located."""
+    cap = _foreign_holder_set(world, 1707, 5)[4]
+    assert not cap.los_blocked
+    no_inner = LocateOptions(off_sphere=False, schedule=RefineSchedule(inner_modes=0))
+    old = Locator(office, no_inner).locate(cap.samples, t0_s=cap.t0_s)
+    assert old.status == "ok" and old.position_m is not None  # the case reproduces
+    assert np.linalg.norm(old.position_m - cap.position_m) > 0.30
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)  # the default: inner modes, stage 9
+    assert r.status == "ok" and r.position_m is not None, (r.status, r.message)
+    assert np.linalg.norm(r.position_m - cap.position_m) < 0.05
+    assert r.chi2 is not None and old.chi2 is not None and r.chi2 < old.chi2
+
+
+def test_inner_modes_are_validated_and_can_be_switched_off(office: Scene) -> None:
+    with pytest.raises(ParameterError):
+        Locator(office, LocateOptions(schedule=RefineSchedule(inner_modes=-1)))
+    with pytest.raises(ParameterError):
+        Locator(office, LocateOptions(schedule=RefineSchedule(inner_separation_m=0.0)))
+    Locator(office, LocateOptions(schedule=RefineSchedule(inner_modes=0)))

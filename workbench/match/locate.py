@@ -476,8 +476,10 @@ class Locator:
         modes = self._modes(grid, match, near_m=problem.near_m, mirrors=mirrors)
         starts = [ModeFit(grid.positions[i], problem.model.speed_m_s, float(match[i]))
                   for i in modes]
+        inner = [ModeFit(grid.positions[i], problem.model.speed_m_s, float(match[i]))
+                 for i in self._inner_modes(grid, match, modes)]
         fits, model_error = refine_modes(problem, ctx_coarse, ctx, starts, mirrors=mirrors,
-                                         options=opt)
+                                         options=opt, inner=inner)
         timings["refine"] = timings.get("refine", 0.0) + time.perf_counter() - t
         k_eff = ctx.s.size / self.pulses.pulse_width
         dec = decide(fits, k_eff=k_eff, ambiguity_evidence=opt.ambiguity_evidence,
@@ -710,6 +712,16 @@ class Locator:
                                picked=modes, pool=opt.schedule.mode_pool)
         return modes
 
+    def _inner_modes(self, grid: SphereGrid, match: np.ndarray, modes: list[int]) -> list[int]:
+        """Stage 5c: the grid's best candidates at least ``inner_separation_m`` from every
+        mode and each other (``RefineSchedule.inner_modes`` of them): inside a mode's 0.5 m,
+        where a second optimum is never refined otherwise (:func:`refine_modes`)."""
+        sch = self.options.schedule
+        if sch.inner_modes == 0:
+            return []
+        return pick_modes(grid, match, n=sch.inner_modes, separation_m=sch.inner_separation_m,
+                          picked=modes, pool=sch.mode_pool)[len(modes):]
+
     def problem(self, grid: SphereGrid, r_los: float, window: tuple[float, float]) -> Problem:
         """The refinement problem of one LoS hypothesis: the ray model of the region of
         its candidates ``grid`` and of the window's path lengths, with everything
@@ -728,12 +740,17 @@ class Locator:
 
 
 def refine_modes(problem: Problem, ctx_coarse: MatchContext, ctx: MatchContext,
-                 starts: list[ModeFit], *, mirrors: list[Mirror], options: LocateOptions
+                 starts: list[ModeFit], *, mirrors: list[Mirror], options: LocateOptions,
+                 inner: list[ModeFit] | None = None
                  ) -> tuple[list[ModeFit], tuple[float, float] | None]:
     """Stages 5-6 of the module docstring: every mode refined and fitted; the model error.
 
     Returns the refined modes with their full-rate chi^2 (stated weights) and the
     model error (eps, timing scale) they were finally fitted with (None unless wls).
+    ``inner``: starts inside the modes' separation (:meth:`Locator._inner_modes`), refined
+    last with the same scans and weights; one is kept only where it lands farther than
+    ``near_m`` from every refined mode and fits better than the best of them (stage 6d:
+    the modes, the model error and every other answer stay as they were).
     """
     sch, opt = problem.schedule, options
     c0 = problem.model.speed_m_s
@@ -750,7 +767,8 @@ def refine_modes(problem: Problem, ctx_coarse: MatchContext, ctx: MatchContext,
     # Stage 1, every mode: the scan about its grid point and its fit.
     fits = with_chi2(problem, ctx, [first_scan(problem, ctx_coarse, s.position_m, c0,
                                                start="narrow") for s in starts])
-    if min(f.chi2 for f in fits) > sch.second_opinion_chi2:
+    wide = min(f.chi2 for f in fits) > sch.second_opinion_chi2
+    if wide:
         # Even the best fit is worse than the noise and the stated model errors
         # explain: the model is off, its landscape is shifted, and a mode's true
         # optimum may lie outside the scans about its grid point. Second opinion:
@@ -792,6 +810,22 @@ def refine_modes(problem: Problem, ctx_coarse: MatchContext, ctx: MatchContext,
         j = min(near, key=lambda j: fits[j].chi2)
         if rm.chi2 < fits[j].chi2:
             fits[j] = rm
+    # Stage 6d: inner starts, kept only where they find a better optimum of their own;
+    # one whose first scan is clearly worse than the best fit (the ambiguity test's
+    # likelihood ratio) is not refined further (a saving: the fine scans and polish gain
+    # far less than that).
+    k_eff = ctx.s.size / problem.pulses.pulse_width
+    for s in inner or []:
+        f = with_chi2(problem, ctx, [first_scan(problem, ctx_coarse, s.position_m, c0,
+                                                start="wide" if wide else "narrow")])[0]
+        top = min(g.chi2 for g in fits)
+        if (f.chi2 - top) * k_eff / max(1.0, top) >= 2.0 * np.log(opt.ambiguity_evidence):
+            continue
+        f = finish(f, weights, h, reach)
+        if (f.chi2 < min(g.chi2 for g in fits)
+                and all(np.linalg.norm(f.position_m - g.position_m) > problem.near_m
+                        for g in fits)):
+            fits.append(f)
     return fits, model_error
 
 

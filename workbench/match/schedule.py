@@ -21,6 +21,16 @@ class RefineSchedule:
 
     #: Candidates examined for well-separated modes, at most (best first).
     mode_pool: int = 2000
+    #: Inner modes (stage 6d, :func:`~workbench.match.locate.refine_modes`): the grid's best
+    #: candidates at least ``inner_separation_m`` from every mode and from each other, this
+    #: many at most, refined like the modes; one that lands farther than the near distance
+    #: from every refined mode and fits better than the best is kept (0: none). Why: the
+    #: modes are 0.5 m apart, so a second optimum 0.15-0.5 m from the best one is never
+    #: refined (measured: foreign e-h 1707 #4, the holder's body beside the receiver, ``ok``
+    #: 33 cm off with chi^2 0.74 while the truth, rank 5 on the grid, fits with 0.64).
+    inner_modes: int = 2
+    #: ... at least this far from every mode and from each other, m.
+    inner_separation_m: float = 0.2
     #: The near modes and mirror images are this many grid steps apart (about
     #: the reach of one mode's scans).
     near_steps: float = 2.0
@@ -98,6 +108,10 @@ class RefineSchedule:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == "mirror_diagonals":
+                continue
+            if f.name == "inner_modes":
+                if v < 0:
+                    raise ParameterError(f"schedule.inner_modes must be >= 0, got {v!r}")
                 continue
             if f.name == "model_error_fractions":
                 if not v or any(not 0.0 <= a <= 1.0 for a in v):
