@@ -3,7 +3,10 @@ where a person the scene does not know of stands between the receiver and the ba
 station, and on a clear-LoS control set.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_blocked.py [--n 20] [--seeds 2001,2002] [--detail]
-        [--other-body 0.40,0.25,1.65 --other-seed 2201] [--timing 8 [--timing-seed 2601]]
+        [--other-body 0.40,0.25,1.65 --other-seed 2201] [--timing 8 [--timing-seed 2601]] [--screen]
+
+``--screen``: every set located again with stage 9 behind its screen
+(``OffSphereSchedule(screen=True)``), rows ``blocked-s`` / ``clear-s`` / ``body-b-s``.
 
 Captures from :mod:`workbench.testing.foreign` in the exact world of the shipped scene
 ``dijk2003-office``, SNR 24-30 dB, positions uniform in the room (0.2 m from the walls,
@@ -149,10 +152,15 @@ def main() -> None:
     print(f"{'set':<8} {'seed':>5} {'n':>3}  {'statuses':<44} {'median_cm':>9} {'p90_cm':>8} "
           f"{'max_ok_cm':>9} {'ok>30cm':>7} {'loc<=30':>7} {'loc>30':>7} {'ms':>7} "
           f"{'off_ms':>7} {'off_max':>7} {'s9ran':>5}", flush=True)
+    screened = loc.with_options(off_sphere_schedule=dataclasses.replace(
+        loc.options.off_sphere_schedule, screen=True))
     for seed in seeds:
         for name, towards, s in (("blocked", True, seed), ("clear", False, seed + 500)):
             res = run(loc, world, s, n, towards=towards, detail=detail)
             print(row(name, s, res), flush=True)
+            if "--screen" in args:
+                res = run(screened, world, s, n, towards=towards, detail=detail)
+                print(row(name + "-s", s, res), flush=True)
     if "--timing" in args:  # stage 9's cost: the same captures located three ways
         k = int(args[args.index("--timing") + 1])
         ts = int(args[args.index("--timing-seed") + 1]) if "--timing-seed" in args else 2601
@@ -196,6 +204,9 @@ def main() -> None:
         s = int(args[args.index("--other-seed") + 1]) if "--other-seed" in args else 2201
         res = run(loc, world, s, n, towards=True, detail=detail, body_m=(w, d, h))
         print(row("body-b", s, res) + f"   (body {w} x {d} x {h} m)", flush=True)
+        if "--screen" in args:
+            res = run(screened, world, s, n, towards=True, detail=detail, body_m=(w, d, h))
+            print(row("body-b-s", s, res) + f"   (body {w} x {d} x {h} m)", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,11 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
-    python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K]
+    python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs).
+``--screen``: every set located again with stage 9 behind its screen
+(``OffSphereSchedule(screen=True)``), a row ``screen on`` after the default's, with how many
+captures the screen sent to stage 9.
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -44,6 +47,7 @@ captures (cm); the largest error among ok; ok answers more than 30 cm off; ok wi
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -224,11 +228,24 @@ def main() -> None:
                     sub = Evaluation(truth_m=ev.truth_m[idx], results=[ev.results[i] for i in idx],
                                      errors_m=ev.errors_m[idx], elapsed_s=ev.elapsed_s[idx])
                     print(_row(f"  {label} ({len(idx)})", seed, sub, [caps[i] for i in idx]), flush=True)
-        bad = [(i, ev.statuses[i], ev.errors_m[i]) for i in range(len(caps))
-               if ev.statuses[i] != "ok" or ev.errors_m[i] > 0.30]
-        if bad:
-            print("    not ok or > 30 cm: " + ", ".join(
-                f"#{i} {st} {e * 100:.0f} cm" if np.isfinite(e) else f"#{i} {st}" for i, st, e in bad))
+        _bad(ev, caps)
+        if "--screen" in args:  # the same captures, stage 9 behind its screen
+            base = Locator(other) if other is not None else loc
+            screened = base.with_options(off_sphere_schedule=dataclasses.replace(
+                base.options.off_sphere_schedule, screen=True))
+            ev_s, caps_s = run_set(screened, seed, make, n)
+            sent = sum("off_sphere" in r.timings_s for r in ev_s.results)
+            print(_row("  screen on", seed, ev_s, caps_s) + f"   stage 9 ran on {sent}", flush=True)
+            _bad(ev_s, caps_s)
+
+
+def _bad(ev: Evaluation, caps: list[ForeignCapture]) -> None:
+    bad = [(i, ev.statuses[i], ev.errors_m[i]) for i in range(len(caps))
+           if ev.statuses[i] != "ok" or ev.errors_m[i] > 0.30]
+    if bad:
+        print("    not ok or > 30 cm: " + ", ".join(
+            f"#{i} {st} {e * 100:.0f} cm" if np.isfinite(e) else f"#{i} {st}" for i, st, e in bad),
+            flush=True)
 
 
 if __name__ == "__main__":

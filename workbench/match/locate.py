@@ -131,6 +131,7 @@ from .offsphere import (
     screen,
     side_search,
     side_starts,
+    unexplained_share,
 )
 from .offsphere import search as off_sphere_search
 from .orientation import AxisPrior, ImuLike, axis_uncertainty
@@ -138,7 +139,7 @@ from .polish import model_error_scales, polish
 from .pulse import build_pulse_tables
 from .refine import ModeFit, Problem, fine_scans, first_scan, with_chi2
 from .schedule import RefineSchedule
-from .score import METRICS, predict, scores
+from .score import METRICS, expected_envelopes, predict, scores
 
 __all__ = ["METRICS", "LocateOptions", "LocateResult", "MatchContext", "Locator",
            "RefineSchedule", "locate", "refine_modes"]
@@ -487,7 +488,8 @@ class Locator:
         if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
             dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
         located = None
-        if problem.metric == K.WLS and opt.off_sphere and self._needs_off_sphere(dec):
+        if problem.metric == K.WLS and opt.off_sphere and self._needs_off_sphere(dec, ctx,
+                                                                                  problem.axis):
             # stage 9: off the sphere, and a body beside the receiver (offsphere.py)
             t = time.perf_counter()
             dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis,
@@ -532,18 +534,23 @@ class Locator:
             dec = self._apply(dec, self._side_verdict(dec, axis, starts, common))[0]
         return dec, located
 
-    def _needs_off_sphere(self, dec: Decision) -> bool:
+    def _needs_off_sphere(self, dec: Decision, ctx: MatchContext, axis: np.ndarray) -> bool:
         """Whether stage 9 searches this capture: the cheap screen
-        (:func:`~workbench.match.offsphere.screen`), or without it ``trigger_chi2``."""
+        (:func:`~workbench.match.offsphere.screen`, with the answer's unexplained share on
+        the window ``ctx``), or without it ``trigger_chi2``."""
         sch = self.options.off_sphere_schedule
         if not sch.screen:
             return dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2
         p = self.pulses
+        e = expected_envelopes(self.model, dec.best.position_m[None], dec.best.speed_m_s,
+                               axis=axis, t_origin_s=ctx.t_origin_s, table=self.table,
+                               comp=ctx.comp)[0]
         return screen(dec.status, dec.best.chi2, dec.best.position_m,
                       base_m=np.asarray(self.scene.base_position_m, dtype=float),
                       room_m=np.asarray(self.scene.room.size_m, dtype=float),
                       resolution_m=p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s,
-                      sch=sch) is not None
+                      sch=sch, unexplained=unexplained_share(ctx.s, ctx.w, e[:ctx.s.size])
+                      ) is not None
 
     def _apply(self, dec: Decision, v: Verdict) -> tuple[Decision, np.ndarray | None]:
         """A verdict of stage 9 applied to the decision: a rival makes it ``ambiguous``, a
