@@ -20,9 +20,10 @@ from workbench.errors import ParameterError
 from workbench.match import LocateOptions, Locator
 from workbench.match.blocked import fit_p_value, los_check
 from workbench.match.decide import Decision
-from workbench.match.offsphere import screen
+from workbench.match.offsphere import screen, unexplained_share
 from workbench.match.refine import ModeFit
 from workbench.match.schedule import RefineSchedule
+from workbench.match.score import expected_envelopes
 from workbench.scene import Scene
 from workbench.testing import ForeignCapture, World, holder_capture, person, random_positions
 from workbench.testing.foreign import BoxObstacle
@@ -205,18 +206,28 @@ def test_screen_sends_a_blocked_capture_that_stage_8_accepts(world: World, offic
     assert np.linalg.norm(r.position_m - cap.position_m) < 0.10
 
 
+def _unexplained(locator: Locator, r) -> float:
+    """The screen's unexplained share of result r's answer on its own window."""
+    ctx = r.context
+    e = expected_envelopes(locator.model, r.position_m[None], r.speed_m_s, axis=r.axis,
+                           t_origin_s=ctx.t_origin_s, table=locator.table, comp=ctx.comp)[0]
+    return unexplained_share(ctx.s, ctx.w, e[:ctx.s.size])
+
+
 def test_screen_skips_a_clear_capture(world: World, office: Scene, locator: Locator) -> None:
-    """Development seed 2501 (a person behind the holder, the LoS clear), capture 0: the
-    sphere's answer fits within the stated errors and no two of its paths merge, so stage 9
-    is skipped and the answer is stage 8's."""
-    cap = _set(world, 2501, 1, towards=False)[0]
+    """Development seed 2501 (a person behind the holder, the LoS clear), capture 2: the
+    sphere's answer fits within the stated errors, no two of its paths merge and most of its
+    misfit is not unexplained energy, so stage 9 is skipped and the answer is stage 8's."""
+    cap = _set(world, 2501, 3, towards=False)[2]
     s8 = locator.with_options(off_sphere=False).locate(cap.samples, t0_s=cap.t0_s)
     assert s8.status == "ok" and s8.position_m is not None and s8.chi2 is not None
+    share = _unexplained(locator, s8)
+    assert share < locator.options.off_sphere_schedule.screen_unexplained
     assert screen(s8.status, s8.chi2, s8.position_m,
                   base_m=np.asarray(office.base_position_m, dtype=float),
                   room_m=np.asarray(office.room.size_m, dtype=float),
                   resolution_m=_resolution(locator),
-                  sch=locator.options.off_sphere_schedule) is None
+                  sch=locator.options.off_sphere_schedule, unexplained=share) is None
     screened = locator.with_options(off_sphere_schedule=dataclasses.replace(
         locator.options.off_sphere_schedule, screen=True))
     r = screened.locate(cap.samples, t0_s=cap.t0_s)
@@ -277,3 +288,40 @@ def test_inner_modes_are_validated_and_can_be_switched_off(office: Scene) -> Non
     with pytest.raises(ParameterError):
         Locator(office, LocateOptions(schedule=RefineSchedule(inner_separation_m=0.0)))
     Locator(office, LocateOptions(schedule=RefineSchedule(inner_modes=0)))
+
+
+def test_unexplained_share_against_a_hand_enumerated_case() -> None:
+    """s = (3, 0, 1), e = (1, 1, 0), unit weights: the WLS gain is 1.5, the residuals
+    s - g e are (1.5, -1.5, 1): 2.25 + 1 of the 5.5 is measured energy the model lacks. The
+    share does not depend on the model's scale (the gain is fitted)."""
+    s, e, w = np.array([3.0, 0.0, 1.0]), np.array([1.0, 1.0, 0.0]), np.ones(3)
+    assert unexplained_share(s, w, e) == pytest.approx(3.25 / 5.5)
+    assert unexplained_share(s, w, 7.0 * e) == pytest.approx(3.25 / 5.5)
+    # weights: the unexplained sample counts 4 times as much
+    w2 = np.array([1.0, 1.0, 4.0])
+    assert unexplained_share(s, w2, e) == pytest.approx((2.25 + 4.0) / (4.5 + 4.0))
+    assert unexplained_share(s, w, s) == 0.0  # a perfect fit: no misfit at all
+
+
+def test_screen_sends_foreign_e_h_1907_4_a_far_fit_within_the_errors(
+        world: World, office: Scene, locator: Locator) -> None:
+    """Regression, held-out ``bench_foreign.py --reseed 900`` set e-h (seed 1907) capture 4:
+    with the screen on, ``ok`` 1.81 m off (chi^2 0.66, no merged paths: the screen's three
+    first conditions skipped it). 88 % of its misfit is measured energy the answer's model
+    lacks, so the fourth sends it to stage 9, whose side test makes it ``ambiguous``."""
+    cap = _foreign_holder_set(world, 1907, 5)[4]
+    assert not cap.los_blocked
+    s8 = locator.with_options(off_sphere=False).locate(cap.samples, t0_s=cap.t0_s)
+    assert s8.status == "ok" and s8.position_m is not None and s8.chi2 is not None
+    assert np.linalg.norm(s8.position_m - cap.position_m) > 1.0 and s8.chi2 < 1.0
+    kw = dict(base_m=np.asarray(office.base_position_m, dtype=float),
+              room_m=np.asarray(office.room.size_m, dtype=float),
+              resolution_m=_resolution(locator), sch=locator.options.off_sphere_schedule)
+    assert screen(s8.status, s8.chi2, s8.position_m, **kw) is None  # the old screen's miss
+    why = screen(s8.status, s8.chi2, s8.position_m, unexplained=_unexplained(locator, s8), **kw)
+    assert why is not None and "does not predict" in why, why
+    screened = locator.with_options(off_sphere_schedule=dataclasses.replace(
+        locator.options.off_sphere_schedule, screen=True))
+    r = screened.locate(cap.samples, t0_s=cap.t0_s)
+    assert "off_sphere" in r.timings_s
+    assert r.status != "ok", (r.status, r.message)

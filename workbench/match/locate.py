@@ -32,6 +32,9 @@ module with small frozen dataclasses in and out:
    capture whose best fit is worse than its weights explain (chi^2 > 1 per
    sample) gets a second opinion first: every mode scanned again, wider. The
    constants are named in :class:`~workbench.match.schedule.RefineSchedule`.
+   Then the *inner* modes (stage 6d): the grid's best candidates 0.2 m from every
+   mode, refined the same way and kept only where one lands away from every mode
+   and fits better than the best (a second optimum inside a mode's 0.5 m).
 7. **Decision** (:mod:`~workbench.match.decide`): the best refined mode is the
    estimate; another mode whose fit is not clearly worse (likelihood ratio
    below ``ambiguity_evidence``) makes the result ``ambiguous`` and is listed
@@ -47,9 +50,11 @@ module with small frozen dataclasses in and out:
    reflections (or without one), ``ambiguous`` where neither is clearly better;
    then a body *beside* the receiver (the LoS clear, a wall's echoes blocked) at
    the refined modes' mirror images, a rival that makes the answer ``ambiguous``.
-   A cheap screen first (:func:`~workbench.match.offsphere.screen`): the stage
-   runs where stage 8 rejected the fit, the fit is worse than its weights explain
-   (chi^2 > 1), or two of the answer's paths arrive as one peak.
+   A cheap screen first, an option that is off by default
+   (:func:`~workbench.match.offsphere.screen`): the stage runs where stage 8
+   rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of
+   the answer's paths arrive as one peak, or most of its misfit is measured energy
+   its model does not predict.
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
