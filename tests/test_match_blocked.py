@@ -325,3 +325,24 @@ def test_screen_sends_foreign_e_h_1907_4_a_far_fit_within_the_errors(
     r = screened.locate(cap.samples, t0_s=cap.t0_s)
     assert "off_sphere" in r.timings_s
     assert r.status != "ok", (r.status, r.message)
+
+
+def test_foreign_e_h_1802_2_side_fit_takes_the_bodys_direction(world: World,
+                                                              locator: Locator) -> None:
+    """Regression, held-out ``bench_foreign.py --reseed 795`` set e-h (seed 1802) capture 2:
+    ``ok`` 2.07 m off with the LoS clear (the body on the receiver's -x side, the answer at the
+    x = 0 wall). The side test's fit near the truth kept the coarse grid's direction (45 deg,
+    chi^2 1.00 against the answer's 0.71): clearly worse, no rival. Its refinement now fits
+    the direction with the gap (180 deg, the body's): a rival, ``ambiguous``, the alternative
+    near the truth."""
+    cap = _foreign_holder_set(world, 1802, 3)[2]
+    assert not cap.los_blocked
+    sch = locator.options.off_sphere_schedule
+    old = locator.with_options(off_sphere_schedule=dataclasses.replace(
+        sch, side_refit_direction=False)).locate(cap.samples, t0_s=cap.t0_s)
+    assert old.status == "ok" and old.position_m is not None  # the case reproduces
+    assert np.linalg.norm(old.position_m - cap.position_m) > 1.5
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "ambiguous", (r.status, r.message)
+    assert "body beside it" in r.message
+    assert min(np.linalg.norm(a - cap.position_m) for a in r.alternatives_m) < 0.10

@@ -621,7 +621,7 @@ class Locator:
                            ctx=ctx_f, table_coarse=self.table_coarse, table=self.table,
                            axis=axis, sch=sch)
         return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
-                          evidence=opt.ambiguity_evidence, near_m=near)
+                          evidence=opt.ambiguity_evidence, near_m=sch.side_near_m)
 
     def _off_sphere_fits(self, hyp: LosHypothesis, dec: Decision | None, axis: np.ndarray,
                          common: tuple[MatchContext, MatchContext, float, float]

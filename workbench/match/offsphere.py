@@ -126,6 +126,11 @@ class OffSphereSchedule:
     #: ``ok`` 2.07 m off; the side fit 7 cm from the truth kept the coarse grid's 45 deg and
     #: fitted chi^2 1.00 against the answer's 0.71; along 180 deg, the body's, 0.56).
     side_refit_direction: bool = True
+    #: A side fit nearer than this to the answer confirms it; farther, it may be its rival,
+    #: m (its starts are still ``separation_m`` from the answer; measured: dev e-h 1707
+    #: #12, ``ok`` 48 cm off, the side fit 1.6 cm from the truth and 0.48 m from the answer,
+    #: chi^2 1.17 against 1.56, was taken for a confirmation at 0.5 m).
+    side_near_m: float = 0.3
     #: The side test searches the whole LoS sphere's grid too, not only the refined modes
     #: and their mirror images (measured: held-out e-h 1607 #10, ``ok`` 1.27 m off, the
     #: truth neither a mode nor a mirror of one).
