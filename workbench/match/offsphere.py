@@ -105,11 +105,14 @@ class OffSphereSchedule:
     side: bool = True
     #: Screen before stage 9 (:func:`screen`): search only where stage 8 rejected the
     #: sphere, its best fit is worse than the stated errors explain, or two of the
-    #: estimate's paths arrive as one peak. False (the default): wherever
-    #: ``trigger_chi2`` says, i.e. every capture. The screen costs 1.14x a locate
-    #: without stage 9 against 2.9x (median, clear captures), but it skipped held-out
-    #: e-h 1907 #4 (chi^2 0.66, no merged paths), which it left ``ok`` 1.81 m off: the
-    #: issue's rule (never a far-off ``ok``) comes before the speed.
+    #: estimate's paths arrive as one peak, or most of its misfit is unexplained energy.
+    #: False (the default): wherever ``trigger_chi2`` says, i.e. every capture. With
+    #: three conditions it cost 1.14x a locate without stage 9 against 2.9x (median, clear
+    #: captures), but skipped held-out e-h 1907 #4 (chi^2 0.66, no merged paths) and left
+    #: it ``ok`` 1.81 m off; the fourth (``screen_unexplained``, chosen after that miss)
+    #: sends it, and about half of the clear captures: 2.7-3.9x against 4.2-6.7x (median,
+    #: two runs under load). It kept "no far-off ok" on this session's held-out sets, but
+    #: its level was chosen on development data: the issue's rule comes before the speed.
     screen: bool = False
     #: The screen's level of the sphere's fit, chi^2 per sample (1: the stated errors').
     screen_chi2: float = 1.0
