@@ -107,6 +107,31 @@ def rss_of(pids: list[int]) -> float:
     return total
 
 
+def by_kind(pids: list[int]) -> dict[str, float]:
+    """Resident memory (MB) of the browser's processes by kind: Chromium's ``renderer``,
+    ``gpu-process``, ``utility``, ``zygote``, ``browser`` (its main process), and ``node``
+    (the Playwright driver, which a user's browser does not have)."""
+    out: dict[str, float] = {}
+    for p in pids:
+        try:
+            cmd = Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        words = cmd.split()
+        if not words:
+            continue
+        kinds = [w.split("=", 1)[1] for w in words if w.startswith("--type=")]
+        kind = kinds[0] if kinds else ("browser" if "chrom" in words[0]
+                                       else os.path.basename(words[0]))
+        out[kind] = out.get(kind, 0.0) + rss_of([p])
+    return out
+
+
+def chromium_mb(kinds: dict[str, float]) -> float:
+    """Chromium's own processes (every kind but the Playwright driver)."""
+    return sum(v for k, v in kinds.items() if k != "node")
+
+
 def thread_cpu_s() -> dict[str, float]:
     """CPU time (s) of this process's Python threads by name, and of the whole process."""
     tick = os.sysconf("SC_CLK_TCK")
@@ -125,7 +150,7 @@ def thread_cpu_s() -> dict[str, float]:
     return out
 
 
-def run(seed: int, minutes: float) -> None:
+def run(seed: int, minutes: float, tab: str | None = None) -> None:
     scene, path, caps = walk_captures(seed, 200)
     n = len(caps)
     master, slave = os.openpty()
@@ -154,12 +179,14 @@ def run(seed: int, minutes: float) -> None:
             t_next += 0.1
             time.sleep(max(0.0, t_next - time.perf_counter()))
 
-    rss: list[tuple[float, float, float]] = []  # (t, viewer MB, browser MB)
+    rss: list[tuple[float, float, float, dict[str, float]]] = []  # (t, viewer, browser, kinds)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         page = browser.new_page(viewport={"width": 1400, "height": 850})
         page.goto(viewer.url)
         page.wait_for_selector('canvas[data-engine^="three.js"]', timeout=120_000)
+        if tab is not None:
+            page.get_by_role("tab", name=tab).click()
         t_wait = time.monotonic()
         while viewer.clients == 0 and time.monotonic() - t_wait < 60:
             time.sleep(0.2)
@@ -186,13 +213,15 @@ def run(seed: int, minutes: float) -> None:
             th.join(0.5)
             now = time.perf_counter() - t0
             if now >= next_sample:
-                rss.append((now, rss_mb(), rss_of(descendants(me))))
+                pids = descendants(me)
+                rss.append((now, rss_mb(), rss_of(pids), by_kind(pids)))
                 next_sample += 10.0
                 if len(rss) % 6 == 0:
                     print(f"  {now / 60:.1f} min: {sent[0]} written, "
                           f"{viewer.tracking.stats.tracked - tracked0} tracked, backlog "
                           f"{len(queue)}, viewer {rss[-1][1]:.0f} MB, "
-                          f"browser {rss[-1][2]:.0f} MB", file=sys.stderr, flush=True)
+                          f"browser {rss[-1][2]:.0f} MB (Chromium {chromium_mb(rss[-1][3]):.0f}, driver "
+                          f"{rss[-1][3].get('node', 0.0):.0f})", file=sys.stderr, flush=True)
         time.sleep(1.0)
         t_last, n_last = time.monotonic(), queue.handled
         while len(queue) and time.monotonic() - t_last < 30:  # the backlog, to its end
@@ -210,6 +239,10 @@ def run(seed: int, minutes: float) -> None:
     tr = viewer.tracking
     trail = len(tr.trail)
     drawn = dict(viewer.figures.drawn) if viewer.figures is not None else {}
+    slots = {"match map": viewer.panels.heatmap if viewer.panels is not None else None,
+             "orientation map": getattr(viewer.orientation, "map_slot", None)}
+    images = ", ".join(f"{k} {v.sent} sent, {v.skipped} unchanged (not sent)"
+                       for k, v in slots.items() if v is not None)
     fig_s = ({k: np.array(v) for k, v in viewer.figures.seconds.items()}
              if viewer.figures is not None else {})
     viewer.stop()
@@ -227,6 +260,7 @@ def run(seed: int, minutes: float) -> None:
           f"the viewer {queue.received}, answered (tracked) {answered}, drawn: sphere "
           f"{drawn.get('sphere', 0)}, match map {drawn.get('match map', 0)}, orientation map "
           f"{drawn.get('orientation map', 0)}; the page still up: {shown}")
+    print(f"  images to the browser (app/images.py): {images}")
     print(f"  dropped {dropped}: skipped by the viewer {skipped}, by the source's queue "
           f"{st.dropped_captures}, lost on the link {st.decoder.seq_gaps}, without a browser "
           f"{viewer.captures_without_client}; longest backlog {queue.max_seen} captures")
@@ -254,7 +288,7 @@ def run(seed: int, minutes: float) -> None:
     print(f"  CPU of the viewer's process over the {t_run:.0f} s run: {proc:.0f} s "
           f"({100 * proc / t_run:.0f} % of one core), {1e3 * proc / max(answered, 1):.0f} ms per "
           "capture; by thread: " + ", ".join(f"{k} {v:.0f} s" for k, v in top))
-    growth = None
+    growth = browser_growth = None
     if rss:
         k1 = min(5, len(rss) - 1)  # the sample at 60 s
         growth = rss[-1][1] - rss[k1][1]
@@ -263,6 +297,16 @@ def run(seed: int, minutes: float) -> None:
               f"growth after the first minute {growth:+.1f} MB")
         print(f"  resident memory, browser (Playwright driver + Chromium): {rss[0][2]:.0f} MB, "
               f"{rss[k1][2]:.0f} MB, {rss[-1][2]:.0f} MB: growth {rss[-1][2] - rss[k1][2]:+.1f} MB")
+        c0, c1, c2 = (chromium_mb(r[3]) for r in (rss[0], rss[k1], rss[-1]))
+        d0, d1, d2 = (r[3].get("node", 0.0) for r in (rss[0], rss[k1], rss[-1]))
+        browser_growth = c2 - c1
+        print(f"    of it Chromium alone (renderer, GPU and other processes): {c0:.0f} MB, "
+              f"{c1:.0f} MB, {c2:.0f} MB: growth {browser_growth:+.1f} MB; the Playwright driver "
+              f"(node, the test harness, not a user's browser): {d0:.0f} MB, {d1:.0f} MB, "
+              f"{d2:.0f} MB: growth {d2 - d1:+.1f} MB")
+        print("    by process at the end (growth after the first minute): " + ", ".join(
+            f"{k} {v:.0f} MB ({v - rss[k1][3].get(k, 0.0):+.0f})"
+            for k, v in sorted(rss[-1][3].items())))
     none_dropped = dropped == 0 and answered == sent[0] == total
     print(f"  target none dropped: {'MET' if none_dropped else 'NOT MET'} ({answered} of "
           f"{sent[0]} written tracked, {total} to write)")
@@ -271,6 +315,12 @@ def run(seed: int, minutes: float) -> None:
         print(f"  live (ours, not the issue's): the viewer keeps up, latency p99 under 1 s: "
               f"{'MET' if keeps else 'NOT MET'} ({np.percentile(lat, 99):.0f} ms; the captures "
               "behind were tracked late, none lost)")
+    if browser_growth is None or minutes < 2:
+        print("  target browser (Chromium) memory growth under 50 MB: NOT MEASURED")
+    else:
+        print(f"  target browser (Chromium) memory growth under 50 MB: "
+              f"{'MET' if browser_growth < 50 else 'NOT MET'} ({browser_growth:+.1f} MB after the "
+              f"first minute, tab shown: {tab or 'the first'})")
     if growth is None or minutes < 2:
         print("  target viewer memory growth under 50 MB: NOT MEASURED (needs 2 minutes or more)")
     else:
@@ -280,6 +330,8 @@ def run(seed: int, minutes: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--tab", default=None,
+                    help="click this tab of the panel first (e.g. 'Match map': its image shown)")
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=1201)
     a = ap.parse_args()
@@ -288,7 +340,7 @@ def main() -> None:
           f"({os.cpu_count()} cores, load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} at "
           f"the start, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'unset')}); "
           "foreign simulator, mismatched office, walk at 0.8 m/s", flush=True)
-    run(a.seed, a.minutes)
+    run(a.seed, a.minutes, a.tab)
     load = os.getloadavg()
     print(f"# load average at the end {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
 

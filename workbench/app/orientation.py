@@ -41,6 +41,7 @@ from ..errors import ParameterError
 from ..match.axis_map import AxisMap, angles_of_axes, orientation_map
 from ..physics.orientation import angle_deg, axis_from_quaternion, tangent_basis, tilt, unit
 from . import figures, state
+from .images import ImageSlot
 
 if TYPE_CHECKING:
     from ..match import Locator
@@ -335,6 +336,7 @@ class OrientationLayer:
             self.g_estimate = gui.add_markdown("no capture yet")
             self.g_map = gui.add_image(np.full((330, 400, 3), 150, np.uint8),
                                        label="match over the receiver axis", format="png")
+            self.map_slot = ImageSlot(self.g_map)  # sent only when its pixels change
             self.g_map_text = gui.add_markdown("")
 
     # ------------------------------------------------------------------ receiver rotation
@@ -427,7 +429,7 @@ class OrientationLayer:
                           else float(imu.accuracy_deg))
         fig = axis_map_figure(amap, values, vmin=vmin, vmax=vmax,
                               scale_label=f"capture {cv.seq}: {legend}", marks=marks)
-        self.g_map.image = figures.to_rgb(fig)
+        self.map_slot.show(figures.to_rgb(fig))
         best = amap.best_axis()
         self.g_map_text.content = (
             f"at the estimate, {amap.values.size} axes {amap.step_deg:.2g}° apart; "

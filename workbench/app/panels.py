@@ -27,6 +27,7 @@ from ..capture import SourceStats
 from ..errors import SceneError
 from ..scene import SURFACES
 from . import figures, state
+from .images import ImageSlot
 from .session import (
     MATCH_VALUE_HELP,
     CaptureView,
@@ -109,6 +110,7 @@ class Panels:
             self.g_scale.on_update(lambda _e: controls.request_repaint())
             self.g_heatmap = gui.add_image(np.full((330, 400, 3), 150, np.uint8),
                                            label="match over (theta, phi)", format="png")
+            self.heatmap = ImageSlot(self.g_heatmap)  # sent only when its pixels change
             self.g_legend_text = gui.add_markdown("")
             self.g_export = gui.add_button("export figures (PNG)")
             self.g_export.on_click(lambda e: controls.request_export(e.client))
@@ -355,7 +357,7 @@ class Panels:
         self.g_status.content = text
         self.g_capture.content = text
         if match_map is not None:
-            self.g_heatmap.image = match_map
+            self.heatmap.show(match_map)
         self.g_legend_text.content = legend
 
     def show_export(self, text: str) -> None:

@@ -709,7 +709,7 @@ class Viewer:
                                                                  float))
         if image is not None and self.panels is not None:
             self._map_drawn_at = time.monotonic()
-            self.panels.g_heatmap.image = image
+            self.panels.heatmap.show(image)  # app/images.py: only new pixels are sent
 
     def _show_legend(self, scale: str, vmin: float, vmax: float) -> None:
         lab = self.h_legend_labels
