@@ -27,6 +27,9 @@ sphere, a GLB of a subdivision-5 icosphere). METHOD is one of:
 * ``points-colors``: a point cloud of the icosphere's vertices, only its colours changed.
 * ``uplot``: ``gui.add_uplot`` of three series, ``data = new values`` (the viewer's
   signature plot, redrawn with every pose update).
+* ``label-text``: a scene label, its text and position changed (the viewer's mode labels).
+* ``points-resize``, ``lines-resize``: a point cloud, line segments, a new count each time
+  (the image sources, the reflection paths, the trail).
 * ``none``: the page with nothing updated (the baseline).
 """
 
@@ -47,14 +50,21 @@ from playwright.sync_api import sync_playwright
 POOL = 60
 
 METHODS = ("gui-png", "gui-jpeg", "gui-png-same", "gui-png-tab", "html-png", "scene-png",
-           "glb", "mesh-scale", "mesh-verts", "points-colors", "uplot", "none")
+           "glb", "mesh-scale", "mesh-verts", "points-colors", "uplot", "label-text",
+           "points-resize", "lines-resize", "none")
 #: points per series of the ``uplot`` method (the viewer's signature plot: about this many)
 UPLOT_POINTS = 1500
 
 
-def picture(k: int, h: int = 330, w: int = 400) -> np.ndarray:
+#: the images' size (H, W): the viewer's maps; ``--size`` changes it
+SIZE = [330, 400]
+
+
+def picture(k: int, h: int | None = None, w: int | None = None) -> np.ndarray:
     """A figure-like RGB image (H, W, 3) uint8 that differs with ``k``: a smooth field,
     a moving mark and a frame (a PNG of about the match map's size in bytes)."""
+    h = SIZE[0] if h is None else h
+    w = SIZE[1] if w is None else w
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
     f = np.sin(x / 37.0 + 0.3 * k) * np.cos(y / 23.0 - 0.2 * k)
     rgb = np.stack([127 + 120 * f, 127 - 100 * f, 200 - 50 * np.abs(f)], axis=-1)
@@ -165,6 +175,29 @@ def make_updater(server: object, method: str):  # noqa: ANN201 - a closure per m
         def up(k: int) -> None:
             hu.data = (x, np.sin(x * 3 + 0.1 * k), np.cos(x * 2 - 0.1 * k))
         return up
+    if method == "label-text":
+        hl = sc.add_label("/label", "alternative 1 (+0.00)", position=(0.0, 0.0, 1.0))
+
+        def up(k: int) -> None:  # the viewer's mode labels: new text, new place
+            hl.text = f"alternative {k % 4} ({0.01 * (k % 97):+.2f})"
+            hl.position = (0.01 * (k % 50), 0.0, 1.0)
+        return up
+    if method == "points-resize":
+        hr = sc.add_point_cloud("/pts", np.zeros((1, 3), np.float32), (255, 0, 0),
+                                point_size=0.03)
+
+        def up(k: int) -> None:  # the image sources / alternatives: a new count each time
+            n = 5 + k % 40
+            hr.points = rng.random((n, 3)).astype(np.float32)
+        return up
+    if method == "lines-resize":
+        hn = sc.add_line_segments("/lines", np.zeros((1, 2, 3)), (0, 0, 0), line_width=2.0)
+
+        def up(k: int) -> None:  # the reflection paths / the trail: a new count each time
+            n = 6 + k % 30
+            hn.points = rng.random((n, 2, 3)).astype(np.float32)
+            hn.colors = rng.integers(0, 255, (n, 2, 3)).astype(np.uint8)
+        return up
     if method == "none":
         return lambda k: None
     raise SystemExit(f"unknown method {method!r}: one of {', '.join(METHODS)}")
@@ -175,7 +208,10 @@ def main() -> None:
     ap.add_argument("method", choices=METHODS)
     ap.add_argument("--rate", type=float, default=10.0, help="updates a second")
     ap.add_argument("--minutes", type=float, default=4.0)
+    ap.add_argument("--size", type=int, nargs=2, default=SIZE, metavar=("H", "W"),
+                    help="the images' height and width (default: the maps', 330 400)")
     a = ap.parse_args()
+    SIZE[:] = a.size
     import viser
 
     port = free_port()
@@ -217,7 +253,8 @@ def main() -> None:
     n_after = k - samples[i1][2]
     growth = end - samples[i1][1]
     half = min(range(len(samples)), key=lambda i: abs(samples[i][0] - samples[-1][0] / 2 - 30))
-    print(f"{a.method}: {k} updates at {a.rate:g}/s over {a.minutes:g} min; browser "
+    print(f"{a.method} ({SIZE[0]} x {SIZE[1]} px): {k} updates at {a.rate:g}/s over "
+          f"{a.minutes:g} min; browser "
           f"{samples[0][1]:.0f} MB at the start, {samples[i1][1]:.0f} MB at 60 s, "
           f"{samples[half][1]:.0f} MB at {samples[half][0]:.0f} s, {end:.0f} MB at the end "
           f"({growth:+.0f} MB after the first minute, {1e3 * growth / max(n_after, 1):+.0f} kB "
