@@ -30,6 +30,8 @@ sphere, a GLB of a subdivision-5 icosphere). METHOD is one of:
 * ``label-text``: a scene label, its text and position changed (the viewer's mode labels).
 * ``points-resize``, ``lines-resize``: a point cloud, line segments, a new count each time
   (the image sources, the reflection paths, the trail).
+* ``markdown``: six ``gui.add_markdown`` texts with a 12-row table, new content each time
+  (the viewer's status lines and arrival table).
 * ``none``: the page with nothing updated (the baseline).
 """
 
@@ -51,7 +53,7 @@ POOL = 60
 
 METHODS = ("gui-png", "gui-jpeg", "gui-png-same", "gui-png-tab", "html-png", "scene-png",
            "glb", "mesh-scale", "mesh-verts", "points-colors", "uplot", "label-text",
-           "points-resize", "lines-resize", "none")
+           "points-resize", "lines-resize", "markdown", "none")
 #: points per series of the ``uplot`` method (the viewer's signature plot: about this many)
 UPLOT_POINTS = 1500
 
@@ -197,6 +199,17 @@ def make_updater(server: object, method: str):  # noqa: ANN201 - a closure per m
             n = 6 + k % 30
             hn.points = rng.random((n, 2, 3)).astype(np.float32)
             hn.colors = rng.integers(0, 255, (n, 2, 3)).astype(np.uint8)
+        return up
+    if method == "markdown":
+        hd = [gui.add_markdown("") for _ in range(6)]
+
+        def up(k: int) -> None:  # the viewer's status lines and arrival table, per capture
+            rows = "\n".join(f"| {i} | {1.0 + 0.37 * i + 0.001 * k:.3f} | {0.5 / (1 + i):.3f} |"
+                             for i in range(12))
+            for j, h in enumerate(hd):
+                h.content = (f"**capture {k}: OK** estimate ({0.001 * k:.3f}, 1.2, 1.3) m, "
+                             f"match value {-0.01 * (k % 100):.3f}  \nline {j}\n\n"
+                             "| # | d (m) | a |\n|---|---|---|\n" + rows)
         return up
     if method == "none":
         return lambda k: None

@@ -1,7 +1,7 @@
 """Soak of the viewer with tracking on: a pty at 10 Hz into ``workbench view``'s Viewer, a
 headless Chromium connected (issue 12, deliverable 4, the viewer's half).
 
-    python benchmarks/bench_track_viewer.py [--minutes 10] [--seed 1201]
+    python benchmarks/bench_track_viewer.py [--minutes 10] [--seed 1201] [--tab NAME]
 
 Captures of the foreign simulator (pyroomacoustics' image sources: a walk at about
 0.8 m/s through issue 12's mismatched office, as bench_track_live.py makes them),
@@ -23,8 +23,15 @@ lost on the link; the tracked status words; the accuracy of the answers; per cap
 time of the capture path (tracking and its numbers, wall clock and the thread's CPU) and
 the latency from the source thread's post to the end of its tracking; the figures' times;
 resident memory of this process (the viewer) and of the browser's processes, sampled
-every 10 s, and their growth after the first minute. The last lines say whether the
-issue's targets (none dropped, the viewer's memory growth under 50 MB) are met.
+every 10 s, and their growth after the first minute; the browser's split into
+Chromium's own processes (renderer, GPU, ...: what a user's browser has) and the
+Playwright driver (node: the harness, which grows with the bytes sent over the
+websocket, benchmarks/results/browser_memory.txt); the map images sent and those not
+sent because unchanged (app/images.py). The last lines say whether the targets (none
+dropped, the viewer's and Chromium's memory growth under 50 MB) are met.
+``--tab NAME`` clicks that tab of the panel first ("Match map": its map shown, the
+worst case for the browser's image cache; by default the first tab, where neither map
+is painted).
 """
 
 from __future__ import annotations
