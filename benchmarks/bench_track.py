@@ -1,6 +1,6 @@
 """Benchmark of tracking (issue 12): a receiver walking through the mismatched office.
 
-    python benchmarks/bench_track.py [--quick] [--seed S]
+    python benchmarks/bench_track.py [--quick] [--seed S] [--no-untracked] [--range-scale]
 
 Captures from the foreign simulator (workbench.testing: pyroomacoustics' image
 sources, not the project's model): issue 10/12's mismatched office (21.5 C
@@ -20,7 +20,10 @@ tracker's full searches do not (``LocatorMeasurer.full_off_sphere``). Wall-clock
 times on a shared machine are inflated by its load (printed per seed); the CPU
 time of the process (``time.process_time``, with NUMBA_NUM_THREADS=1) is what the
 capture costs, and both ratios are measured interleaved, capture by capture, in
-the same run.
+the same run. ``--no-untracked`` skips the untracked locator (stage 9 makes it
+about 25 times the tracker's CPU; for development); ``--range-scale`` tracks with
+the online sound-speed scale (``TrackOptions(range_scale=True)``) as well, on the
+same captures.
 """
 
 from __future__ import annotations
@@ -56,22 +59,33 @@ def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray,
             + ("" if cpu is None else f"  cpu ms p50 {np.median(cpu):5.1f} mean {cpu.mean():5.1f}"))
 
 
-def run(seed: int, n: int) -> None:
+def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False) -> None:
     scene, path, caps = walk_captures(seed, n)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
     # untracked and tracked alternate capture by capture, so both see the same machine
     tracker = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    scaled = Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(rate_hz=10.0, range_scale=True)) \
+        if range_scale else None
+    sc_err, sc_st, sc_ms, sc_cpu = [], [], [], []
     un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
     un_cpu, tr_cpu = [], []
     load0 = os.getloadavg()[0]
     for k, (c, x) in enumerate(zip(caps, path, strict=True)):
-        t, tc = time.perf_counter(), time.process_time()
-        r = loc.locate(c.samples, t0_s=c.t0_s)
-        un_ms.append((time.perf_counter() - t) * 1e3)
-        un_cpu.append((time.process_time() - tc) * 1e3)
-        un_st.append(r.status)
-        un_err.append(np.nan if r.position_m is None else np.linalg.norm(r.position_m - x))
+        if untracked:
+            t, tc = time.perf_counter(), time.process_time()
+            r = loc.locate(c.samples, t0_s=c.t0_s)
+            un_ms.append((time.perf_counter() - t) * 1e3)
+            un_cpu.append((time.process_time() - tc) * 1e3)
+            un_st.append(r.status)
+            un_err.append(np.nan if r.position_m is None else np.linalg.norm(r.position_m - x))
+        if scaled is not None:
+            t, tc = time.perf_counter(), time.process_time()
+            u = scaled.update(c, seq=k)
+            sc_ms.append((time.perf_counter() - t) * 1e3)
+            sc_cpu.append((time.process_time() - tc) * 1e3)
+            sc_st.append(u.status)
+            sc_err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
         t, tc = time.perf_counter(), time.process_time()
         u = tracker.update(c, seq=k)
         tr_ms.append((time.perf_counter() - t) * 1e3)
@@ -85,9 +99,25 @@ def run(seed: int, n: int) -> None:
     walked = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     print(f"# walk seed {seed}: {n} captures at 10 Hz, {walked:.1f} m; load average "
           f"{load0:.1f} -> {os.getloadavg()[0]:.1f}")
-    print(stats("untracked", un_err_a, un_st, np.array(un_ms), np.array(un_cpu)))
+    if untracked:
+        print(stats("untracked", un_err_a, un_st, np.array(un_ms), np.array(un_cpu)))
     print(stats("tracked", tr_err_a, tr_st, np.array(tr_ms), np.array(tr_cpu)))
     print(stats("tracked + smoothed", sm_err, [u.status for u in sm], np.array(tr_ms)))
+    if scaled is not None:
+        print(stats("tracked, range scale", np.array(sc_err), sc_st, np.array(sc_ms), np.array(sc_cpu)))
+        ss = smooth(scaled)
+        print(stats("  + smoothed", np.array([np.nan if u.position_m is None else
+                                               np.linalg.norm(u.position_m - x)
+                                               for u in ss for x in [path[u.seq]]]),
+                    [u.status for u in ss], np.array(sc_ms)))
+        rs = scaled.range_scale
+        assert rs is not None
+        print(f"range scale: {rs.offset * 100:+.3f} % (sd {rs.sd * 100:.3f} %) after "
+              f"{rs.n_profiles} profiles")
+    if not untracked:
+        print(f"full searches {sum(u.searched == 'full' for u in tracker.updates)} of {n}",
+              flush=True)
+        return
     ratio = np.median(un_ms) / np.median(tr_ms)
     ratio_cpu = np.median(un_cpu) / np.median(tr_cpu)
     print(f"time per capture, median: untracked {np.median(un_ms):.1f} ms, tracked "
@@ -101,12 +131,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, action="append")
+    ap.add_argument("--no-untracked", action="store_true")
+    ap.add_argument("--range-scale", action="store_true")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
     print(f"# tracking benchmark ({os.cpu_count()} cores, NUMBA_NUM_THREADS="
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
-        run(s, 60 if a.quick else 200)
+        run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale)
 
 
 if __name__ == "__main__":

@@ -270,8 +270,17 @@ def test_a_far_mode_fitting_better_in_two_of_three_captures_does_not_take_over_s
             caps.append({"truth": x})
     ups = run(Tracker(Scripted()), caps)
     assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups, truth, strict=True))
+    # the far place fits better, but within the landscape's misfit (0.85 against 1.0, under
+    # clear_chi2_ratio), and the track fits as well as before: ok (was ambiguous at 30-42)
+    assert all(u.status == "ok" for u in ups)
+    # where the far place fits clearly better (0.78 against 1.0, two captures in three)
+    # it is reported as a rival
+    clear = [dict(c, decoys=[(d, 0.78 if k % 3 != 2 else 1.2) for d, _ in c["decoys"]])
+             if "decoys" in c else c for k, c in enumerate(caps)]
+    ups = run(Tracker(Scripted()), clear)
+    assert all(np.linalg.norm(u.position_m - x) < 0.05 for u, x in zip(ups, truth, strict=True))
+    assert any(u.status == "ambiguous" for u in ups[30:42])
     assert all(u.status == "ok" for u in ups[:30] + ups[45:])
-    assert any(u.status == "ambiguous" for u in ups[30:42])  # the other place is reported
     tr = Tracker(Scripted())
     for k, c in enumerate(caps[:38]):
         u = tr.update(c, seq=k)

@@ -45,6 +45,7 @@ class Step:
     f: np.ndarray  # (6, 6) transition from the previous step
     q: np.ndarray  # (6, 6) process noise of that transition
     coasted: bool
+    z: np.ndarray | None = None  # (3,) the fix this step was updated with (None: coasted)
 
 
 @dataclass
@@ -103,6 +104,7 @@ class Hypothesis:
     def update(self, z: np.ndarray, r: np.ndarray, seq: int) -> None:
         self.kf.update(np.asarray(z, float), R=r)
         self._record(seq, coasted=False)
+        self.history[-1].z = np.asarray(z, float).copy()
         self.coasted_run = 0
 
     def coast(self, seq: int) -> None:

@@ -139,6 +139,7 @@ class LocatorMeasurer:
         self._by_air: dict[tuple[float, float], Locator] = {}
         self._base = np.asarray(locator.scene.base_position_m, dtype=float)
         self._room = np.asarray(locator.scene.room.size_m, dtype=float)
+        self._scale_dt_c = 0.0  # the range scale's temperature offset (set_range_scale)
 
     def base_position(self) -> np.ndarray:
         return self._base
@@ -161,10 +162,11 @@ class LocatorMeasurer:
         the device measured instead of the scene's stated temperature."""
         t_c = getattr(capture, "temperature_c", None)
         h_pct = getattr(capture, "humidity_pct", None)
-        if t_c is None and h_pct is None:
+        if t_c is None and h_pct is None and self._scale_dt_c == 0.0:
             return self.locator
         air = self.locator.scene.air
-        t = air.temperature_c if t_c is None else min(max(round(float(t_c), 1), -50.0), 60.0)
+        t = air.temperature_c if t_c is None else float(t_c)
+        t = min(max(round(t + self._scale_dt_c, 1), -50.0), 60.0)
         h = air.humidity_pct if h_pct is None else min(max(float(round(float(h_pct))), 0.0), 100.0)
         if (t, h) == (air.temperature_c, air.humidity_pct):
             return self.locator
@@ -305,6 +307,55 @@ class LocatorMeasurer:
         if res.d_los_m is not None and abs(res.d_los_m - prep.hyp.distance_m) > 1e-9:
             fixes = [dataclasses.replace(f, chi2=self._chi2_at(prep, f.position_m)) for f in fixes]
         return ev, fixes
+
+    # -- the range scale (TrackOptions.range_scale; workbench.track.range_scale) ----------
+
+    def set_range_scale(self, scale: float) -> float:
+        """Scale every sound speed (and so every range) of the next captures by ``scale``.
+
+        Applied as an offset of the air temperature (c = 343.2 sqrt(T / 293.15):
+        T_K -> T_K scale^2), rounded like a frame's measured air to 0.1 C (0.017 % of
+        the speed, 1.2 mm at 7 m) so that a locator is kept per applied value; added to
+        the frame's measured temperature where the frame has one. Returns the scale
+        applied (the rounding's).
+        """
+        t_k = self.locator.scene.air.temperature_c + 273.15
+        self._scale_dt_c = round(t_k * (float(scale) ** 2 - 1.0), 1)
+        return self.applied_range_scale()
+
+    def range_scale_prior_sd(self) -> float:
+        """The range scale's prior standard deviation: the locator's temperature
+        uncertainty as a relative sound speed, u_T / (2 T)."""
+        opt = self.locator.options
+        return float(opt.temperature_uncertainty_c / (2.0 * (self.locator.scene.air.temperature_c
+                                                             + 273.15)))
+
+    def applied_range_scale(self) -> float:
+        """The sound-speed scale the measurements use now (1: the scene's air)."""
+        t_k = self.locator.scene.air.temperature_c + 273.15
+        return float(np.sqrt((t_k + self._scale_dt_c) / t_k))
+
+    def scale_profile(self, ev: Evidence, x: np.ndarray, rel_scales: np.ndarray) -> np.ndarray:
+        """chi^2 per sample of the capture at x with every range scaled by each of
+        ``rel_scales`` (relative to the scale applied now), shape (k,).
+
+        For each scale s the position x is moved along its line of sight to
+        base + s (x - base) and the sound speed is s c (the line of sight's delay kept),
+        then polished over position at that fixed speed (the tangential position
+        re-fitted: the landscape's ripples, the carrier phase of the rays, make the
+        profile at a fixed tangential position a spike at the scale the fix was
+        polished at), and the fit's chi^2 computed at full rate, as a local fix's.
+        """
+        prep: Prepared = ev.handle
+        x = np.asarray(x, float)
+        problem = dataclasses.replace(self._problem(prep, x, 0.05), estimate_speed=False)
+        sch = problem.schedule
+        c0 = problem.model.speed_m_s
+        fits = [polish(problem, prep.ctx_coarse,
+                       ModeFit(self._base + s * (x - self._base), s * c0, 0.0),
+                       step_m=sch.polish_step_m, reach_m=sch.polish_reach_m)
+                for s in np.asarray(rel_scales, float)]
+        return np.array([f.chi2 for f in with_chi2(problem, prep.ctx, fits)])
 
     # -- helpers --------------------------------------------------------------------------
 

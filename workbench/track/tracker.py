@@ -44,13 +44,14 @@ import dataclasses
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, cast
 
 import numpy as np
 
 from ..errors import ParameterError
 from .hypotheses import Hypothesis
 from .motion import MotionModel
+from .range_scale import RangeScale, RangeScaleOptions, range_scale_step
 
 __all__ = ["TrackOptions", "TrackUpdate", "Fix", "Evidence", "Measurer", "Tracker"]
 
@@ -81,7 +82,10 @@ class TrackOptions:
         half a second; every fifth capture costs a full search, the median
         capture does not.
     lost_chi2_ratio : a local fit this many times worse (chi^2 per sample) than
-        the hypothesis' recent median triggers a full search.
+        the hypothesis' recent median triggers a full search. 1.25 (2 before): after a
+        jump the old place may still fit a little (1.4 against 1.0), and the jump is
+        confirmed by captures the full search measured; under 1.25 on about 19 of 20
+        captures of the dev walks (seed 1302, 60-95).
     max_coast : captures in a row without a measurement before a track is lost.
     associate_full_fixes : a locally measured hypothesis takes a full search's fix
         inside its gate instead of its local fix where that fix's posterior (fit and
@@ -92,6 +96,21 @@ class TrackOptions:
         fixes fitted best this many measured captures in a row (its birth capture
         included); until then it is a rival (status ``ambiguous`` where it is as
         likely). 1: no confirmation.
+    clear_chi2_ratio : what "fitted best" means for a jump, and when a jump is a rival at
+        all: a capture counts towards its confirmation only where the reported track's fit
+        is at least this many times its fit (chi^2 per sample), and a jump not yet confirmed
+        makes the status ``ambiguous`` only where it fitted so at this capture or the
+        reported track's own fit is this many times worse than its recent median
+        (:meth:`Tracker._jump_is_rival`). A far mode of the mismatched landscape fits within
+        10-20 % of the truth, better or worse from capture to capture (seed 1302's wall
+        mode at 68-73: 0.94-0.98 against 1.05-1.11); after a real jump the old place fits
+        far worse. 1: any better fit counts, every jump is a rival (the rule before).
+    range_scale : estimate a sound-speed (range) scale common to every capture online and
+        apply it to the measurements (:mod:`workbench.track.range_scale`; the measurer
+        must offer ``scale_profile``, ``set_range_scale``, ``applied_range_scale`` and
+        ``range_scale_prior_sd``, as :class:`~workbench.track.measure.LocatorMeasurer`
+        does). Off by default.
+    range_scale_options : how it is estimated.
     """
 
     rate_hz: float = 10.0
@@ -106,10 +125,13 @@ class TrackOptions:
     ambiguity_evidence: float = 100.0
     merge_m: float = 0.05
     full_every: int = 5
-    lost_chi2_ratio: float = 2.0
+    lost_chi2_ratio: float = 1.25
     max_coast: int = 20
     associate_full_fixes: bool = True
     confirm_captures: int = 3
+    clear_chi2_ratio: float = 1.25
+    range_scale: bool = False
+    range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
 
     def validated(self) -> TrackOptions:
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -123,9 +145,12 @@ class TrackOptions:
                 or self.confirm_captures < 1:
             raise ParameterError("max_hypotheses, max_coast and confirm_captures must be >= 1, "
                                  "full_every >= 0")
+        if not (np.isfinite(self.clear_chi2_ratio) and self.clear_chi2_ratio >= 1):
+            raise ParameterError(f"clear_chi2_ratio must be >= 1, got {self.clear_chi2_ratio}")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
             raise ParameterError("birth_evidence and ambiguity_evidence must be >= 1, "
                                  "lost_chi2_ratio > 1")
+        self.range_scale_options.validated()
         return self
 
 
@@ -227,6 +252,18 @@ class Tracker:
         self._since_full = 0
         self.updates: list[TrackUpdate] = []
         self.best_history: list[tuple[int, Hypothesis]] = []  # (seq, the best hypothesis then)
+        #: the online range scale (TrackOptions.range_scale), None when off
+        self.range_scale: RangeScale | None = None
+        self._range_ok = 0
+        if self.options.range_scale:
+            need = ("scale_profile", "set_range_scale", "applied_range_scale",
+                    "range_scale_prior_sd")
+            if not all(hasattr(measurer, n) for n in need):
+                raise ParameterError("range_scale needs a measurer with " + ", ".join(need))
+            ro = self.options.range_scale_options
+            prior = ro.prior_sd if ro.prior_sd is not None \
+                else cast(Any, measurer).range_scale_prior_sd()
+            self.range_scale = RangeScale(prior_sd=float(prior), options=ro)
 
     # -- stages -----------------------------------------------------------------------
 
@@ -284,12 +321,41 @@ class Tracker:
         if not scores:
             return
         top = max(scores.values())
+        leader = self._leader()
+        lead = None if leader is None else scores.get(id(leader))
         for h in self.hypotheses:
             if h.confirmed or id(h) not in scores:
                 continue
-            h.wins = h.wins + 1 if scores[id(h)] >= top else 0
+            h.wins = h.wins + 1 if scores[id(h)] >= top \
+                and self._clearly_better(-scores[id(h)], None if lead is None else -lead) else 0
             if h.wins >= self.options.confirm_captures:
                 h.confirmed = True
+
+    def _clearly_better(self, chi2: float, chi2_leader: float | None) -> bool:
+        """A jump's fit counts as better than the reported track's: the track's chi^2 is at
+        least ``clear_chi2_ratio`` times the jump's (no track fit this capture: any fit)."""
+        return chi2_leader is None or chi2_leader >= self.options.clear_chi2_ratio * chi2
+
+    def _leader_chi2(self, leader: Hypothesis, seq: int) -> float | None:
+        """The reported track's fit at capture ``seq`` (None: not measured by it)."""
+        if leader.history[-1].seq != seq or leader.history[-1].coasted or not leader.chi2_recent:
+            return None
+        return float(leader.chi2_recent[-1])
+
+    def _jump_is_rival(self, h: Hypothesis, best: Hypothesis, seq: int) -> bool:
+        """Whether a jump not yet confirmed makes the report ``ambiguous``: it fitted clearly
+        better at this capture (a win), or the reported track's own fit is clearly worse
+        than its recent median (the place it reports may no longer fit), or the track was
+        not measured. Otherwise the reported track explains the capture as well as the
+        ones before it, and the jump, which no walk can reach, fits no clearly better:
+        not an ambiguity the data show."""
+        if h.confirmed or h.wins > 0:
+            return True
+        c = self._leader_chi2(best, seq)
+        prev = best.chi2_recent[:-1]
+        if c is None or not prev:
+            return True
+        return c > self.options.clear_chi2_ratio * max(float(np.median(prev)), 1e-9)
 
     def _births(self, fixes: list[Fix], ev: Evidence, seq: int, chi2_min: float,
                 dt: float = 0.0) -> None:
@@ -317,7 +383,9 @@ class Tracker:
             h.chi2_recent.append(f.chi2)
             if leader is not None and o.confirm_captures > 1 \
                     and np.linalg.norm(f.position_m - leader.position_m) > self._reach(leader, dt):
-                h.confirmed, h.wins = False, int(f.chi2 <= chi2_min)
+                h.confirmed = False
+                h.wins = int(f.chi2 <= chi2_min
+                             and self._clearly_better(f.chi2, self._leader_chi2(leader, seq)))
             self.hypotheses.append(h)
 
     def _score(self, h: Hypothesis, f: Fix, k_eff: float, chi2_min: float) -> float:
@@ -360,13 +428,18 @@ class Tracker:
     def _prune(self) -> None:
         o = self.options
         hs = sorted(self.hypotheses, key=lambda h: -h.log_w)
+        # the reported track is not dropped for a jump not yet confirmed that leads it: the
+        # jump is reported only once confirmed, and without the track nothing would be left
+        # to report but the unconfirmed jump (a far mode fitting clearly better a few
+        # captures, then worse)
+        keep = self._leader()
         kept: list[Hypothesis] = []
         for h in hs:
             if h.coasted_run > o.max_coast:
                 continue
             if any(np.linalg.norm(h.position_m - k.position_m) < o.merge_m for k in kept):
                 continue
-            if kept and h.log_w < kept[0].log_w - 30.0:
+            if kept and h.log_w < kept[0].log_w - 30.0 and not (h is keep and h.confirmed):
                 continue
             kept.append(h)
             if len(kept) >= o.max_hypotheses:
@@ -474,6 +547,8 @@ class Tracker:
                     h.coast(seq)
         self._prune()  # 5. prune
         upd = self._report(seq, ev, searched, gap, chi2_best, result, t_start)  # 6. report
+        if self.range_scale is not None:  # 7. the range scale (option)
+            range_scale_step(self, ev, upd)
         self.updates.append(upd)
         return upd
 
@@ -490,10 +565,13 @@ class Tracker:
         coasted = bool(best.history[-1].coasted)
         rivals = [h for h in self.hypotheses if h is not best
                   and h.log_w > best.log_w - np.log(o.ambiguity_evidence)
-                  and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m]
+                  and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m
+                  and self._jump_is_rival(h, best, seq)]
         alts = [h.position_m.copy() for h in rivals]
         if coasted:
             status, msg = "coasted", (ev.message or "not measured") + ": predicted over"
+        elif not best.confirmed:
+            status, msg = "ambiguous", "a jump not yet confirmed"
         elif alts:
             status, msg = "ambiguous", f"{len(alts)} other track(s) fit as well"
         else:
