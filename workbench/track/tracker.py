@@ -82,10 +82,7 @@ class TrackOptions:
         half a second; every fifth capture costs a full search, the median
         capture does not.
     lost_chi2_ratio : a local fit this many times worse (chi^2 per sample) than
-        the hypothesis' recent median triggers a full search. 1.25 (2 before): after a
-        jump the old place may still fit a little (1.4 against 1.0), and the jump is
-        confirmed by captures the full search measured; under 1.25 on about 19 of 20
-        captures of the dev walks (seed 1302, 60-95).
+        the hypothesis' recent median triggers a full search.
     max_coast : captures in a row without a measurement before a track is lost.
     associate_full_fixes : a locally measured hypothesis takes a full search's fix
         inside its gate instead of its local fix where that fix's posterior (fit and
@@ -125,7 +122,7 @@ class TrackOptions:
     ambiguity_evidence: float = 100.0
     merge_m: float = 0.05
     full_every: int = 5
-    lost_chi2_ratio: float = 1.25
+    lost_chi2_ratio: float = 2.0
     max_coast: int = 20
     associate_full_fixes: bool = True
     confirm_captures: int = 3
@@ -321,7 +318,9 @@ class Tracker:
         if not scores:
             return
         top = max(scores.values())
-        leader = self._leader()
+        # compared with the reported (confirmed) track's fit; with none left, any best fit
+        confirmed = [h for h in self.hypotheses if h.confirmed]
+        leader = max(confirmed, key=lambda h: h.log_w) if confirmed else None
         lead = None if leader is None else scores.get(id(leader))
         for h in self.hypotheses:
             if h.confirmed or id(h) not in scores:
@@ -356,6 +355,12 @@ class Tracker:
         if c is None or not prev:
             return True
         return c > self.options.clear_chi2_ratio * max(float(np.median(prev)), 1e-9)
+
+    def _clean_jump(self, h: Hypothesis) -> bool:
+        """An unconfirmed hypothesis that fitted clearly better at every capture since its
+        birth (two at least)."""
+        seq = h.history[-1].seq
+        return not h.confirmed and h.wins >= 2 and h.wins >= seq - h.born_seq + 1
 
     def _births(self, fixes: list[Fix], ev: Evidence, seq: int, chi2_min: float,
                 dt: float = 0.0) -> None:
@@ -431,7 +436,9 @@ class Tracker:
         # the reported track is not dropped for a jump not yet confirmed that leads it: the
         # jump is reported only once confirmed, and without the track nothing would be left
         # to report but the unconfirmed jump (a far mode fitting clearly better a few
-        # captures, then worse)
+        # captures, then worse). Unless the jump fitted clearly better at every capture since
+        # its birth (a real jump: the old place no longer fits; it is then reported, as
+        # ``ambiguous`` until confirmed).
         keep = self._leader()
         kept: list[Hypothesis] = []
         for h in hs:
@@ -439,7 +446,8 @@ class Tracker:
                 continue
             if any(np.linalg.norm(h.position_m - k.position_m) < o.merge_m for k in kept):
                 continue
-            if kept and h.log_w < kept[0].log_w - 30.0 and not (h is keep and h.confirmed):
+            if kept and h.log_w < kept[0].log_w - 30.0 and not (
+                    h is keep and h.confirmed and not self._clean_jump(kept[0])):
                 continue
             kept.append(h)
             if len(kept) >= o.max_hypotheses:
