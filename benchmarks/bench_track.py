@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import pickle
 import sys
 import time
 
@@ -59,8 +60,27 @@ def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray,
             + ("" if cpu is None else f"  cpu ms p50 {np.median(cpu):5.1f} mean {cpu.mean():5.1f}"))
 
 
-def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False) -> None:
-    scene, path, caps = walk_captures(seed, n)
+def cached_walk(seed: int, n: int, cache: str | None):
+    """walk_captures(seed, n), kept in ``cache`` (a directory) for the next run of the same
+    walk (another revision of the tracker on the same captures: the synthesis is most of a
+    run's time)."""
+    if cache is None:
+        return walk_captures(seed, n)
+    f = os.path.join(cache, f"walk-{seed}-{n}.pickle")
+    if os.path.exists(f):
+        with open(f, "rb") as fh:
+            return pickle.load(fh)
+    got = walk_captures(seed, n)
+    os.makedirs(cache, exist_ok=True)
+    with open(f + ".tmp", "wb") as fh:
+        pickle.dump(got, fh)
+    os.replace(f + ".tmp", f)
+    return got
+
+
+def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
+        cache: str | None = None) -> None:
+    scene, path, caps = cached_walk(seed, n, cache)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
     # untracked and tracked alternate capture by capture, so both see the same machine
@@ -133,12 +153,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, action="append")
     ap.add_argument("--no-untracked", action="store_true")
     ap.add_argument("--range-scale", action="store_true")
+    ap.add_argument("--cache", help="a directory to keep the synthesised walks in")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
     print(f"# tracking benchmark ({os.cpu_count()} cores, NUMBA_NUM_THREADS="
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
-        run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale)
+        run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale,
+            cache=a.cache)
 
 
 if __name__ == "__main__":
