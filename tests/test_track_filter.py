@@ -303,4 +303,10 @@ def test_a_far_mode_that_fits_best_three_captures_in_a_row_takes_over():
     after = [np.linalg.norm(u.position_m - x) for u, x in zip(ups[30:], b, strict=True)]
     assert after[2] < 0.05 and all(e < 0.05 for e in after[2:]), after[:5]
     assert all(u.status == "ok" for u in ups[33:])
+    # never ok far off: before the jump is reported, and while it is reported unconfirmed
+    # (the old track pruned at 32, the jump not yet confirmed: ambiguous)
+    truth = np.vstack([a, b])
+    assert not any(u.status == "ok" and np.linalg.norm(u.position_m - x) > 0.3
+                   for u, x in zip(ups[31:], truth[31:], strict=True))
+    assert ups[32].status == "ambiguous" and after[2] < 0.05
 

@@ -350,11 +350,24 @@ class Tracker:
         not an ambiguity the data show."""
         if h.confirmed or h.wins > 0:
             return True
+        return self._track_worsened(best, seq)
+
+    def _track_worsened(self, best: Hypothesis, seq: int) -> bool:
+        """The reported track's fit at this capture is ``clear_chi2_ratio`` times its recent
+        median or worse (or it was not measured)."""
         c = self._leader_chi2(best, seq)
         prev = best.chi2_recent[:-1]
         if c is None or not prev:
             return True
         return c > self.options.clear_chi2_ratio * max(float(np.median(prev)), 1e-9)
+
+    def _jump_contests(self, h: Hypothesis, best: Hypothesis, seq: int) -> bool:
+        """A jump not yet confirmed that fitted clearly better at this capture, while the
+        reported track's own fit worsened: ``ambiguous`` however far behind its weight
+        still is (a birth starts ``birth_evidence`` behind; the first capture after a real
+        jump is such a capture, and the old place must not be reported ``ok``)."""
+        return not h.confirmed and h.wins > 0 and h.history[-1].seq == seq \
+            and self._track_worsened(best, seq)
 
     def _clean_jump(self, h: Hypothesis) -> bool:
         """An unconfirmed hypothesis that fitted clearly better at every capture since its
@@ -572,9 +585,10 @@ class Tracker:
         self.best_history.append((seq, best))
         coasted = bool(best.history[-1].coasted)
         rivals = [h for h in self.hypotheses if h is not best
-                  and h.log_w > best.log_w - np.log(o.ambiguity_evidence)
                   and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m
-                  and self._jump_is_rival(h, best, seq)]
+                  and ((h.log_w > best.log_w - np.log(o.ambiguity_evidence)
+                        and self._jump_is_rival(h, best, seq))
+                       or self._jump_contests(h, best, seq))]
         alts = [h.position_m.copy() for h in rivals]
         if coasted:
             status, msg = "coasted", (ev.message or "not measured") + ": predicted over"
