@@ -1,7 +1,7 @@
 """Where the tracked walk's error comes from (issue 12): a decomposition, per capture.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_track_decompose.py --seed S [--seed S ...]
-        [--untracked] [--truth-scene] [--range-scale] [--set NAME=VALUE ...]
+        [--untracked] [--truth-scene] [--range-scale] [--set NAME=VALUE ...] [--cache DIR]
 
 The walk of ``bench_track.py`` (foreign simulator, the mismatched office, 200
 captures at 10 Hz). Per capture and against the truth, the error of
@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from bench_track_live import walk_captures  # noqa: E402
+from bench_track import cached_walk  # noqa: E402
 
 from workbench.match import Locator  # noqa: E402
 from workbench.testing import foreign  # noqa: E402
@@ -114,7 +114,7 @@ def summary(name: str, st: list[str], filt: np.ndarray, path: np.ndarray, cpu: f
 
 
 def run(seed: int, n: int, a: argparse.Namespace, opts: TrackOptions) -> None:
-    scene, path, caps = walk_captures(seed, n)
+    scene, path, caps = cached_walk(seed, n, a.cache)
     base = np.asarray(scene.base_position_m, float)
     print(f"# walk seed {seed}: {n} captures; load average {os.getloadavg()[0]:.1f}", flush=True)
     runs = [("scene as stated", scene, opts)]
@@ -172,6 +172,7 @@ def main() -> None:
     ap.add_argument("--truth-scene", action="store_true")
     ap.add_argument("--range-scale", action="store_true")
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--cache", help="a directory of synthesised walks (bench_track.py --cache)")
     a = ap.parse_args()
     opts = TrackOptions(rate_hz=10.0)
     for kv in a.set:
