@@ -14,7 +14,8 @@ own) and tracked, in the same run, on the same captures; then tracked with
 issue 12 asks). Seeds: 12 and 1201-1203 were looked at while developing the
 tracker (round 1: 12; round 2: all four; round 3: 12, 1201, 1203, 1302 printed
 capture by capture); 1301-1303 were held out in round 2, run once for its table (and
-looked at since); 1501-1503 were held out in round 3, run once for its table. The
+looked at since); 1501-1503 were held out in round 3, run once for its table;
+1601-1603 were held out in round 4, run once for its table. The
 untracked locator runs stage 9 (off the LoS sphere, on main since round 2's end); the
 tracker's full searches do not (``LocatorMeasurer.full_off_sphere``). Wall-clock
 times on a shared machine are inflated by its load (printed per seed); the CPU
