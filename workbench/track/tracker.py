@@ -101,7 +101,8 @@ class TrackOptions:
         (:meth:`Tracker._jump_is_rival`). A far mode of the mismatched landscape fits within
         10-20 % of the truth, better or worse from capture to capture (seed 1302's wall
         mode at 68-73: 0.94-0.98 against 1.05-1.11); after a real jump the old place fits
-        far worse. 1: any better fit counts, every jump is a rival (the rule before).
+        far worse. 1: any fit at least as good counts (round 3's confirmation; the status
+        rule then still needs a win or a worsened track).
     range_scale : estimate a sound-speed (range) scale common to every capture online and
         apply it to the measurements (:mod:`workbench.track.range_scale`; the measurer
         must offer ``scale_profile``, ``set_range_scale``, ``applied_range_scale`` and
