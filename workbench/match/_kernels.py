@@ -21,8 +21,17 @@ from .._jit import kernel
 #: Metric ids (see :data:`workbench.match.locate.METRICS`).
 WLS, M1, M2, NCC, XSPEC = 0, 1, 2, 3, 4
 
+#: ``fastmath`` of :func:`_baseband`: every flag of ``fastmath=True`` but ``reassoc``. With
+#: reassociation allowed, the machine code numba compiles in a process and the code it
+#: writes to (and later loads from) its on-disk cache rounded the grid scans' values
+#: (``interp=False``) differently, by up to 2e-7 of chi^2 per sample: a process that
+#: compiled the kernels (a cold cache, e.g. a test suite in a fresh clone) tracked seed 12's
+#: walk to a different end than one that loaded them (issue 12's ridge test). Without it
+#: both are bitwise equal (tests/test_jit.py), for about 8 % more CPU in the scans.
+BASEBAND_FASTMATH = frozenset({"nnan", "ninf", "nsz", "arcp", "afn", "contract"})
 
-@kernel(fastmath=True, error_model="numpy")
+
+@kernel(fastmath=set(BASEBAND_FASTMATH), error_model="numpy")
 def _baseband(dist: np.ndarray, amp: np.ndarray, inv_c: float, t_origin: float, ts: float,
               tab_re: np.ndarray, tab_im: np.ndarray, center: int, phases: int, fc: float,
               cis_re: np.ndarray, cis_im: np.ndarray, zr: np.ndarray, zi: np.ndarray,
