@@ -184,22 +184,42 @@ def _bench_walk_window(seed: int, start: int, stop: int, n: int = 200):
     return path[start:stop], caps
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "depends on the tests run before it: passes alone, with the tracker tests, with "
-    "test_jit and in a fresh venv (6 runs); fails in the full suite (both fresh-clone CI "
-    "runs of this stop), sliding to 46 cm as before the fix; the state is not found"))
 def test_the_track_does_not_slide_along_the_azimuth_ridge_seed_12(setup):
     """Seed 12's walk, captures 108-127 (the benchmark's mismatched office): at 121 the
     full search's fix 22 cm off on the ridge along the azimuth about the base station
     (fitting as well as the truth) was the track's only measurement, with the stated 2 cm
     across the line of sight; the track snapped onto it and followed the ridge to 46 cm,
     every answer ``ok``. Now a full search's fix competes with the local fix by fit and
-    motion together, and the track stays within centimetres."""
+    motion together, and the track stays within centimetres.
+
+    Issue 12: this test failed in a process that had compiled the numba kernels (the full
+    suite in a fresh clone) and passed in one that loaded them from the cache: the two codes
+    rounded the grid scans apart (tests/test_jit.py's bitwise test now guards that)."""
     scene, _, loc = setup
     path, caps = _bench_walk_window(12, 108, 128)
     tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
     ups = [tr.update(c, seq=108 + k) for k, c in enumerate(caps)]
     err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path, strict=True)])
+    ok = np.array([u.status == "ok" for u in ups])
+    assert ok.sum() >= 18
+    assert err[ok].max() < 0.12, np.round(err * 100, 1)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 12, not fixed: the ridge decision is still a knife-edge of the search regions. "
+    "Started at capture 107, the track's region at 121 is 24.5 cm wide (from 12 cm after "
+    "the full search at 120 when started at 108) and reaches the ridge 27 cm off, which fits "
+    "capture 121 better (chi^2 0.57 against about 0.80 at the truth: 8 log units, more than "
+    "the prediction's 3): the local fix is on the ridge and the track slides to 46 cm"))
+def test_the_track_started_one_capture_earlier_does_not_slide_along_the_ridge_seed_12(setup):
+    """The ridge test's walk and captures, the tracker started one capture earlier (107):
+    only the full-search schedule differs (strict xfail: it passes once the tracker no
+    longer depends on which capture the full search lands on)."""
+    scene, _, loc = setup
+    path, caps = _bench_walk_window(12, 107, 128)
+    tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    ups = [tr.update(c, seq=107 + k) for k, c in enumerate(caps)][1:]
+    err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path[1:], strict=True)])
     ok = np.array([u.status == "ok" for u in ups])
     assert ok.sum() >= 18
     assert err[ok].max() < 0.12, np.round(err * 100, 1)
