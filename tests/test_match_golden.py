@@ -10,6 +10,11 @@ allocated, which moves a match value by about 1e-9 relative (seen once, on the
 ncc case, with the old code itself). So the test allows 1e-6 m in positions and
 a relative 1e-6 in chi^2 and match values (measured: positions agree to the last
 bit on all 24 cases).
+
+Regenerated once on purpose (issue 12): the baseband kernel lost fastmath's ``reassoc``
+(its compiled and cached codes rounded apart), which moved the answers by float32
+rounding: positions by at most 1.1 mm (mismatch-12-1), chi^2 by at most 1.1e-3 relative,
+no status, candidate count or alternative changed.
 """
 
 import importlib.util

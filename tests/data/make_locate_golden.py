@@ -13,6 +13,9 @@ one 18 cm from the symmetry plane), and three option variants (no model-error
 stage, ncc without refinement, no near modes). Rerun it only on purpose: a
 change of the locator's answers is a change of the golden file, and the commit
 says why.
+
+Rerun on purpose once since (issue 12, branch ridgeleak): the baseband kernel without
+fastmath's ``reassoc``; the answers moved by float32 rounding (tests/test_match_golden.py).
 """
 
 from __future__ import annotations
