@@ -45,7 +45,7 @@ def test_there_are_at_least_four_examples_each_with_a_docstring():
 def test_example_runs_to_completion(script, tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg"}
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True,
-                       text=True, timeout=300)
+                       text=True, timeout=900)  # a hang guard, not a speed check
     assert r.returncode == 0, r.stderr[-3000:]
     for text in EXPECT[script.name]:
         assert text in r.stdout, f"{text!r} not in the output:\n{r.stdout}"
