@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from workbench.app import state
+from workbench.app.panels import match_map_image
 from workbench.app.viewer import Viewer
 from workbench.capture import ReplaySource
 from workbench.cli import main as cli_main
@@ -149,3 +150,38 @@ def test_handles_after_a_capture(viewer: Viewer) -> None:
     assert pv is not None and pv.score is not None and np.isfinite(pv.score)
     data = viewer.panels.g_plot.data if viewer.panels is not None else ()
     assert np.any(np.asarray(data[1]) != 0)
+
+
+def test_the_viewer_does_not_resend_an_unchanged_match_map(viewer: Viewer) -> None:
+    """A repaint of the same capture draws the same map: it is not sent again; a new
+    colour scale is new pixels and is sent."""
+    assert viewer.panels is not None and viewer.session is not None
+    slot = viewer.panels.heatmap
+    viewer.replay_control(step=True)
+    assert wait_for(lambda: viewer.captures_shown >= 1 or bool(viewer.errors))
+    assert viewer.wait_idle(60) and viewer.errors == []
+    cv = viewer.last_capture
+    assert cv is not None and cv.result.theta.size  # a full search: a map
+    assert viewer.figures is not None and viewer.figures.drawn.get("match map", 0) == 1
+    assert slot.sent == 1 and slot.skipped == 0
+    shown = viewer.panels.g_heatmap.image
+    data = viewer.panels.g_heatmap._data
+    step = float(viewer.session.options.grid_step_rad or 0.017)
+    want, *_ = match_map_image(cv, scale=viewer.panels.colour_scale(), step_rad=step,
+                               center=np.asarray(viewer.scene.base_position_m, float))
+    assert want is not None
+    np.testing.assert_array_equal(shown, want)  # the capture's map is the one shown
+
+    viewer.request_repaint()  # the same capture drawn again: the same pixels
+    assert wait_for(lambda: viewer.figures is not None
+                    and viewer.figures.drawn.get("match map", 0) >= 2)
+    assert viewer.wait_idle(60) and viewer.errors == []
+    assert slot.sent == 1 and slot.skipped == 1
+    assert viewer.panels.g_heatmap.image is shown and viewer.panels.g_heatmap._data is data
+
+    other = next(s for s in viewer.panels.g_scale.options if s != viewer.panels.colour_scale())
+    viewer.panels.g_scale.value = other  # another colour scale: another picture
+    assert wait_for(lambda: slot.sent >= 2)
+    assert viewer.wait_idle(60) and viewer.errors == []
+    assert slot.sent == 2
+    assert not np.array_equal(viewer.panels.g_heatmap.image, shown)
