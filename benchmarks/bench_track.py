@@ -79,6 +79,17 @@ def cached_walk(seed: int, n: int, cache: str | None):
     return got
 
 
+def timed_update(tracker, c, k, x, ms, cpu, st, err) -> None:
+    """One tracker update of capture ``c`` (seq ``k``, truth ``x``), its wall and CPU
+    milliseconds, status and error appended to the given lists."""
+    t, tc = time.perf_counter(), time.process_time()
+    u = tracker.update(c, seq=k)
+    ms.append((time.perf_counter() - t) * 1e3)
+    cpu.append((time.process_time() - tc) * 1e3)
+    st.append(u.status)
+    err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
+
+
 def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         cache: str | None = None) -> None:
     scene, path, caps = cached_walk(seed, n, cache)
@@ -101,18 +112,8 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
             un_st.append(r.status)
             un_err.append(np.nan if r.position_m is None else np.linalg.norm(r.position_m - x))
         if scaled is not None:
-            t, tc = time.perf_counter(), time.process_time()
-            u = scaled.update(c, seq=k)
-            sc_ms.append((time.perf_counter() - t) * 1e3)
-            sc_cpu.append((time.process_time() - tc) * 1e3)
-            sc_st.append(u.status)
-            sc_err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
-        t, tc = time.perf_counter(), time.process_time()
-        u = tracker.update(c, seq=k)
-        tr_ms.append((time.perf_counter() - t) * 1e3)
-        tr_cpu.append((time.process_time() - tc) * 1e3)
-        tr_st.append(u.status)
-        tr_err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
+            timed_update(scaled, c, k, x, sc_ms, sc_cpu, sc_st, sc_err)
+        timed_update(tracker, c, k, x, tr_ms, tr_cpu, tr_st, tr_err)
     sm = smooth(tracker)
     sm_err = np.array([np.nan if u.position_m is None else np.linalg.norm(u.position_m - x)
                        for u, x in zip(sm, path, strict=True)])
