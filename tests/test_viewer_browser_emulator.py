@@ -148,8 +148,11 @@ def test_the_device_gizmo_moves_the_device_when_asked(page: Page, viewer: Viewer
     dev = device_position(viewer)
     for k in (0, 1):  # along x, then along y
         dev = device_position(viewer)
-        mouse_drag(page, viewer, dev, np.eye(3)[k], 0.4)
-        assert wait_for(lambda k=k, d=dev: device_position(viewer)[k] > d[k] + 0.1, 5.0), k
+        for _ in range(3):  # under load a drag can start before the gizmo's arrow is drawn
+            mouse_drag(page, viewer, device_position(viewer), np.eye(3)[k], 0.4)
+            if wait_for(lambda k=k, d=dev: device_position(viewer)[k] > d[k] + 0.1, 5.0):
+                break
+        assert device_position(viewer)[k] > dev[k] + 0.1, k
     np.testing.assert_allclose(viewer.h_receiver.position, rx)
     page.get_by_label("drag the emulated device").uncheck()
     assert wait_for(lambda: viewer.h_receiver.visible, 10)
