@@ -101,18 +101,19 @@ def main() -> int:
                                  repeat=11)
             print(f"locate one capture               median {med:7.2f} ms   p90 {p90:7.2f} ms")
 
-            def repaint() -> None:
+            def repaint() -> None:  # the figures are drawn on the figure worker: wait for them
                 with viewer.worker.lock if viewer.worker else nullcontext():
                     viewer._show_capture(cv)
+                assert viewer.figures is not None and viewer.figures.wait_idle(60)
 
             med, p90 = median_ms(repaint, repeat=11)
             print(f"match map recompute + repaint    median {med:7.2f} ms   p90 {p90:7.2f} ms"
                   "   (+ locate: budget 100 ms)")
-            # a live source: the figure is redrawn at most once a second, not here
+            # a live source: the figures are redrawn at most once a second (the figure
+            # worker's interval), so these repaints, 11 in a row, do not wait for them
             viewer.source_kind = "emulator"
 
             def live_repaint() -> None:
-                viewer._map_drawn_at = time.monotonic()
                 with viewer.worker.lock if viewer.worker else nullcontext():
                     viewer._show_capture(cv)
 

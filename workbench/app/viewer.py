@@ -148,7 +148,6 @@ class Viewer:
         self.sphere_range = (0.0, 1.0)  # the values at the legend's two ends
         self._unit_sphere: tuple[np.ndarray, np.ndarray] | None = None
         self.sphere_radius = 0.0
-        self._map_drawn_at = -math.inf
         self._clients: set[int] = set()
         self._client_event = threading.Event()
         self._stop = threading.Event()
@@ -708,7 +707,6 @@ class Viewer:
                                                center=np.asarray(self.scene.base_position_m,
                                                                  float))
         if image is not None and self.panels is not None:
-            self._map_drawn_at = time.monotonic()
             self.panels.heatmap.show(image)  # app/images.py: only new pixels are sent
 
     def _show_legend(self, scale: str, vmin: float, vmax: float) -> None:
