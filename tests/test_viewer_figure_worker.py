@@ -111,6 +111,21 @@ class Pty:
         os.close(self.slave)
 
 
+def serial_viewer(office: Scene, *, require_client: bool) -> tuple[RecordingViewer, Pty]:
+    """A tracking viewer reading a new pty, started, its port open. pyserial flushes the
+    port's input when it opens it: bytes written before the viewer's reader has the port
+    open are lost (CI's loaded run lost the first capture of a burst)."""
+    pty = Pty()
+    v = RecordingViewer(office, source=SerialSource(pty.name), source_kind="serial", port=0,
+                        require_client=require_client, track=True)
+    v.start()
+    if v.source is None or not v.source.wait_for_state(SourceState.CONNECTED, 60):
+        v.stop()
+        pty.close()
+        raise AssertionError("the viewer's serial source did not open the pty in 60 s")
+    return v, pty
+
+
 # ---------------------------------------------------------------------------- the pieces
 
 
@@ -211,14 +226,8 @@ def test_captures_skipped_by_the_viewer_under_load_every_capture_is_tracked(
     """Regression (issue 12, the viewer's soak): captures coming faster than the viewer
     tracks and draws them (here all at once) were replaced in its latest-wins runner and
     counted as 'skipped by the viewer'; the tracker must see every one, in order."""
-    pty = Pty()
-    v = RecordingViewer(office, source=SerialSource(pty.name), source_kind="serial", port=0,
-                        require_client=False, track=True)
-    v.start()
+    v, pty = serial_viewer(office, require_client=False)
     try:
-        # pyserial flushes the port's input when it opens it: bytes written before the
-        # viewer's reader has the port open are lost (CI's loaded run lost the first)
-        assert v.source is not None and v.source.wait_for_state(SourceState.CONNECTED, 60)
         th = pty.write(wire)  # a burst: 24 captures as fast as the pty takes them
         th.join(60)
         assert wait_for(lambda: len(v.seqs) >= N_CAPTURES or bool(v.errors), 240), (
@@ -260,12 +269,8 @@ def test_a_fast_replay_waits_for_the_tracker_and_none_is_skipped(office: Scene,
 
 @pytest.fixture(scope="module")
 def live(office: Scene) -> Iterator[tuple[RecordingViewer, Pty]]:
-    pty = Pty()
-    v = RecordingViewer(office, source=SerialSource(pty.name), source_kind="serial", port=0,
-                        require_client=True, track=True)
-    v.start()
+    v, pty = serial_viewer(office, require_client=True)
     try:
-        assert v.source is not None and v.source.wait_for_state(SourceState.CONNECTED, 60)
         yield v, pty
     finally:
         v.stop()

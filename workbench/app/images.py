@@ -2,7 +2,8 @@
 
 Each new image a page *shows* costs the browser its decoded bitmap: Chromium keeps
 the decodes of painted images in a cache of its own (for a 400 x 330 map about
-0.5 MB each) and frees them only when that cache is full, at about 500 MB (measured,
+0.5 MB each) and frees them only when that cache is full, at about 1200-1300 images,
+some 650 MB of such maps (measured,
 ``benchmarks/bench_browser_memory.py``, ``benchmarks/results/browser_memory.txt``). An
 image in a tab that is not shown is not painted and costs nothing; geometry
 updates (the LoS sphere's GLB) do not grow Chromium either. So the viewer sends a

@@ -725,7 +725,7 @@ class Locator:
         return modes
 
     def _inner_modes(self, grid: SphereGrid, match: np.ndarray, modes: list[int]) -> list[int]:
-        """Stage 5c: the grid's best candidates at least ``inner_separation_m`` from every
+        """Stage 6d's starts: the grid's best candidates at least ``inner_separation_m`` from every
         mode and each other (``RefineSchedule.inner_modes`` of them): inside a mode's 0.5 m,
         where a second optimum is never refined otherwise (:func:`refine_modes`)."""
         sch = self.options.schedule
