@@ -145,6 +145,7 @@ from .pulse import build_pulse_tables
 from .refine import ModeFit, Problem, fine_scans, first_scan, with_chi2
 from .schedule import RefineSchedule
 from .score import METRICS, expected_envelopes, predict, scores
+from .shadow import ShadowSchedule, judge_shadow, shadow_search
 
 __all__ = ["METRICS", "LocateOptions", "LocateResult", "MatchContext", "Locator",
            "RefineSchedule", "locate", "refine_modes"]
@@ -206,6 +207,8 @@ class LocateOptions:
     axis_schedule: AxisSchedule = AxisSchedule()
     off_sphere: bool = True
     off_sphere_schedule: OffSphereSchedule = OffSphereSchedule()
+    #: Stage 8b (:mod:`~workbench.match.shadow`): an unknown body's shadow, the LoS clear.
+    shadow_schedule: ShadowSchedule = ShadowSchedule()
 
     def validated(self) -> LocateOptions:
         """Raise :class:`ParameterError` for options that make no sense."""
@@ -492,6 +495,7 @@ class Locator:
                      near_m=problem.near_m)
         if problem.metric == K.WLS:  # stage 8: goodness of fit, a blocked LoS (blocked.py)
             dec = los_check(dec, k_eff=k_eff, false_alarm=opt.fit_false_alarm)
+        rejected = dec if dec.status == "los_blocked" else None
         located = None
         if problem.metric == K.WLS and opt.off_sphere and self._needs_off_sphere(dec, ctx,
                                                                                   problem.axis):
@@ -500,9 +504,28 @@ class Locator:
             dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis,
                                             np.array([f.position_m for f in fits]))
             timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
+            if dec is rejected and opt.shadow_schedule.enabled:
+                # stage 8b: stage 9 left stage 8's verdict; the LoS clear, a body's shadow
+                t = time.perf_counter()
+                dec = self._shadow(dec, grid, ctx_coarse, ctx, problem.axis, k_eff)
+                timings["shadow"] = timings.get("shadow", 0.0) + time.perf_counter() - t
         return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
                        axis=problem.axis, axis_error_deg=0.0, located=located)
+
+    def _shadow(self, dec: Decision, grid: SphereGrid, ctx_coarse: MatchContext,
+                ctx: MatchContext, axis: np.ndarray, k_eff: float) -> Decision:
+        """Stage 8b (:mod:`~workbench.match.shadow`): the LoS clear and an unknown body's
+        shadow, searched on the LoS sphere and judged against the rejected answer."""
+        opt = self.options
+        fits = shadow_search(self.model, grid.positions, grid.index,
+                             base_m=np.asarray(self.scene.base_position_m, dtype=float),
+                             room_m=np.asarray(self.scene.room.size_m, dtype=float),
+                             speed_m_s=dec.best.speed_m_s, ctx_coarse=ctx_coarse, ctx=ctx,
+                             table_coarse=self.table_coarse, table=self.table, axis=axis,
+                             sch=opt.shadow_schedule)
+        return judge_shadow(dec, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
+                            false_alarm=opt.false_alarm, separation_m=opt.separation_m)
 
     def _off_sphere_only(self, meas: Measurement, hyp: LosHypothesis,
                          window: tuple[float, float]) -> LocateResult | None:
