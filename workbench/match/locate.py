@@ -55,6 +55,11 @@ module with small frozen dataclasses in and out:
    rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of
    the answer's paths arrive as one peak, or most of its misfit is measured energy
    its model does not predict.
+8b. **An unknown body's shadow** (:mod:`~workbench.match.shadow`), where stage 9
+   left stage 8's rejection standing: the LoS clear, a person standing anywhere
+   taking some echoes out of the model, searched on the LoS sphere with the body
+   fitted; ``ok`` (or ``ambiguous``) where it fits clearly better than the rejected
+   answer and passes the goodness-of-fit test at ``false_alarm``.
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
