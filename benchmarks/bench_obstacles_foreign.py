@@ -17,7 +17,14 @@ furniture (:func:`workbench.testing.random_positions`).
   (redrawn otherwise). Target: >= 90 % ``ok``, p90 <= 5 cm, no ``ok`` beyond 30 cm.
 
 Seeds: furnished ``seed``, person ``seed + 50``. The median and p90 are over the ``ok``
-answers (issue 13's reading); ``all_p90`` is over every answer with a position.
+answers (issue 13's reading); ``all_p90`` is over every answer with a position. ``8b``:
+on how many captures stage 8b (an unknown body's shadow, :mod:`workbench.match.shadow`)
+ran, and on how many of those the answer is ``ok`` or ``ambiguous`` (it overturned stage
+8's ``los_blocked``).
+
+Seeds looked at (development): furnished 2101, 2111; person 2151, 2161 (2161's three
+``los_blocked`` were the cases of stage 8b). Held out, run once at the end of stage 8b's
+session: 2121, 2122 (person 2171, 2172).
 """
 
 from __future__ import annotations
@@ -58,7 +65,7 @@ def person_captures(world: World, n: int, seed: int) -> list[ForeignCapture]:
     return out
 
 
-def evaluate(loc: Locator, caps: list[ForeignCapture]) -> list[tuple[str, float, float]]:
+def evaluate(loc: Locator, caps: list[ForeignCapture]) -> list[tuple[str, float, float, bool]]:
     out = []
     for i, cap in enumerate(caps):
         t = time.perf_counter()
@@ -66,17 +73,19 @@ def evaluate(loc: Locator, caps: list[ForeignCapture]) -> list[tuple[str, float,
         dt = time.perf_counter() - t
         e = (float(np.linalg.norm(r.position_m - cap.position_m)) if r.position_m is not None
              else float("nan"))
-        out.append((r.status, e, dt))
+        out.append((r.status, e, dt, "shadow" in r.timings_s))
         print(f"\r  {i + 1}/{len(caps)}", end="", file=sys.stderr, flush=True)
     print("\r", end="", file=sys.stderr)
     return out
 
 
-def row(name: str, seed: int, res: list[tuple[str, float, float]], *, ok_min: float,
+def row(name: str, seed: int, res: list[tuple[str, float, float, bool]], *, ok_min: float,
         med_max: float | None, p90_max: float) -> str:
-    st = Counter(s for s, _, _ in res)
-    err = np.array([e for _, e, _ in res])
-    ok = np.array([s == "ok" for s, _, _ in res])
+    st = Counter(s for s, _, _, _ in res)
+    err = np.array([e for _, e, _, _ in res])
+    ok = np.array([s == "ok" for s, _, _, _ in res])
+    ran = [s for s, _, _, r in res if r]
+    won = sum(s in ("ok", "ambiguous") for s in ran)
     eo = err[ok]
     frac = ok.mean()
     med = float(np.median(eo)) * 100 if eo.size else np.nan
@@ -86,9 +95,10 @@ def row(name: str, seed: int, res: list[tuple[str, float, float]], *, ok_min: fl
     over = int(np.sum(eo > 0.30))
     met = frac >= ok_min and p90 <= p90_max and over == 0 and (med_max is None or med <= med_max)
     counts = " ".join(f"{k}={v}" for k, v in sorted(st.items()))
-    ms = np.median([t for _, _, t in res]) * 1000
+    ms = np.median([t for _, _, t, _ in res]) * 1000
     return (f"{name:<10} {seed:>5} {len(res):>3}  {counts:<36} {frac:5.2f} {med:7.2f} {p90:7.2f} "
-            f"{p90_all:8.2f} {over:>7} {ms:7.0f}  {'met' if met else 'NOT met'}")
+            f"{p90_all:8.2f} {over:>7} {ms:7.0f}  {'met' if met else 'NOT met':<7}  "
+            f"{len(ran)}/{won}")
 
 
 def main() -> None:
@@ -103,7 +113,7 @@ def main() -> None:
     print(f"# issue 13 targets on foreign captures, {n} per set, {os.cpu_count()} cores, load "
           f"average {os.getloadavg()[0]:.1f} at the start")
     print(f"{'set':<10} {'seed':>5} {'n':>3}  {'statuses':<36} {'ok':>5} {'med_ok':>7} "
-          f"{'p90_ok':>7} {'all_p90':>8} {'ok>30cm':>7} {'ms':>7}  target", flush=True)
+          f"{'p90_ok':>7} {'all_p90':>8} {'ok>30cm':>7} {'ms':>7}  target   8b ran/won", flush=True)
     for seed in seeds:
         res = evaluate(loc_furn, furnished_captures(w_furn, n, seed))
         print(row("furnished", seed, res, ok_min=0.95, med_max=1.5, p90_max=4.0), flush=True)
