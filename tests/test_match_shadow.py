@@ -14,10 +14,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from workbench.match import Locator
+from workbench.errors import ParameterError
+from workbench.match import LocateOptions, Locator
 from workbench.match.decide import Decision
 from workbench.match.refine import ModeFit
-from workbench.match.shadow import ShadowFit, body_offsets, judge_shadow
+from workbench.match.shadow import ShadowFit, ShadowSchedule, body_offsets, judge_shadow
 from workbench.scene import Scene
 from workbench.testing import ForeignCapture, World, person
 
@@ -108,3 +109,12 @@ def test_judge_shadow_needs_a_clear_win_and_a_good_fit() -> None:
     assert amb.likelihood_ratios[0] == pytest.approx(np.exp(0.5 * 0.1 * k))
     assert judge_shadow(dec, [], k_eff=k, evidence=100.0, false_alarm=1e-3,
                         separation_m=0.5) is dec
+
+
+def test_shadow_schedule_is_validated() -> None:
+    for bad in (ShadowSchedule(gaps_m=()), ShadowSchedule(coarse_gaps_m=(0.5, -1.0)),
+                ShadowSchedule(spacing_m=0.0), ShadowSchedule(coarse_stride=0),
+                ShadowSchedule(lattices=((0.1, 0.0, False),))):
+        with pytest.raises(ParameterError, match="shadow"):
+            LocateOptions(shadow_schedule=bad).validated()
+    assert LocateOptions().validated().shadow_schedule.enabled

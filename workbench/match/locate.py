@@ -246,6 +246,7 @@ class LocateOptions:
                 np.isfinite(self.axis_spread_deg) and 0.0 <= self.axis_spread_deg <= 180.0):
             raise ParameterError(f"axis_spread_deg must be in [0, 180], got {self.axis_spread_deg}")
         self.schedule.validated()
+        self.shadow_schedule.validated()
         return self
 
 

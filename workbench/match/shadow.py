@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..physics.rays import RayModel
 from .blocked import fit_p_value
 from .decide import Decision
@@ -72,6 +73,20 @@ class ShadowSchedule:
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: The body's mirror copies tested (as stage 9's).
     copy_order: int = 2
+
+    def validated(self) -> ShadowSchedule:
+        """Raise :class:`ParameterError` for constants that make no sense."""
+        for name in ("coarse_gaps_m", "gaps_m"):
+            g = np.asarray(getattr(self, name), dtype=float)
+            if g.size == 0 or not np.all(np.isfinite(g) & (g > 0)):
+                raise ParameterError(f"shadow {name} must be positive distances, got {g.tolist()}")
+        if not (self.coarse_spacing_m > 0 and self.spacing_m > 0):
+            raise ParameterError("shadow spacings must be positive")
+        if self.coarse_stride < 1 or self.n_modes < 1 or self.copy_order < 0:
+            raise ParameterError("shadow coarse_stride and n_modes must be >= 1, copy_order >= 0")
+        if not all(h > 0 and st > 0 for h, st, _ in self.lattices):
+            raise ParameterError("shadow lattices need positive half-widths and steps")
+        return self
 
 
 @dataclass(frozen=True)
