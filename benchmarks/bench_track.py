@@ -24,7 +24,9 @@ capture costs, and both ratios are measured interleaved, capture by capture, in
 the same run. ``--no-untracked`` skips the untracked locator (stage 9 makes it
 about 25 times the tracker's CPU; for development); ``--range-scale`` tracks with
 the online sound-speed scale (``TrackOptions(range_scale=True)``) as well, on the
-same captures.
+same captures; ``--no-split`` also tracks with ``TrackOptions(split_m=0)`` (no split of a
+track whose local fix left its prediction: round 4's tracker), on the same captures. Seeds
+1701-1703 were held out in round 5, run once for its table.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def timed_update(tracker, c, k, x, ms, cpu, st, err) -> None:
 
 
 def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
-        cache: str | None = None) -> None:
+        cache: str | None = None, no_split: bool = False) -> None:
     scene, path, caps = cached_walk(seed, n, cache)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
@@ -99,6 +101,9 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
     tracker = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
     scaled = Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(rate_hz=10.0, range_scale=True)) \
         if range_scale else None
+    unsplit = Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(rate_hz=10.0, split_m=0.0)) \
+        if no_split else None
+    ns_err, ns_st, ns_ms, ns_cpu = [], [], [], []
     sc_err, sc_st, sc_ms, sc_cpu = [], [], [], []
     un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
     un_cpu, tr_cpu = [], []
@@ -113,6 +118,8 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
             un_err.append(np.nan if r.position_m is None else np.linalg.norm(r.position_m - x))
         if scaled is not None:
             timed_update(scaled, c, k, x, sc_ms, sc_cpu, sc_st, sc_err)
+        if unsplit is not None:
+            timed_update(unsplit, c, k, x, ns_ms, ns_cpu, ns_st, ns_err)
         timed_update(tracker, c, k, x, tr_ms, tr_cpu, tr_st, tr_err)
     sm = smooth(tracker)
     sm_err = np.array([np.nan if u.position_m is None else np.linalg.norm(u.position_m - x)
@@ -125,6 +132,8 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         print(stats("untracked", un_err_a, un_st, np.array(un_ms), np.array(un_cpu)))
     print(stats("tracked", tr_err_a, tr_st, np.array(tr_ms), np.array(tr_cpu)))
     print(stats("tracked + smoothed", sm_err, [u.status for u in sm], np.array(tr_ms)))
+    if unsplit is not None:
+        print(stats("tracked, no split", np.array(ns_err), ns_st, np.array(ns_ms), np.array(ns_cpu)))
     if scaled is not None:
         print(stats("tracked, range scale", np.array(sc_err), sc_st, np.array(sc_ms), np.array(sc_cpu)))
         ss = smooth(scaled)
@@ -155,6 +164,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, action="append")
     ap.add_argument("--no-untracked", action="store_true")
     ap.add_argument("--range-scale", action="store_true")
+    ap.add_argument("--no-split", action="store_true",
+                    help="also track with TrackOptions(split_m=0) (round 4's tracker)")
     ap.add_argument("--cache", help="a directory to keep the synthesised walks in")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
@@ -162,7 +173,7 @@ def main() -> None:
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
         run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale,
-            cache=a.cache)
+            cache=a.cache, no_split=a.no_split)
 
 
 if __name__ == "__main__":

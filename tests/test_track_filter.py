@@ -8,6 +8,8 @@ measurer is tested in ``test_track_locate.py``.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -310,3 +312,52 @@ def test_a_far_mode_that_fits_best_three_captures_in_a_row_takes_over():
                    for u, x in zip(ups[31:], truth[31:], strict=True))
     assert ups[32].status == "ambiguous" and after[2] < 0.05
 
+
+
+def _ridge_caps(n: int, start: int, offset_m: float, decoy_chi2: float) -> tuple[np.ndarray, list[dict]]:
+    """A walk whose captures from ``start`` on have a decoy ``offset_m`` across the line of
+    sight from the truth, moving with it and fitting ``decoy_chi2`` (the truth: 1)."""
+    truth = walk(n)
+    caps = []
+    for k, x in enumerate(truth):
+        u = (x - BASE) / np.linalg.norm(x - BASE)
+        e = np.cross(u, [1.0, 0.0, 0.0])
+        e /= np.linalg.norm(e)
+        caps.append({"truth": x} if k < start else {"truth": x, "decoys": [(x + offset_m * e, decoy_chi2)]})
+    return truth, caps
+
+
+def test_a_local_fix_far_from_the_prediction_splits_the_track_and_the_report_is_ambiguous():
+    """Issue 12, round 5 (seed 12's azimuth ridge with the range scale on): a local fix
+    30 cm from the prediction, on a place that fits within the misfit of the truth's
+    (0.95 against 1), made the single track jump there and report ``ok``. Now the
+    prediction is kept as a sibling hypothesis, measured within ``split_radius_m`` of it,
+    and the report is ``ambiguous`` with the sibling as the alternative while both fit
+    within ``clear_chi2_ratio``; without the split it is ``ok`` on the decoy."""
+    # fixes uncertain across the line of sight (a flat ridge): a region wide enough to reach it
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    truth, caps = _ridge_caps(30, 20, 0.3, 0.95)
+    ups = run(Tracker(Scripted(), opts), caps)
+    assert all(u.status == "ok" for u in ups[:20])
+    at = ups[20]
+    assert np.linalg.norm(at.position_m - truth[20]) > 0.1  # the track moved towards the decoy
+    assert at.status == "ambiguous" and at.n_hypotheses == 2
+    assert min(np.linalg.norm(a - truth[20]) for a in at.alternatives_m) < 0.03
+    # no ok answer on the decoy while the truth's sibling lives (its own wide searches split
+    # off more siblings on the decoy, one family); the data decide only once it is 30 log
+    # units behind (the decoy fits better at every capture here), when it is pruned
+    for u, x in zip(ups[20:26], truth[20:26], strict=True):
+        assert u.status == "ambiguous"
+        assert min(np.linalg.norm(a - x) for a in u.alternatives_m) < 0.03
+    plain = run(Tracker(Scripted(), dataclasses.replace(opts, split_m=0.0)), caps)
+    assert plain[20].status == "ok" and np.linalg.norm(plain[20].position_m - truth[20]) > 0.1
+
+
+def test_a_decoy_that_fits_clearly_better_is_not_an_ambiguity_after_the_split():
+    """The split's sibling is a rival only while its fit is within ``clear_chi2_ratio`` of
+    the reported track's: a far better fit elsewhere (the truth after a turn the prediction
+    missed) is followed, ``ok``."""
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    truth, caps = _ridge_caps(30, 20, 0.3, 0.5)
+    ups = run(Tracker(Scripted(), opts), caps)
+    assert ups[20].status == "ok"

@@ -86,7 +86,7 @@ def test_locate_track_cli_rows_and_smoothing(tmp_path):
             ann, cap = emu.next_frames()
             recorder.write_frame(ann)
             recorder.write_frame(cap)
-    for extra in ([], ["--smooth"]):
+    for extra in ([], ["--smooth"], ["--range-scale"]):
         r = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
                             str(rec2), "--track", "--json", *extra], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
@@ -98,9 +98,10 @@ def test_locate_track_cli_rows_and_smoothing(tmp_path):
                     "alternative_scores", "error_m"} <= set(row)
             assert row["status"] == "ok" and row["error_m"] < 0.05
         assert caps[-1]["velocity_mps"] is not None
-    bad = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
-                          str(rec2), "--smooth"], capture_output=True, text=True)
-    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+    for wrong in (["--smooth"], ["--range-scale"], ["--track", "--range-scale", "--refine-room"]):
+        bad = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
+                              str(rec2), *wrong], capture_output=True, text=True)
+        assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1, (wrong, bad.stderr)
 
 
 def test_a_fix_on_a_ridge_is_uncertain_along_the_ridge(setup):
@@ -203,6 +204,40 @@ def test_the_track_does_not_slide_along_the_azimuth_ridge_seed_12(setup):
     ok = np.array([u.status == "ok" for u in ups])
     assert ok.sum() >= 18
     assert err[ok].max() < 0.12, np.round(err * 100, 1)
+
+
+def test_the_range_scaled_track_sliding_along_the_ridge_is_not_ok_far_off_seed_12(setup):
+    """Issue 12, round 5: with the online range scale (``TrackOptions(range_scale=True)``)
+    the benchmark's seed 12 gave ``ok`` answers 31-39 cm off at 122-124. The scale was not
+    in flux there (+0.136 % since capture 33): at 121 the local fix moved 20 cm along the
+    azimuth ridge from the prediction to a place that fits better (chi^2 0.57 against 0.81
+    near the prediction), and the single track followed the ridge. Reproduced here with
+    the scale applied as the scaled run had it. Now a fix that far from its prediction
+    splits the track (``TrackOptions.split_m``): the prediction's sibling stays on the
+    truth, the report is ``ambiguous`` while both fit within the landscape's misfit, and
+    the sibling takes over when the ridge no longer fits (125)."""
+    scene, _, loc = setup
+    path, caps = _bench_walk_window(12, 108, 128)
+
+    def run(**opts):
+        m = LocatorMeasurer(loc)
+        m.set_range_scale(1.00136)  # 0.1 C steps: +0.136 % applied
+        tr = Tracker(m, TrackOptions(rate_hz=10.0, **opts))
+        ups = [tr.update(c, seq=108 + k) for k, c in enumerate(caps)]
+        err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path, strict=True)])
+        return ups, err, np.array([u.status == "ok" for u in ups])
+
+    ups, err, ok = run()
+    assert ok.sum() >= 14
+    assert err[ok].max() < 0.12, np.round(err * 100, 1)
+    # where the track was off on the ridge, its sibling (the alternative) was near the truth
+    for u, e, x in zip(ups, err, path, strict=True):
+        if e > 0.12:
+            assert u.status == "ambiguous"
+            assert min(np.linalg.norm(a - x) for a in u.alternatives_m) < 0.08
+    # without the split, the same captures give the far-off oks (what broke)
+    _, err0, ok0 = run(split_m=0.0)
+    assert err0[ok0].max() > 0.3, np.round(err0 * 100, 1)
 
 
 @pytest.mark.xfail(strict=True, reason=(

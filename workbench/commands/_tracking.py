@@ -33,6 +33,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "printed after the whole recording")
     g.add_argument("--rate-hz", type=float, default=10.0, metavar="HZ",
                    help="captures per second, for the time between sequence numbers (default 10)")
+    g.add_argument("--range-scale", action=argparse.BooleanOptionalAction, default=False,
+                   help="with --track: estimate a sound-speed (range) scale common to the captures "
+                        "online and apply it (docs/tracking.md, 'The range scale'; not with "
+                        "--refine-room, which refits the temperature itself)")
 
 
 def check_arguments(args: argparse.Namespace) -> None:
@@ -43,6 +47,11 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.track and args.export is not None:
         raise UsageError("--export is not available with --track (export untracked captures)")
     positive("--rate-hz", args.rate_hz)
+    if args.range_scale and not args.track:
+        raise UsageError("--range-scale needs --track")
+    if args.range_scale and getattr(args, "refine_room", None):
+        raise UsageError("--range-scale and --refine-room do not go together (both refit the "
+                         "sound speed)")
 
 
 def row(upd: TrackUpdate, truth: list[float] | None, n_candidates: int) -> dict[str, Any]:
@@ -92,7 +101,8 @@ def tracked_rows(args: argparse.Namespace, locator: Locator,
     tracked capture is offered to it, rows get ``scene_revision``, and when a refit is
     accepted the tracker measures the later captures with its scene (keeping its
     hypotheses)."""
-    tracker = Tracker(measurer_for(locator), TrackOptions(rate_hz=args.rate_hz))
+    tracker = Tracker(measurer_for(locator), TrackOptions(
+        rate_hz=args.rate_hz, range_scale=bool(getattr(args, "range_scale", False))))
     rows = [] if rows is None else rows
     kept: list[tuple[list[float] | None, int, int | None]] = []
     try:

@@ -63,6 +63,11 @@ class Hypothesis:
     #: (:class:`~workbench.track.TrackOptions`, ``confirm_captures``).
     confirmed: bool = True
     wins: int = 0
+    #: hypotheses split from one track at one capture (:meth:`branch`) share this id: a
+    #: sibling whose fit is within the landscape's misfit of the reported track's makes the
+    #: report ``ambiguous`` (``TrackOptions.split_m``)
+    split_id: int | None = None
+    split_seq: int = -1  # the capture of the family's latest split
 
     @classmethod
     def born(cls, position_m: np.ndarray, position_cov: np.ndarray, *, motion: MotionModel,
@@ -73,6 +78,19 @@ class Hypothesis:
         kf.H = H.copy()
         h = cls(kf=kf, log_w=log_w, born_seq=seq)
         h.history.append(Step(seq, kf.x.copy(), kf.P.copy(), np.eye(6), np.zeros((6, 6)), False))
+        return h
+
+    def branch(self, split_id: int, seq: int) -> Hypothesis:
+        """A copy of this hypothesis (its filter, weight and history), both marked as
+        siblings of one split."""
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x, kf.P, kf.H = self.kf.x.copy(), self.kf.P.copy(), H.copy()
+        h = Hypothesis(kf=kf, log_w=self.log_w, born_seq=self.born_seq, history=list(self.history),
+                       coasted_run=self.coasted_run, chi2_recent=list(self.chi2_recent),
+                       confirmed=self.confirmed, wins=self.wins, split_id=split_id,
+                       split_seq=seq)
+        h._pending = getattr(self, "_pending", (np.eye(6), np.zeros((6, 6))))
+        self.split_id, self.split_seq = split_id, seq
         return h
 
     @property

@@ -103,6 +103,17 @@ class TrackOptions:
         mode at 68-73: 0.94-0.98 against 1.05-1.11); after a real jump the old place fits
         far worse. 1: any fit at least as good counts (round 3's confirmation; the status
         rule then still needs a win or a worsened track).
+    split_m, split_radius_m : where a confirmed hypothesis' local fix lies farther than
+        ``split_m`` from its prediction, a second local search within ``split_radius_m`` of
+        the prediction makes a sibling hypothesis with that fix (the track split in two:
+        :meth:`Tracker._split`); while both live, a sibling whose fit this capture is within
+        ``clear_chi2_ratio`` of the reported track's makes the report ``ambiguous``. On a
+        flat ridge of the landscape (seed 12, captures 119-125: the azimuth about the base
+        station) the local fix can move 20 cm along it in one capture to a place that fits
+        as well as the truth, within the mismatch's misfit; the single track then followed
+        the ridge to 39 cm, every answer ``ok``. 0: no split.
+    split_captures : the sibling rule holds for this many captures after the latest split of
+        the family (a split of a sibling stays in its family); later the weights decide.
     range_scale : estimate a sound-speed (range) scale common to every capture online and
         apply it to the measurements (:mod:`workbench.track.range_scale`; the measurer
         must offer ``scale_profile``, ``set_range_scale``, ``applied_range_scale`` and
@@ -128,6 +139,9 @@ class TrackOptions:
     associate_full_fixes: bool = True
     confirm_captures: int = 3
     clear_chi2_ratio: float = 1.25
+    split_m: float = 0.1
+    split_radius_m: float = 0.04
+    split_captures: int = 10
     range_scale: bool = False
     range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
 
@@ -140,9 +154,13 @@ class TrackOptions:
             if not (np.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} must be positive, got {v}")
         if self.max_hypotheses < 1 or self.max_coast < 1 or self.full_every < 0 \
-                or self.confirm_captures < 1:
-            raise ParameterError("max_hypotheses, max_coast and confirm_captures must be >= 1, "
-                                 "full_every >= 0")
+                or self.confirm_captures < 1 or self.split_captures < 1:
+            raise ParameterError("max_hypotheses, max_coast, confirm_captures and split_captures "
+                                 "must be >= 1, full_every >= 0")
+        if not (np.isfinite(self.split_m) and self.split_m >= 0
+                and np.isfinite(self.split_radius_m) and self.split_radius_m > 0):
+            raise ParameterError(f"split_m must be >= 0 and split_radius_m positive, got "
+                                 f"{self.split_m}, {self.split_radius_m}")
         if not (np.isfinite(self.clear_chi2_ratio) and self.clear_chi2_ratio >= 1):
             raise ParameterError(f"clear_chi2_ratio must be >= 1, got {self.clear_chi2_ratio}")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
@@ -253,6 +271,7 @@ class Tracker:
         #: the online range scale (TrackOptions.range_scale), None when off
         self.range_scale: RangeScale | None = None
         self._range_ok = 0
+        self._splits = 0
         if self.options.range_scale:
             need = ("scale_profile", "set_range_scale", "applied_range_scale",
                     "range_scale_prior_sd")
@@ -415,7 +434,8 @@ class Tracker:
         return -0.5 * k_eff * (f.chi2 - chi2_min) / max(1.0, chi2_min) - 0.5 * m2
 
     def _associate(self, fixes: list[tuple[Hypothesis, Fix]], free: list[Fix], k_eff: float,
-                   chi2_min: float) -> list[tuple[Hypothesis, Fix]]:
+                   chi2_min: float, keep: set[int] | None = None
+                   ) -> list[tuple[Hypothesis, Fix]]:
         """Each locally measured hypothesis takes, of its local fix and the full search's
         fixes inside its gate, the one of the highest posterior (fit and motion together);
         a full search's fix so taken is consumed (``free`` shrinks), not born.
@@ -426,10 +446,15 @@ class Tracker:
         full search's fix 1 cm from the truth fits 0.83). As a birth that fix started
         ln 1000 behind and the track stayed off for captures; as the same hypothesis'
         other possible measurement it pays only its distance from the prediction.
+        A sibling split at this capture (ids in ``keep``) keeps its fix: it stands for the
+        prediction against its twin's far fix (:meth:`_split`).
         """
         o = self.options
         out = []
         for h, f in fixes:
+            if keep and id(h) in keep:
+                out.append((h, f))
+                continue
             best, score = f, self._score(h, f, k_eff, chi2_min)
             j_best = -1
             for j, g in enumerate(free):
@@ -443,6 +468,37 @@ class Tracker:
                 free.pop(j_best)
             out.append((h, best))
         return out
+
+    def _split(self, h: Hypothesis, f: Fix, ev: Evidence, radius: float, seq: int
+               ) -> list[tuple[Hypothesis, Fix]]:
+        """A sibling of ``h`` measured close to its prediction, where ``h``'s local fix went
+        farther than ``split_m`` from it (the prediction is kept as a second hypothesis; the
+        weights and the next captures decide). Only for a confirmed hypothesis, and only where
+        the sibling's fix is not the same place (``merge_m``)."""
+        o = self.options
+        if o.split_m <= 0 or not h.confirmed \
+                or float(np.linalg.norm(f.position_m - h.position_m)) <= o.split_m:
+            return []
+        g = self.measurer.local(ev, h.position_m, min(radius, o.split_radius_m),
+                                prior_cov=self._innovation_cov(h))
+        if float(np.linalg.norm(g.position_m - f.position_m)) < o.merge_m:
+            return []
+        if h.split_id is None:  # a split of a sibling stays in its family
+            self._splits += 1
+        return [(h.branch(self._splits if h.split_id is None else h.split_id, seq), g)]
+
+    def _sibling_is_rival(self, h: Hypothesis, best: Hypothesis, seq: int) -> bool:
+        """A sibling of the reported track (one split, :meth:`_split`) measured at this
+        capture whose fit is within ``clear_chi2_ratio`` of the track's: the data do not
+        tell the two places apart. For ``split_captures`` captures after the family's latest
+        split; later the weights alone decide."""
+        if h.split_id is None or h.split_id != best.split_id \
+                or seq - max(h.split_seq, best.split_seq) >= self.options.split_captures:
+            return False
+        c_best = self._leader_chi2(best, seq)
+        c_h = self._leader_chi2(h, seq)
+        return c_best is not None and c_h is not None \
+            and c_h <= self.options.clear_chi2_ratio * c_best
 
     def _prune(self) -> None:
         o = self.options
@@ -497,8 +553,11 @@ class Tracker:
                 if r > o.max_search_m:
                     unsearched.append(h)  # too uncertain for a local search: the full search
                     continue
-                fixes.append((h, self.measurer.local(ev, h.position_m, r,
-                                                     prior_cov=self._innovation_cov(h))))
+                f = self.measurer.local(ev, h.position_m, r, prior_cov=self._innovation_cov(h))
+                fixes.append((h, f))
+                fixes.extend(self._split(h, f, ev, r, seq))
+            kept_ids = {id(h) for h in self.hypotheses}
+            self.hypotheses.extend(h for h, _ in fixes if id(h) not in kept_ids)  # splits
             searched = "local" if fixes else "none"
             need_full = not fixes or self._since_full >= o.full_every > 0
             # A rival that may take over (a birth not yet decided: its velocity is unknown, so
@@ -547,7 +606,9 @@ class Tracker:
                         fixes.append((h, free.pop(j)))
                         measured.add(id(h))
                 if o.associate_full_fixes and free:
-                    fixes = self._associate(fixes, free, ev.k_eff, chi2_min)
+                    fixes = self._associate(fixes, free, ev.k_eff, chi2_min,
+                                            keep={id(h) for h in self.hypotheses
+                                                  if id(h) not in kept_ids})
                 full_fixes = free
                 self._confirm({id(h): -f.chi2 for h, f in fixes})
                 for h, f in fixes:  # 4. update and weigh
@@ -589,7 +650,8 @@ class Tracker:
                   and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m
                   and ((h.log_w > best.log_w - np.log(o.ambiguity_evidence)
                         and self._jump_is_rival(h, best, seq))
-                       or self._jump_contests(h, best, seq))]
+                       or self._jump_contests(h, best, seq)
+                       or self._sibling_is_rival(h, best, seq))]
         alts = [h.position_m.copy() for h in rivals]
         if coasted:
             status, msg = "coasted", (ev.message or "not measured") + ": predicted over"
