@@ -361,3 +361,22 @@ def test_a_decoy_that_fits_clearly_better_is_not_an_ambiguity_after_the_split():
     truth, caps = _ridge_caps(30, 20, 0.3, 0.5)
     ups = run(Tracker(Scripted(), opts), caps)
     assert ups[20].status == "ok"
+
+
+def test_a_full_search_fix_far_from_the_prediction_splits_the_track_too():
+    """Issue 12, round 5 (seed 1703 with the range scale, capture 189): a hypothesis took a
+    full search's fix 30 cm from its prediction (it fitted better: the association) and ran
+    away from the truth, ``ok`` to 80 cm. Now the association splits the track as a far
+    local fix does: a sibling keeps the local fix, and the report is ``ambiguous`` while it
+    fits within ``clear_chi2_ratio``; without the split the jump is ``ok``."""
+    opts = TrackOptions(tangential_std_m=0.06, full_every=1)  # a full search every capture
+    truth, caps = _ridge_caps(30, 20, 0.3, 0.83)  # the decoy beyond the local region
+    m = Scripted()
+    ups = run(Tracker(m, opts), caps)
+    assert all(u.status == "ok" for u in ups[:20])
+    at = ups[20]
+    assert np.linalg.norm(at.position_m - truth[20]) > 0.1  # the track took the full fix
+    assert at.status == "ambiguous"
+    assert min(np.linalg.norm(a - truth[20]) for a in at.alternatives_m) < 0.03
+    plain = run(Tracker(Scripted(), dataclasses.replace(opts, split_m=0.0)), caps)
+    assert plain[20].status == "ok" and np.linalg.norm(plain[20].position_m - truth[20]) > 0.1

@@ -434,7 +434,7 @@ class Tracker:
         return -0.5 * k_eff * (f.chi2 - chi2_min) / max(1.0, chi2_min) - 0.5 * m2
 
     def _associate(self, fixes: list[tuple[Hypothesis, Fix]], free: list[Fix], k_eff: float,
-                   chi2_min: float, keep: set[int] | None = None
+                   chi2_min: float, keep: set[int] | None = None, seq: int = 0
                    ) -> list[tuple[Hypothesis, Fix]]:
         """Each locally measured hypothesis takes, of its local fix and the full search's
         fixes inside its gate, the one of the highest posterior (fit and motion together);
@@ -447,7 +447,9 @@ class Tracker:
         ln 1000 behind and the track stayed off for captures; as the same hypothesis'
         other possible measurement it pays only its distance from the prediction.
         A sibling split at this capture (ids in ``keep``) keeps its fix: it stands for the
-        prediction against its twin's far fix (:meth:`_split`).
+        prediction against its twin's far fix (:meth:`_split`); a hypothesis that takes a
+        full search's fix farther than ``split_m`` from its prediction splits the same way,
+        its sibling keeping the local fix (:meth:`_split_associated`).
         """
         o = self.options
         out = []
@@ -466,8 +468,24 @@ class Tracker:
                     best, score, j_best = g, sc, j
             if j_best >= 0:
                 free.pop(j_best)
+                out.extend(self._split_associated(h, f, best, seq))
             out.append((h, best))
         return out
+
+    def _split_associated(self, h: Hypothesis, f: Fix, g: Fix, seq: int
+                          ) -> list[tuple[Hypothesis, Fix]]:
+        """Where ``h`` took a full search's fix ``g`` farther than ``split_m`` from its
+        prediction instead of its local fix ``f``, a sibling keeps ``f`` (the same split as
+        :meth:`_split`; seed 1703 with the range scale, capture 189: the track took a fix
+        30 cm off that fitted better and ran away from the truth to 1.4 m, ``ok`` to 80 cm)."""
+        o = self.options
+        if o.split_m <= 0 or not h.confirmed \
+                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_m \
+                or float(np.linalg.norm(g.position_m - f.position_m)) < o.merge_m:
+            return []
+        if h.split_id is None:
+            self._splits += 1
+        return [(h.branch(self._splits if h.split_id is None else h.split_id, seq), f)]
 
     def _split(self, h: Hypothesis, f: Fix, ev: Evidence, radius: float, seq: int
                ) -> list[tuple[Hypothesis, Fix]]:
@@ -608,7 +626,12 @@ class Tracker:
                 if o.associate_full_fixes and free:
                     fixes = self._associate(fixes, free, ev.k_eff, chi2_min,
                                             keep={id(h) for h in self.hypotheses
-                                                  if id(h) not in kept_ids})
+                                                  if id(h) not in kept_ids}, seq=seq)
+                    now = {id(h) for h in self.hypotheses}
+                    for h, _ in fixes:  # the siblings of associated splits
+                        if id(h) not in now:
+                            self.hypotheses.append(h)
+                            measured.add(id(h))
                 full_fixes = free
                 self._confirm({id(h): -f.chi2 for h, f in fixes})
                 for h, f in fixes:  # 4. update and weigh
