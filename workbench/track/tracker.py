@@ -472,6 +472,26 @@ class Tracker:
             out.append((h, best))
         return out
 
+    def _split_unsearched(self, h: Hypothesis, g: Fix, ev: Evidence, seq: int
+                          ) -> list[tuple[Hypothesis, Fix]]:
+        """Where ``h``, too uncertain for a local search, took the full search's fix ``g``
+        nearest to its prediction and farther than ``split_m`` from it, a sibling measured
+        within ``split_radius_m`` of the prediction keeps the prediction (seed 1703 with the
+        range scale, capture 189: the track's region was wider than ``max_search_m``, it took
+        a full search's fix 30 cm off and ran away from the truth, ``ok`` to 80 cm; round 3's
+        ridge snap at seed 12's 121 was the same path)."""
+        o = self.options
+        if o.split_m <= 0 or not h.confirmed \
+                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_m:
+            return []
+        f = self.measurer.local(ev, h.position_m, o.split_radius_m,
+                                prior_cov=self._innovation_cov(h))
+        if float(np.linalg.norm(f.position_m - g.position_m)) < o.merge_m:
+            return []
+        if h.split_id is None:
+            self._splits += 1
+        return [(h.branch(self._splits if h.split_id is None else h.split_id, seq), f)]
+
     def _split_associated(self, h: Hypothesis, f: Fix, g: Fix, seq: int
                           ) -> list[tuple[Hypothesis, Fix]]:
         """Where ``h`` took a full search's fix ``g`` farther than ``split_m`` from its
@@ -615,14 +635,19 @@ class Tracker:
                 # a hypothesis without a local search takes the full search's fix inside its
                 # gate (after a gap or a coast its prediction was too uncertain to search)
                 free = list(full_fixes)
-                for h in self.hypotheses:
+                for h in list(self.hypotheses):
                     if id(h) in measured or not free:
                         continue
                     d2 = [h.innovation(f.position_m, self._fix_cov(f.position_m))[0] for f in free]
                     j = int(np.argmin(d2))
                     if d2[j] <= o.gate_sigma**2 * 3.0:
-                        fixes.append((h, free.pop(j)))
+                        g = free.pop(j)
+                        fixes.append((h, g))
                         measured.add(id(h))
+                        for h2, f2 in self._split_unsearched(h, g, ev, seq):
+                            self.hypotheses.append(h2)
+                            fixes.append((h2, f2))
+                            measured.add(id(h2))
                 if o.associate_full_fixes and free:
                     fixes = self._associate(fixes, free, ev.k_eff, chi2_min,
                                             keep={id(h) for h in self.hypotheses
