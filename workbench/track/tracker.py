@@ -13,7 +13,10 @@ be. One capture, as a list of named stages:
    covariance allows (about a thousand candidates instead of 13,000); the fix is
    the posterior mode (fit and prediction together) and carries a covariance
    from the region's landscape. A capture without a credible LoS (or a bad one)
-   is not measured: every hypothesis coasts.
+   is not measured: every hypothesis coasts. Where a hypothesis' fix (local, or a
+   full search's it takes in stage 3) lies farther than ``split_m`` from its
+   prediction, the track splits: a sibling keeps the prediction, and the report
+   is ``ambiguous`` while the two fit alike (:meth:`Tracker._split`).
 3. **Full search** when there is no track yet, when the best hypothesis' local
    fit is clearly worse than its recent fits or ends on its region's edge (a
    jump, or a lost track), when a hypothesis that may take over is too
