@@ -335,7 +335,7 @@ def test_a_local_fix_far_from_the_prediction_splits_the_track_and_the_report_is_
     and the report is ``ambiguous`` with the sibling as the alternative while both fit
     within ``clear_chi2_ratio``; without the split it is ``ok`` on the decoy."""
     # fixes uncertain across the line of sight (a flat ridge): a region wide enough to reach it
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.95)
     ups = run(Tracker(Scripted(), opts), caps)
     assert all(u.status == "ok" for u in ups[:20])
@@ -353,11 +353,19 @@ def test_a_local_fix_far_from_the_prediction_splits_the_track_and_the_report_is_
     assert plain[20].status == "ok" and np.linalg.norm(plain[20].position_m - truth[20]) > 0.1
 
 
+def test_the_split_is_on_by_default_only_with_the_range_scale():
+    assert TrackOptions().split_distance_m == 0.0
+    assert TrackOptions(range_scale=True).split_distance_m == 0.1
+    assert TrackOptions(range_scale=True, split_m=0.0).split_distance_m == 0.0
+    with pytest.raises(ParameterError):
+        TrackOptions(split_m=-0.1).validated()
+
+
 def test_a_decoy_that_fits_clearly_better_is_not_an_ambiguity_after_the_split():
     """The split's sibling is a rival only while its fit is within ``clear_chi2_ratio`` of
     the reported track's: a far better fit elsewhere (the truth after a turn the prediction
     missed) is followed, ``ok``."""
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.5)
     ups = run(Tracker(Scripted(), opts), caps)
     assert ups[20].status == "ok"
@@ -369,7 +377,7 @@ def test_a_full_search_fix_far_from_the_prediction_splits_the_track_too():
     away from the truth, ``ok`` to 80 cm. Now the association splits the track as a far
     local fix does: a sibling keeps the local fix, and the report is ``ambiguous`` while it
     fits within ``clear_chi2_ratio``; without the split the jump is ``ok``."""
-    opts = TrackOptions(tangential_std_m=0.06, full_every=1)  # a full search every capture
+    opts = TrackOptions(tangential_std_m=0.06, full_every=1, split_m=0.1)  # a full search every capture
     truth, caps = _ridge_caps(30, 20, 0.3, 0.83)  # the decoy beyond the local region
     m = Scripted()
     ups = run(Tracker(m, opts), caps)

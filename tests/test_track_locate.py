@@ -215,14 +215,15 @@ def test_the_range_scaled_track_sliding_along_the_ridge_is_not_ok_far_off_seed_1
     the scale applied as the scaled run had it. Now a fix that far from its prediction
     splits the track (``TrackOptions.split_m``): the prediction's sibling stays on the
     truth, the report is ``ambiguous`` while both fit within the landscape's misfit, and
-    the sibling takes over when the ridge no longer fits (125)."""
+    the sibling takes over when the ridge no longer fits (125). (The split is on by default
+    with the range scale only; the scale is applied by hand here, so it is asked for.)"""
     scene, _, loc = setup
     path, caps = _bench_walk_window(12, 108, 128)
 
     def run(**opts):
         m = LocatorMeasurer(loc)
         m.set_range_scale(1.00136)  # 0.1 C steps: +0.136 % applied
-        tr = Tracker(m, TrackOptions(rate_hz=10.0, **opts))
+        tr = Tracker(m, TrackOptions(rate_hz=10.0, **{"split_m": 0.1, **opts}))
         ups = [tr.update(c, seq=108 + k) for k, c in enumerate(caps)]
         err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path, strict=True)])
         return ups, err, np.array([u.status == "ok" for u in ups])
@@ -246,9 +247,10 @@ def test_the_range_scaled_track_sliding_along_the_ridge_is_not_ok_far_off_seed_1
     "the full search at 120 when started at 108) and reaches the ridge 27 cm off, which fits "
     "capture 121 better (chi^2 0.57 against about 0.80 at the truth: 8 log units, more than "
     "the prediction's 3): the local fix is on the ridge and the track slides to 46 cm. Round 5's "
-    "split (TrackOptions.split_m) makes 122-125 ambiguous (the sibling on the truth), but 121 "
-    "is still ok 25 cm off (the sibling there fits worse than clear_chi2_ratio allows), and "
-    "ambiguous answers are not ok: the slide itself is not fixed"))
+    "split (TrackOptions(split_m=0.1); off by default without the range scale) makes 122-125 "
+    "ambiguous (the sibling on the truth), but 121 is still ok 25 cm off (the sibling there "
+    "fits worse than clear_chi2_ratio allows), and ambiguous answers are not ok: the slide "
+    "itself is not fixed"))
 def test_the_track_started_one_capture_earlier_does_not_slide_along_the_ridge_seed_12(setup):
     """The ridge test's walk and captures, the tracker started one capture earlier (107):
     only the full-search schedule differs (strict xfail: it passes once the tracker no

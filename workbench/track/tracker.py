@@ -114,7 +114,11 @@ class TrackOptions:
         flat ridge of the landscape (seed 12, captures 119-125: the azimuth about the base
         station) the local fix can move 20 cm along it in one capture to a place that fits
         as well as the truth, within the mismatch's misfit; the single track then followed
-        the ridge to 39 cm, every answer ``ok``. 0: no split.
+        the ridge to 39 cm, every answer ``ok``. 0: no split. None (the default): 0.1 m
+        with ``range_scale``, no split without it: on round 5's held-out walks without the
+        range scale the split cost ``ok`` answers (1701 -3, 1703 -2, 1705 -6 of 200) and
+        made one ``ok`` 36 cm off (1705) that the unsplit tracker did not; with the range
+        scale it removed the far-off ``ok`` of walks 12 and 1703 (docs/tracking.md, round 5).
     split_captures : the sibling rule holds for this many captures after the latest split of
         the family (a split of a sibling stays in its family); later the weights decide.
     range_scale : estimate a sound-speed (range) scale common to every capture online and
@@ -142,11 +146,18 @@ class TrackOptions:
     associate_full_fixes: bool = True
     confirm_captures: int = 3
     clear_chi2_ratio: float = 1.25
-    split_m: float = 0.1
+    split_m: float | None = None
     split_radius_m: float = 0.04
     split_captures: int = 10
     range_scale: bool = False
     range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
+
+    @property
+    def split_distance_m(self) -> float:
+        """``split_m`` in force (0: no split)."""
+        if self.split_m is None:
+            return 0.1 if self.range_scale else 0.0
+        return float(self.split_m)
 
     def validated(self) -> TrackOptions:
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -160,7 +171,7 @@ class TrackOptions:
                 or self.confirm_captures < 1 or self.split_captures < 1:
             raise ParameterError("max_hypotheses, max_coast, confirm_captures and split_captures "
                                  "must be >= 1, full_every >= 0")
-        if not (np.isfinite(self.split_m) and self.split_m >= 0
+        if not ((self.split_m is None or (np.isfinite(self.split_m) and self.split_m >= 0))
                 and np.isfinite(self.split_radius_m) and self.split_radius_m > 0):
             raise ParameterError(f"split_m must be >= 0 and split_radius_m positive, got "
                                  f"{self.split_m}, {self.split_radius_m}")
@@ -484,8 +495,8 @@ class Tracker:
         a full search's fix 30 cm off and ran away from the truth, ``ok`` to 80 cm; round 3's
         ridge snap at seed 12's 121 was the same path)."""
         o = self.options
-        if o.split_m <= 0 or not h.confirmed \
-                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_m:
+        if o.split_distance_m <= 0 or not h.confirmed \
+                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_distance_m:
             return []
         f = self.measurer.local(ev, h.position_m, o.split_radius_m,
                                 prior_cov=self._innovation_cov(h))
@@ -502,8 +513,8 @@ class Tracker:
         :meth:`_split`; seed 1703 with the range scale, capture 189: the track took a fix
         30 cm off that fitted better and ran away from the truth to 1.4 m, ``ok`` to 80 cm)."""
         o = self.options
-        if o.split_m <= 0 or not h.confirmed \
-                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_m \
+        if o.split_distance_m <= 0 or not h.confirmed \
+                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_distance_m \
                 or float(np.linalg.norm(g.position_m - f.position_m)) < o.merge_m:
             return []
         if h.split_id is None:
@@ -517,8 +528,8 @@ class Tracker:
         weights and the next captures decide). Only for a confirmed hypothesis, and only where
         the sibling's fix is not the same place (``merge_m``)."""
         o = self.options
-        if o.split_m <= 0 or not h.confirmed \
-                or float(np.linalg.norm(f.position_m - h.position_m)) <= o.split_m:
+        if o.split_distance_m <= 0 or not h.confirmed \
+                or float(np.linalg.norm(f.position_m - h.position_m)) <= o.split_distance_m:
             return []
         g = self.measurer.local(ev, h.position_m, min(radius, o.split_radius_m),
                                 prior_cov=self._innovation_cov(h))
