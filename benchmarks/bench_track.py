@@ -25,8 +25,11 @@ the same run. ``--no-untracked`` skips the untracked locator (stage 9 makes it
 about 25 times the tracker's CPU; for development); ``--range-scale`` tracks with
 the online sound-speed scale (``TrackOptions(range_scale=True)``) as well, on the
 same captures; ``--no-split`` also tracks with ``TrackOptions(split_m=0)`` (no split of a
-track whose local fix left its prediction: round 4's tracker), on the same captures. Seeds
-1701-1703 were held out in round 5, run once for its table.
+track whose fix left its prediction: round 4's tracker), on the same captures. Since
+c3f5c00 the split is on by default only with the range scale, so the plain "tracked" line
+is the same tracker as "no split" (the flag is kept for round 5's table, measured while the
+split was on by default). Seeds 1701-1703 and 1704-1706 were held out in round 5, each set
+run once for its table (1703 looked at since).
 """
 
 from __future__ import annotations
