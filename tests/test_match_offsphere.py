@@ -10,11 +10,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from workbench.match import Locator
+from workbench.match.blocked import fit_p_value
 from workbench.match.offsphere import (
     OffSphereFit,
     OffSphereSchedule,
+    at_surface,
     blocked_by_body,
     body_boxes,
+    doubt,
     image_candidates,
     judge,
     judge_side,
@@ -24,6 +28,7 @@ from workbench.match.offsphere import (
 )
 from workbench.physics.rays import RayModel
 from workbench.scene import Scene, box_obstacle
+from workbench.testing import furnished_office
 
 
 def test_body_mask_matches_the_physics_occlusion_of_the_same_box(office: Scene,
@@ -228,3 +233,59 @@ def test_judge_side_by_hand() -> None:
     # a side fit near the answer confirms it: no rival even where it fits better
     assert judge_side(0.8, h0, [_fit(2.8, 0.4)], **kw).rival is None
     assert judge_side(0.8, h0, [], **kw).rival is None
+
+
+def test_at_surface_by_hand(office: Scene) -> None:
+    """Within ``within_m`` of a wall's plane; the base station's own walls (y = 0, 4 cm from
+    it, and the ceiling, 2 cm) are left out like in merged_paths."""
+    base = np.asarray(office.base_position_m, dtype=float)
+    room = np.asarray(office.room.size_m, dtype=float)
+    kw = dict(within_m=0.0576, min_image_sep_m=OffSphereSchedule().min_image_sep_m)
+    assert at_surface(np.array([2.2, 2.7, 0.006]), base, room, **kw) == "the floor"
+    assert at_surface(np.array([room[0] - 0.05, 2.7, 1.2]), base, room, **kw) == "the x = Lx wall"
+    assert at_surface(np.array([0.01, 2.7, 1.2]), base, room, **kw) == "the x = 0 wall"
+    assert at_surface(np.array([2.2, room[1] - 0.03, 1.2]), base, room, **kw) == "the y = Ly wall"
+    assert at_surface(np.array([2.2, 0.01, 1.2]), base, room, **kw) is None  # base's wall
+    assert at_surface(np.array([2.2, 2.7, room[2] - 0.01]), base, room, **kw) is None  # ceiling
+    assert at_surface(np.array([2.2, 2.7, 0.06]), base, room, **kw) is None
+    assert at_surface(np.array([1.5, 3.0, 1.2]), base, room, **kw) is None
+
+
+def test_doubt_reasons(office: Scene) -> None:
+    base = np.asarray(office.base_position_m, dtype=float)
+    room = np.asarray(office.room.size_m, dtype=float)
+    kw = dict(k_eff=60.0, base_m=base, room_m=room, resolution_m=0.115,
+              sch=OffSphereSchedule(), false_alarm=1e-3)
+    mid = np.array([1.5, 3.0, 1.2])
+    merged = np.array([room[0] - base[0], 3.0, 1.2])  # the two x walls' echoes coincide
+    # chi^2 per sample with p just either side of 1e-3 over 60 independent samples
+    bad, fine = 1.75, 1.35
+    assert fit_p_value(bad, 60.0) < 1e-3 < fit_p_value(fine, 60.0)
+    assert doubt("ok", 0.6, mid, **kw) is None
+    assert doubt("ok", bad, mid, **kw) is None  # a bad fit alone: stage 8's business
+    assert doubt("ok", fine, merged, **kw) is None  # merged, the fit explained
+    assert "one peak" in str(doubt("ok", bad, merged, **kw))
+    assert "floor" in str(doubt("ok", 0.6, np.array([1.5, 3.0, 0.01]), **kw))
+    # only an ok is doubted
+    assert doubt("ambiguous", 0.6, np.array([1.5, 3.0, 0.01]), **kw) is None
+    assert doubt("los_blocked", bad, merged, **kw) is None
+
+
+def test_an_answer_that_unknown_furniture_drove_to_the_floor_is_not_ok(office: Scene) -> None:
+    """Foreign e 1805 #18 (issue 13): the receiver 0.37 m above a table the scene does not know
+    of. The table blocks the floor echo; the answer on the LoS sphere went to the floor, where
+    the floor echo arrives with the LoS, and was ``ok`` 1.4 m off. A capture of the same pose
+    from the foreign simulator (seed 2) does the same without the check, and is not ``ok``
+    with it (the position kept)."""
+    world = furnished_office(office)
+    truth = np.array([2.207, 3.55, 1.131])
+    cap = world.capture(truth, seed=2, snr_db=27.0)
+    loc = Locator(office)
+    without = loc.with_options(off_sphere_schedule=OffSphereSchedule(doubt=False))
+    r0 = without.locate(cap.samples, t0_s=cap.t0_s)
+    assert r0.status == "ok" and r0.position_m is not None
+    assert np.linalg.norm(r0.position_m - truth) > 1.0 and r0.position_m[2] < 0.06
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "ambiguous" and "floor" in r.message
+    assert r.position_m is not None and np.allclose(r.position_m, r0.position_m)
+    assert r.alternatives_m == []

@@ -8,10 +8,17 @@ independent ones (``k_eff``); and where even the best fit is worse than the
 noise and the stated model uncertainty explain (chi^2 > 1 per sample), the
 model is misspecified and chi^2 differences are scaled down by that dispersion
 (quasi-likelihood).
+
+After stages 8 and 9, an ``ok`` answer that cannot be trusted
+(:func:`~workbench.match.offsphere.doubt`: it sits on a room surface, or where two of its
+paths arrive as one peak with a fit the goodness-of-fit test rejects at the LoS detector's
+level) is reported ``ambiguous`` by :func:`doubted`: the position is kept, with no
+alternative, and the message says why (docs/blocked-los.md, "Unknown furniture").
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -19,7 +26,7 @@ import numpy as np
 
 from .refine import ModeFit
 
-__all__ = ["Decision", "Status", "decide"]
+__all__ = ["Decision", "Status", "decide", "doubted"]
 
 Status = Literal["ok", "no_los", "ambiguous", "bad_capture", "los_blocked"]
 
@@ -66,3 +73,12 @@ def decide(fits: list[ModeFit], *, k_eff: float, ambiguity_evidence: float,
                     likelihood_ratios=ratios,
                     message=f"{len(alternatives)} other position(s) fit as well (likelihood "
                             f"ratio < {ambiguity_evidence:g})")
+
+
+def doubted(dec: Decision, reason: str | None) -> Decision:
+    """The decision, or, where an ``ok`` answer cannot be trusted (``reason``, from
+    :func:`~workbench.match.offsphere.doubt`), ``ambiguous``: the same position and fit, no
+    alternative (none is known), the reason as the message."""
+    if reason is None or dec.status != "ok":
+        return dec
+    return dataclasses.replace(dec, status="ambiguous", message=f"not trusted: {reason}")

@@ -54,7 +54,10 @@ module with small frozen dataclasses in and out:
    (:func:`~workbench.match.offsphere.screen`): the stage runs where stage 8
    rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of
    the answer's paths arrive as one peak, or most of its misfit is measured energy
-   its model does not predict.
+   its model does not predict. Last, an ``ok`` answer that cannot be trusted
+   (:func:`~workbench.match.offsphere.doubt`: on a room surface, or where two of its paths
+   arrive as one peak with a fit rejected at the LoS detector's level) becomes
+   ``ambiguous``, its position kept (unknown furniture; docs/blocked-los.md).
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
@@ -112,7 +115,7 @@ from . import _kernels as K
 from .axis_refine import AxisSchedule, axis_score, grid_with_axes, refine_modes_axis
 from .blocked import los_check
 from .candidates import SphereGrid, sphere_grid
-from .decide import Decision, Status, decide
+from .decide import Decision, Status, decide, doubted
 from .grid import grid_match, region_model
 from .los import LosHypothesis, detect_los
 from .measure import (
@@ -131,6 +134,7 @@ from .offsphere import (
     OffSphereFit,
     OffSphereSchedule,
     Verdict,
+    doubt,
     judge,
     judge_side,
     screen,
@@ -500,6 +504,8 @@ class Locator:
             dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis,
                                             np.array([f.position_m for f in fits]))
             timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
+        if problem.metric == K.WLS and opt.off_sphere_schedule.doubt:  # an ok not trusted
+            dec = doubted(dec, self._doubt(dec, k_eff))
         return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
                        axis=problem.axis, axis_error_deg=0.0, located=located)
@@ -556,6 +562,16 @@ class Locator:
                       resolution_m=p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s,
                       sch=sch, unexplained=unexplained_share(ctx.s, ctx.w, e[:ctx.s.size])
                       ) is not None
+
+    def _doubt(self, dec: Decision, k_eff: float) -> str | None:
+        """Why the answer ``dec`` cannot be trusted, or None
+        (:func:`~workbench.match.offsphere.doubt`; docs/blocked-los.md "Unknown furniture")."""
+        p = self.pulses
+        return doubt(dec.status, dec.best.chi2, dec.best.position_m, k_eff=k_eff,
+                     base_m=np.asarray(self.scene.base_position_m, dtype=float),
+                     room_m=np.asarray(self.scene.room.size_m, dtype=float),
+                     resolution_m=p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s,
+                     sch=self.options.off_sphere_schedule, false_alarm=self.options.false_alarm)
 
     def _apply(self, dec: Decision, v: Verdict) -> tuple[Decision, np.ndarray | None]:
         """A verdict of stage 9 applied to the decision: a rival makes it ``ambiguous``, a

@@ -88,9 +88,9 @@ from .candidates import sphere_grid
 from .measure import MatchContext
 from .pulse import PulseTable
 
-__all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "body_boxes",
-           "blocked_by_body", "Verdict", "h1_scores", "image_candidates", "judge", "judge_side",
-           "merged_paths", "screen", "search", "side_search", "side_starts",
+__all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "at_surface", "body_boxes",
+           "blocked_by_body", "doubt", "Verdict", "h1_scores", "image_candidates", "judge",
+           "judge_side", "merged_paths", "screen", "search", "side_search", "side_starts",
            "unexplained_share"]
 
 
@@ -122,6 +122,11 @@ class OffSphereSchedule:
     #: 1907 #4: 0.88; the 20 far-off answers of the development sets 0.77-0.98; the 114
     #: right ``ok`` answers median 0.71, 43 % of them at 0.8 or more): not derived.
     screen_unexplained: float = 0.8
+    #: The last check of an ``ok`` answer (:func:`doubt`, docs/blocked-los.md "Unknown
+    #: furniture"): one that sits on a room surface, or where two of its paths arrive as one
+    #: peak and its fit fails the goodness-of-fit test at the LoS detector's level, is
+    #: reported ``ambiguous`` (its position kept, no alternative).
+    doubt: bool = True
     #: Modes of the side test refined (its coarse best starts, ``separation_m`` apart).
     side_modes: int = 2
     #: The side test's refinement fits the body's direction with its gap (every one of
@@ -257,6 +262,68 @@ def unexplained_share(s: np.ndarray, w: np.ndarray, e: np.ndarray) -> float:
     r2 = w * (s - g * e) ** 2
     tot = float(np.sum(r2))
     return float(np.sum(r2[s > g * e])) / tot if tot > 0 else 0.0
+
+
+def at_surface(x: np.ndarray, base_m: np.ndarray, room_m: np.ndarray, *, within_m: float,
+               min_image_sep_m: float) -> str | None:
+    """Which room surface receiver x (3,) lies within ``within_m`` of (None if none): there
+    its echo off that surface arrives within 2 ``within_m`` of its LoS whatever the geometry
+    (the path difference of an image in a plane d away is at most 2 d). Surfaces whose image
+    of the base station lies within ``min_image_sep_m`` of it are left out, as in
+    :func:`merged_paths` (their echo merges with every LoS)."""
+    names = (("x = 0", "x = Lx"), ("y = 0", "y = Ly"), ("floor", "ceiling"))
+    for a in range(3):
+        for k, wall in enumerate((0.0, float(room_m[a]))):
+            if abs(2.0 * (wall - base_m[a])) < min_image_sep_m:
+                continue
+            if abs(float(x[a]) - wall) < within_m:
+                return f"the {names[a][k]}" + ("" if a == 2 else " wall")
+    return None
+
+
+def doubt(status: str, chi2: float, position_m: np.ndarray, *, k_eff: float,
+          base_m: np.ndarray, room_m: np.ndarray, resolution_m: float, sch: OffSphereSchedule,
+          false_alarm: float) -> str | None:
+    """Why an ``ok`` answer cannot be trusted (a reason), or None (docs/blocked-los.md,
+    "Unknown furniture").
+
+    Furniture the scene does not know of (a table top under the receiver, a cabinet beside
+    it) blocks some of the truth's echoes and adds its own. On the LoS sphere the truth then
+    fits far worse than points that mimic it (measured: chi^2 2.2-4.8 against 0.96-2.05), so
+    no search on the sphere finds it, and such a point is most easily where a missing echo
+    cannot show: where one predicted peak stands for two paths (the screen's argument,
+    :func:`screen`). Two cases are refused:
+
+    - the answer lies on a room surface, within half the pulse's correlation length
+      (``resolution_m`` / 2) of its plane: its echo off it always arrives with the LoS, so
+      the capture cannot say whether that echo is there; a receiver held by a person is not
+      on the floor, and the answers the unknown furniture drove there are 0.3-1.9 m off;
+    - two of its paths arrive as one peak (:func:`merged_paths`) *and* its fit fails the
+      goodness-of-fit test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS
+      detector's level ``false_alarm`` (1e-3, the level stage 9 asks of a position it
+      reports): a position that could be a mimic and that the model does not explain.
+
+    Neither level was fitted to the far-off answers: the first is the pulse's correlation
+    length, the second the locator's false-alarm level."""
+    if status != "ok":
+        return None
+    surface = at_surface(position_m, base_m, room_m, within_m=0.5 * resolution_m,
+                         min_image_sep_m=sch.min_image_sep_m)
+    if surface is not None:
+        return (f"the answer lies on {surface}, where its echo off it arrives with the LoS: the "
+                "capture cannot show whether that echo is there (an unknown obstacle, such as "
+                "furniture, that blocks it moves the answer there)")
+    merged = merged_paths(position_m, base_m, room_m, within_m=resolution_m,
+                          min_image_sep_m=sch.min_image_sep_m)
+    if merged is None:
+        return None
+    p = fit_p_value(chi2, k_eff)
+    if p >= false_alarm:
+        return None
+    return (f"at the answer {merged} arrive as one peak, and its fit is worse than the noise "
+            f"and the stated model errors explain (chi^2 {chi2:.2f} per sample over "
+            f"{k_eff:.0f} independent samples, p = {p:.1e} < {false_alarm:g}): an obstacle the "
+            "scene does not know of, such as furniture, may have moved it")
 
 
 def screen(status: str, chi2: float, position_m: np.ndarray, *, base_m: np.ndarray,
