@@ -1,11 +1,15 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
+                                       [--no-doubt]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs).
 ``--screen``: every set located again with stage 9 behind its screen
 (``OffSphereSchedule(screen=True)``), a row ``screen on`` after the default's, with how many
 captures the screen sent to stage 9.
+``--no-doubt``: every set located again without the last check of an ``ok`` answer
+(``OffSphereSchedule(doubt=False)``, :func:`workbench.match.offsphere.doubt`: the locator as
+before it), a row ``doubt off`` after the default's, on the same captures.
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -229,6 +233,13 @@ def main() -> None:
                                      errors_m=ev.errors_m[idx], elapsed_s=ev.elapsed_s[idx])
                     print(_row(f"  {label} ({len(idx)})", seed, sub, [caps[i] for i in idx]), flush=True)
         _bad(ev, caps)
+        if "--no-doubt" in args:  # the same captures, without offsphere.doubt (as before it)
+            base = Locator(other) if other is not None else loc
+            trusting = base.with_options(off_sphere_schedule=dataclasses.replace(
+                base.options.off_sphere_schedule, doubt=False))
+            ev_d, caps_d = run_set(trusting, seed, make, n)
+            print(_row("  doubt off", seed, ev_d, caps_d), flush=True)
+            _bad(ev_d, caps_d)
         if "--screen" in args:  # the same captures, stage 9 behind its screen
             base = Locator(other) if other is not None else loc
             screened = base.with_options(off_sphere_schedule=dataclasses.replace(
