@@ -20,7 +20,7 @@ from workbench.errors import ParameterError
 from workbench.match import LocateOptions, Locator
 from workbench.match.blocked import fit_p_value, los_check
 from workbench.match.decide import Decision
-from workbench.match.offsphere import screen, unexplained_share
+from workbench.match.offsphere import doubt, screen, unexplained_share
 from workbench.match.refine import ModeFit
 from workbench.match.schedule import RefineSchedule
 from workbench.match.score import expected_envelopes
@@ -166,9 +166,15 @@ def test_holder_body_beside_the_receiver_is_not_ok_far_off(world: World,
     assert not cap.los_blocked
     sch = locator.options.off_sphere_schedule
     before = locator.with_options(off_sphere_schedule=dataclasses.replace(
-        sch, screen=False, side=False)).locate(cap.samples, t0_s=cap.t0_s)
+        sch, screen=False, side=False, doubt=False)).locate(cap.samples, t0_s=cap.t0_s)
     assert before.status == "ok" and before.position_m is not None  # the case reproduces
     assert np.linalg.norm(before.position_m - cap.position_m) > 1.5
+    # without the side test, the last check of an ok (offsphere.doubt) refuses it too: the
+    # answer lies on the x = 0 wall
+    assert "x = 0 wall" in str(doubt(
+        "ok", float(before.chi2 or 0.0), before.position_m, k_eff=60.0,
+        base_m=np.asarray(world.base_position_m), room_m=np.asarray(world.room_m),
+        resolution_m=_resolution(locator), sch=sch, false_alarm=locator.options.false_alarm))
     r = locator.locate(cap.samples, t0_s=cap.t0_s)
     assert r.status == "ambiguous", (r.status, r.message)
     assert "body beside it" in r.message

@@ -504,7 +504,8 @@ class Locator:
             dec, located = self._off_sphere(meas, hyp, window, dec, problem.axis,
                                             np.array([f.position_m for f in fits]))
             timings["off_sphere"] = timings.get("off_sphere", 0.0) + time.perf_counter() - t
-        if problem.metric == K.WLS and opt.off_sphere_schedule.doubt:  # an ok not trusted
+        if problem.metric == K.WLS and opt.off_sphere and opt.off_sphere_schedule.doubt:
+            # stage 9's last step: an ok that cannot be trusted (offsphere.doubt)
             dec = doubted(dec, self._doubt(dec, k_eff))
         return _result(dec, dec.best, grid=grid, first_mode=modes[0], match=match, meas=meas,
                        hyp=hyp, hyps=hyps, ctx=ctx, model_error=model_error, metric=opt.metric,
