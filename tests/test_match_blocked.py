@@ -345,7 +345,7 @@ def test_foreign_e_h_1802_2_side_fit_takes_the_bodys_direction(world: World,
     assert not cap.los_blocked
     sch = locator.options.off_sphere_schedule
     old = locator.with_options(off_sphere_schedule=dataclasses.replace(
-        sch, side_refit_direction=False)).locate(cap.samples, t0_s=cap.t0_s)
+        sch, side_refit_direction=False, doubt=False)).locate(cap.samples, t0_s=cap.t0_s)
     assert old.status == "ok" and old.position_m is not None  # the case reproduces
     assert np.linalg.norm(old.position_m - cap.position_m) > 1.5
     r = locator.locate(cap.samples, t0_s=cap.t0_s)
