@@ -125,7 +125,9 @@ class OffSphereSchedule:
     #: The last check of an ``ok`` answer (:func:`doubt`, docs/blocked-los.md "Unknown
     #: furniture"): one that sits on a room surface, or where two of its paths arrive as one
     #: peak and its fit fails the goodness-of-fit test at the LoS detector's level, is
-    #: reported ``ambiguous`` (its position kept, no alternative).
+    #: reported ``ambiguous`` (its position kept, no alternative). Part of stage 9: off
+    #: where ``LocateOptions.off_sphere`` is (so in the tracker's full searches). Costs about
+    #: 0.1 ms per answer.
     doubt: bool = True
     #: Modes of the side test refined (its coarse best starts, ``separation_m`` apart).
     side_modes: int = 2
