@@ -4,9 +4,9 @@
                                        [--no-doubt]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs).
-``--screen``: every set located again with stage 9 behind its screen
-(``OffSphereSchedule(screen=True)``), a row ``screen on`` after the default's, with how many
-captures the screen sent to stage 9.
+``--screen``: every set located again with the screen before stage 9 the other way from the
+default (``OffSphereSchedule.screen``, on by default since round 2's fifth session: so a row
+``screen off``), with how many captures went to stage 9 in that row.
 ``--no-doubt``: every set located again without the last check of an ``ok`` answer
 (``OffSphereSchedule(doubt=False)``, :func:`workbench.match.offsphere.doubt`: the locator as
 before it), a row ``doubt off`` after the default's, on the same captures.
@@ -242,11 +242,13 @@ def main() -> None:
             _bad(ev_d, caps_d)
         if "--screen" in args:  # the same captures, stage 9 behind its screen
             base = Locator(other) if other is not None else loc
+            flip = not base.options.off_sphere_schedule.screen
             screened = base.with_options(off_sphere_schedule=dataclasses.replace(
-                base.options.off_sphere_schedule, screen=True))
+                base.options.off_sphere_schedule, screen=flip))
             ev_s, caps_s = run_set(screened, seed, make, n)
             sent = sum("off_sphere" in r.timings_s for r in ev_s.results)
-            print(_row("  screen on", seed, ev_s, caps_s) + f"   stage 9 ran on {sent}", flush=True)
+            label = "  screen on" if flip else "  screen off"
+            print(_row(label, seed, ev_s, caps_s) + f"   stage 9 ran on {sent}", flush=True)
             _bad(ev_s, caps_s)
 
 

@@ -234,17 +234,16 @@ def test_screen_skips_a_clear_capture(world: World, office: Scene, locator: Loca
                   room_m=np.asarray(office.room.size_m, dtype=float),
                   resolution_m=_resolution(locator),
                   sch=locator.options.off_sphere_schedule, unexplained=share) is None
-    screened = locator.with_options(off_sphere_schedule=dataclasses.replace(
-        locator.options.off_sphere_schedule, screen=True))
-    r = screened.locate(cap.samples, t0_s=cap.t0_s)
+    assert locator.options.off_sphere_schedule.screen  # the default since round 2, session 5
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
     assert "off_sphere" not in r.timings_s
     assert r.status == "ok" and r.position_m is not None
     np.testing.assert_allclose(r.position_m, s8.position_m)
     assert np.linalg.norm(r.position_m - cap.position_m) < 0.05
-    # the default runs stage 9 on it all the same: the screen skipped held-out e-h 1907 #4
-    # (chi^2 0.66, no merged paths) and left it ok 1.81 m off
-    assert not locator.options.off_sphere_schedule.screen
-    assert "off_sphere" in locator.locate(cap.samples, t0_s=cap.t0_s).timings_s
+    # without the screen stage 9 runs on it all the same
+    unscreened = locator.with_options(off_sphere_schedule=dataclasses.replace(
+        locator.options.off_sphere_schedule, screen=False))
+    assert "off_sphere" in unscreened.locate(cap.samples, t0_s=cap.t0_s).timings_s
 
 
 def _foreign_holder_set(world: World, seed: int, n: int) -> list[ForeignCapture]:

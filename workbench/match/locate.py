@@ -50,7 +50,7 @@ module with small frozen dataclasses in and out:
    reflections (or without one), ``ambiguous`` where neither is clearly better;
    then a body *beside* the receiver (the LoS clear, a wall's echoes blocked) at
    the refined modes' mirror images, a rival that makes the answer ``ambiguous``.
-   A cheap screen first, an option that is off by default
+   A cheap screen first (on by default; ``OffSphereSchedule.screen``)
    (:func:`~workbench.match.offsphere.screen`): the stage runs where stage 8
    rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of
    the answer's paths arrive as one peak, or most of its misfit is measured energy

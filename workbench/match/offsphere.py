@@ -53,7 +53,7 @@ test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 third dimension, and its body is an assumption; measured on development seed 2001, an
 H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
-Where the search runs (:func:`screen`): no chi^2 level alone separates blocked captures
+Where the search runs (:func:`screen`, on by default): no chi^2 level alone separates blocked captures
 from clear ones (wrong fits on the sphere with chi^2 0.79 and 0.91 per sample, seeds 2101
 and 2102, 87 cm and 141 cm off, against 0.34-1.3 for clear ones), so the screen adds a
 geometric fact: the sphere's answer sits where two of its paths arrive as one peak, which
@@ -106,14 +106,17 @@ class OffSphereSchedule:
     #: Screen before stage 9 (:func:`screen`): search only where stage 8 rejected the
     #: sphere, its best fit is worse than the stated errors explain, or two of the
     #: estimate's paths arrive as one peak, or most of its misfit is unexplained energy.
-    #: False (the default): wherever ``trigger_chi2`` says, i.e. every capture. With
-    #: three conditions it cost 1.14x a locate without stage 9 against 2.9x (median, clear
-    #: captures), but skipped held-out e-h 1907 #4 (chi^2 0.66, no merged paths) and left
-    #: it ``ok`` 1.81 m off; the fourth (``screen_unexplained``, chosen after that miss)
-    #: sends it, and about half of the clear captures: 2.7-3.9x against 4.2-6.7x (median,
-    #: two runs under load). It kept "no far-off ok" on this session's held-out sets, but
-    #: its level was chosen on development data: the issue's rule comes before the speed.
-    screen: bool = False
+    #: True (the default since round 2's fifth session); False: wherever ``trigger_chi2``
+    #: says, i.e. every capture. With three conditions it cost 1.14x a locate without
+    #: stage 9 against 2.9x (median, clear captures), but skipped held-out e-h 1907 #4
+    #: (chi^2 0.66, no merged paths) and left it ``ok`` 1.81 m off; the fourth
+    #: (``screen_unexplained``, chosen after that miss) sends it, and about half of the
+    #: clear captures. On new seeds nobody had looked at (bench_foreign ``--reseed 4000``:
+    #: a 5001, e 5005, e-p 5006, e-h 5007, e-b 5008; 100 captures) the screen on and off
+    #: gave the same status and position on every capture and no far-off ``ok``, the median
+    #: locate 0.36-0.97x of the unscreened one (benchmarks/results/foreign.txt), so it is
+    #: on. Its fourth level is still a choice made on development data.
+    screen: bool = True
     #: The screen's level of the sphere's fit, chi^2 per sample (1: the stated errors').
     screen_chi2: float = 1.0
     #: The screen's level of the unexplained share (:func:`unexplained_share`): the
