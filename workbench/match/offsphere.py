@@ -301,8 +301,9 @@ def doubt(status: str, chi2: float, position_m: np.ndarray, *, k_eff: float,
 
     - the answer lies on a room surface, within half the pulse's correlation length
       (``resolution_m`` / 2) of its plane: its echo off it always arrives with the LoS, so
-      the capture cannot say whether that echo is there; a receiver held by a person is not
-      on the floor, and the answers the unknown furniture drove there are 0.3-1.9 m off;
+      the capture cannot say whether that echo is there (measured on the development sets:
+      the answers unknown furniture drove onto the floor were 1.35-1.9 m off; a receiver
+      that really is within 6 cm of a wall or the floor is refused too);
     - two of its paths arrive as one peak (:func:`merged_paths`) *and* its fit fails the
       goodness-of-fit test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS
       detector's level ``false_alarm`` (1e-3, the level stage 9 asks of a position it
