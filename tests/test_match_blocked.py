@@ -20,7 +20,7 @@ from workbench.errors import ParameterError
 from workbench.match import LocateOptions, Locator
 from workbench.match.blocked import fit_p_value, los_check
 from workbench.match.decide import Decision
-from workbench.match.offsphere import screen, unexplained_share
+from workbench.match.offsphere import doubt, screen, unexplained_share
 from workbench.match.refine import ModeFit
 from workbench.match.schedule import RefineSchedule
 from workbench.match.score import expected_envelopes
@@ -166,9 +166,15 @@ def test_holder_body_beside_the_receiver_is_not_ok_far_off(world: World,
     assert not cap.los_blocked
     sch = locator.options.off_sphere_schedule
     before = locator.with_options(off_sphere_schedule=dataclasses.replace(
-        sch, screen=False, side=False)).locate(cap.samples, t0_s=cap.t0_s)
+        sch, screen=False, side=False, doubt=False)).locate(cap.samples, t0_s=cap.t0_s)
     assert before.status == "ok" and before.position_m is not None  # the case reproduces
     assert np.linalg.norm(before.position_m - cap.position_m) > 1.5
+    # without the side test, the last check of an ok (offsphere.doubt) refuses it too: the
+    # answer lies on the x = 0 wall
+    assert "x = 0 wall" in str(doubt(
+        "ok", float(before.chi2 or 0.0), before.position_m, k_eff=60.0,
+        base_m=np.asarray(world.base_position_m), room_m=np.asarray(world.room_m),
+        resolution_m=_resolution(locator), sch=sch, false_alarm=locator.options.false_alarm))
     r = locator.locate(cap.samples, t0_s=cap.t0_s)
     assert r.status == "ambiguous", (r.status, r.message)
     assert "body beside it" in r.message
@@ -228,17 +234,16 @@ def test_screen_skips_a_clear_capture(world: World, office: Scene, locator: Loca
                   room_m=np.asarray(office.room.size_m, dtype=float),
                   resolution_m=_resolution(locator),
                   sch=locator.options.off_sphere_schedule, unexplained=share) is None
-    screened = locator.with_options(off_sphere_schedule=dataclasses.replace(
-        locator.options.off_sphere_schedule, screen=True))
-    r = screened.locate(cap.samples, t0_s=cap.t0_s)
+    assert locator.options.off_sphere_schedule.screen  # the default since round 2, session 5
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
     assert "off_sphere" not in r.timings_s
     assert r.status == "ok" and r.position_m is not None
     np.testing.assert_allclose(r.position_m, s8.position_m)
     assert np.linalg.norm(r.position_m - cap.position_m) < 0.05
-    # the default runs stage 9 on it all the same: the screen skipped held-out e-h 1907 #4
-    # (chi^2 0.66, no merged paths) and left it ok 1.81 m off
-    assert not locator.options.off_sphere_schedule.screen
-    assert "off_sphere" in locator.locate(cap.samples, t0_s=cap.t0_s).timings_s
+    # without the screen stage 9 runs on it all the same
+    unscreened = locator.with_options(off_sphere_schedule=dataclasses.replace(
+        locator.options.off_sphere_schedule, screen=False))
+    assert "off_sphere" in unscreened.locate(cap.samples, t0_s=cap.t0_s).timings_s
 
 
 def _foreign_holder_set(world: World, seed: int, n: int) -> list[ForeignCapture]:
@@ -339,7 +344,7 @@ def test_foreign_e_h_1802_2_side_fit_takes_the_bodys_direction(world: World,
     assert not cap.los_blocked
     sch = locator.options.off_sphere_schedule
     old = locator.with_options(off_sphere_schedule=dataclasses.replace(
-        sch, side_refit_direction=False)).locate(cap.samples, t0_s=cap.t0_s)
+        sch, side_refit_direction=False, doubt=False)).locate(cap.samples, t0_s=cap.t0_s)
     assert old.status == "ok" and old.position_m is not None  # the case reproduces
     assert np.linalg.norm(old.position_m - cap.position_m) > 1.5
     r = locator.locate(cap.samples, t0_s=cap.t0_s)

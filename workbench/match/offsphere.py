@@ -53,7 +53,7 @@ test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 third dimension, and its body is an assumption; measured on development seed 2001, an
 H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
-Where the search runs (:func:`screen`): no chi^2 level alone separates blocked captures
+Where the search runs (:func:`screen`, on by default): no chi^2 level alone separates blocked captures
 from clear ones (wrong fits on the sphere with chi^2 0.79 and 0.91 per sample, seeds 2101
 and 2102, 87 cm and 141 cm off, against 0.34-1.3 for clear ones), so the screen adds a
 geometric fact: the sphere's answer sits where two of its paths arrive as one peak, which
@@ -88,9 +88,9 @@ from .candidates import sphere_grid
 from .measure import MatchContext
 from .pulse import PulseTable
 
-__all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "body_boxes",
-           "blocked_by_body", "Verdict", "h1_scores", "image_candidates", "judge", "judge_side",
-           "merged_paths", "screen", "search", "side_search", "side_starts",
+__all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "at_surface", "body_boxes",
+           "blocked_by_body", "doubt", "Verdict", "h1_scores", "image_candidates", "judge",
+           "judge_side", "merged_paths", "screen", "search", "side_search", "side_starts",
            "unexplained_share"]
 
 
@@ -106,14 +106,17 @@ class OffSphereSchedule:
     #: Screen before stage 9 (:func:`screen`): search only where stage 8 rejected the
     #: sphere, its best fit is worse than the stated errors explain, or two of the
     #: estimate's paths arrive as one peak, or most of its misfit is unexplained energy.
-    #: False (the default): wherever ``trigger_chi2`` says, i.e. every capture. With
-    #: three conditions it cost 1.14x a locate without stage 9 against 2.9x (median, clear
-    #: captures), but skipped held-out e-h 1907 #4 (chi^2 0.66, no merged paths) and left
-    #: it ``ok`` 1.81 m off; the fourth (``screen_unexplained``, chosen after that miss)
-    #: sends it, and about half of the clear captures: 2.7-3.9x against 4.2-6.7x (median,
-    #: two runs under load). It kept "no far-off ok" on this session's held-out sets, but
-    #: its level was chosen on development data: the issue's rule comes before the speed.
-    screen: bool = False
+    #: True (the default since round 2's fifth session); False: wherever ``trigger_chi2``
+    #: says, i.e. every capture. With three conditions it cost 1.14x a locate without
+    #: stage 9 against 2.9x (median, clear captures), but skipped held-out e-h 1907 #4
+    #: (chi^2 0.66, no merged paths) and left it ``ok`` 1.81 m off; the fourth
+    #: (``screen_unexplained``, chosen after that miss) sends it, and about half of the
+    #: clear captures. On new seeds nobody had looked at (bench_foreign ``--reseed 4000``:
+    #: a 5001, e 5005, e-p 5006, e-h 5007, e-b 5008; 100 captures) the screen on and off
+    #: gave the same status and position on every capture and no far-off ``ok``, the median
+    #: locate 0.36-0.97x of the unscreened one (benchmarks/results/foreign.txt), so it is
+    #: on. Its fourth level is still a choice made on development data.
+    screen: bool = True
     #: The screen's level of the sphere's fit, chi^2 per sample (1: the stated errors').
     screen_chi2: float = 1.0
     #: The screen's level of the unexplained share (:func:`unexplained_share`): the
@@ -122,6 +125,13 @@ class OffSphereSchedule:
     #: 1907 #4: 0.88; the 20 far-off answers of the development sets 0.77-0.98; the 114
     #: right ``ok`` answers median 0.71, 43 % of them at 0.8 or more): not derived.
     screen_unexplained: float = 0.8
+    #: The last check of an ``ok`` answer (:func:`doubt`, docs/blocked-los.md "Unknown
+    #: furniture"): one that sits on a room surface, or where two of its paths arrive as one
+    #: peak and its fit fails the goodness-of-fit test at the LoS detector's level, is
+    #: reported ``ambiguous`` (its position kept, no alternative). Part of stage 9: off
+    #: where ``LocateOptions.off_sphere`` is (so in the tracker's full searches). Costs about
+    #: 0.1 ms per answer.
+    doubt: bool = True
     #: Modes of the side test refined (its coarse best starts, ``separation_m`` apart).
     side_modes: int = 2
     #: The side test's refinement fits the body's direction with its gap (every one of
@@ -257,6 +267,69 @@ def unexplained_share(s: np.ndarray, w: np.ndarray, e: np.ndarray) -> float:
     r2 = w * (s - g * e) ** 2
     tot = float(np.sum(r2))
     return float(np.sum(r2[s > g * e])) / tot if tot > 0 else 0.0
+
+
+def at_surface(x: np.ndarray, base_m: np.ndarray, room_m: np.ndarray, *, within_m: float,
+               min_image_sep_m: float) -> str | None:
+    """Which room surface receiver x (3,) lies within ``within_m`` of (None if none): there
+    its echo off that surface arrives within 2 ``within_m`` of its LoS whatever the geometry
+    (the path difference of an image in a plane d away is at most 2 d). Surfaces whose image
+    of the base station lies within ``min_image_sep_m`` of it are left out, as in
+    :func:`merged_paths` (their echo merges with every LoS)."""
+    names = (("x = 0", "x = Lx"), ("y = 0", "y = Ly"), ("floor", "ceiling"))
+    for a in range(3):
+        for k, wall in enumerate((0.0, float(room_m[a]))):
+            if abs(2.0 * (wall - base_m[a])) < min_image_sep_m:
+                continue
+            if abs(float(x[a]) - wall) < within_m:
+                return f"the {names[a][k]}" + ("" if a == 2 else " wall")
+    return None
+
+
+def doubt(status: str, chi2: float, position_m: np.ndarray, *, k_eff: float,
+          base_m: np.ndarray, room_m: np.ndarray, resolution_m: float, sch: OffSphereSchedule,
+          false_alarm: float) -> str | None:
+    """Why an ``ok`` answer cannot be trusted (a reason), or None (docs/blocked-los.md,
+    "Unknown furniture").
+
+    Furniture the scene does not know of (a table top under the receiver, a cabinet beside
+    it) blocks some of the truth's echoes and adds its own. On the LoS sphere the truth then
+    fits far worse than points that mimic it (measured: chi^2 2.2-4.8 against 0.96-2.05), so
+    no search on the sphere finds it, and such a point is most easily where a missing echo
+    cannot show: where one predicted peak stands for two paths (the screen's argument,
+    :func:`screen`). Two cases are refused:
+
+    - the answer lies on a room surface, within half the pulse's correlation length
+      (``resolution_m`` / 2) of its plane: its echo off it always arrives with the LoS, so
+      the capture cannot say whether that echo is there (measured on the development sets:
+      the answers unknown furniture drove onto the floor were 1.35-1.9 m off; a receiver
+      that really is within 6 cm of a wall or the floor is refused too);
+    - two of its paths arrive as one peak (:func:`merged_paths`) *and* its fit fails the
+      goodness-of-fit test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS
+      detector's level ``false_alarm`` (1e-3, the level stage 9 asks of a position it
+      reports): a position that could be a mimic and that the model does not explain.
+
+    Neither level was fitted to the far-off answers: the first is the pulse's correlation
+    length, the second the locator's false-alarm level."""
+    if status != "ok":
+        return None
+    surface = at_surface(position_m, base_m, room_m, within_m=0.5 * resolution_m,
+                         min_image_sep_m=sch.min_image_sep_m)
+    if surface is not None:
+        return (f"the answer lies on {surface}, where its echo off it arrives with the LoS: the "
+                "capture cannot show whether that echo is there (an unknown obstacle, such as "
+                "furniture, that blocks it moves the answer there)")
+    merged = merged_paths(position_m, base_m, room_m, within_m=resolution_m,
+                          min_image_sep_m=sch.min_image_sep_m)
+    if merged is None:
+        return None
+    p = fit_p_value(chi2, k_eff)
+    if p >= false_alarm:
+        return None
+    return (f"at the answer {merged} arrive as one peak, and its fit is worse than the noise "
+            f"and the stated model errors explain (chi^2 {chi2:.2f} per sample over "
+            f"{k_eff:.0f} independent samples, p = {p:.1e} < {false_alarm:g}): an obstacle the "
+            "scene does not know of, such as furniture, may have moved it")
 
 
 def screen(status: str, chi2: float, position_m: np.ndarray, *, base_m: np.ndarray,
