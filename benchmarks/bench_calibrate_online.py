@@ -12,6 +12,12 @@ does (later captures located with each accepted revision). Reported, in the same
   as a ratio to the locator's;
 * each refit's parameters against the truth, and its chi^2 (stated -> fitted).
 
+``--inject N``: N captures from another room (5 x 9 x 3.4 m at 12 C, the foreign simulator,
+random positions) are forced into the stream as ``ok`` with chi^2 1 (a fooled locator),
+spread evenly over the walk; each refit reports which of them its start screen
+(:func:`workbench.study.online._screen`) or its robust weights rejected, and which it
+used. Run the same seed with and without to see whether they drag the fit.
+
 Seed 1003 (the calibration benchmark's walk seed; this benchmark's stream differs).
 Run with NUMBA_NUM_THREADS=1 on a shared machine.
 """
@@ -22,6 +28,7 @@ import argparse
 import os
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -30,7 +37,10 @@ from workbench.scene import load_scene
 from workbench.study.fitparams import stated_value
 from workbench.study.objective import CalCapture
 from workbench.study.online import OnlineCalibrator, OnlineOptions
-from workbench.testing import mismatched_office, tilted, walk
+from workbench.testing import World, mismatched_office, tilted, walk
+
+#: the seq of the first injected capture (the walk's are 0 .. captures - 1)
+INJECTED = 900
 
 
 def parameter_lines(f, truth) -> list[str]:
@@ -51,6 +61,8 @@ def main() -> int:
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--window", type=int, default=24)
     ap.add_argument("--seed", type=int, default=1003)
+    ap.add_argument("--inject", type=int, default=0,
+                    help="captures from another room forced in as ok (default 0)")
     args = ap.parse_args()
     stated = load_scene("dijk2003-office")
     world = mismatched_office(stated)
@@ -66,6 +78,21 @@ def main() -> int:
         c = world.capture(p, axis=tilted(stated.receiver_axis, 6.0, rng), snr_db=24.0, seed=rng,
                           t0_s=(0.0, 200e-6))
         caps.append((c, p))
+    other = World.from_scene(stated).replace(room_m=(5.0, 9.0, 3.4), temperature_c=12.0)
+    wrong_at: dict[int, tuple] = {}  # walk index -> (CalCapture, forced result) offered before it
+    if args.inject:
+        loc0 = Locator(stated)
+        for k, at in enumerate(np.linspace(0, args.captures, args.inject + 2)[1:-1].round()):
+            p = np.array([rng.uniform(0.5, 4.5), rng.uniform(0.5, 8.5), rng.uniform(0.9, 1.6)])
+            c = other.capture(p, snr_db=24.0, seed=rng, t0_s=(0.0, 200e-6))
+            res = loc0.locate(c.samples, t0_s=c.t0_s)
+            pos = res.position_m if res.position_m is not None else p
+            print(f"injected {INJECTED + k} before capture {int(at)}: the locator said "
+                  f"{res.status} chi2 {res.chi2:.2f}; forced in as ok", flush=True)
+            forced = SimpleNamespace(status="ok", position_m=pos, chi2=1.0,
+                                     speed_m_s=res.speed_m_s)
+            wrong_at[int(at)] = (CalCapture(samples=c.samples, t0_s=c.t0_s, seq=INJECTED + k),
+                                 forced)
     print("synthesised", flush=True)
     cal = OnlineCalibrator(stated, OnlineOptions(every=args.every, window=args.window))
     loc = Locator(stated)
@@ -75,6 +102,8 @@ def main() -> int:
     for i, (c, p) in enumerate(caps):
         if cal.revision and loc.scene is not cal.scene_now:
             loc = Locator(cal.scene_now, loc.options)
+        if i in wrong_at:
+            cal.add(*wrong_at[i])
         t = time.process_time()
         res = loc.locate(c.samples, t0_s=c.t0_s)
         t_loc.append(time.process_time() - t)
@@ -93,6 +122,11 @@ def main() -> int:
                   f"{len(f.used)} used, {len(f.rejected)} rejected; chi2/sample stated "
                   f"{f.chi2_stated:.3f}, previous {f.chi2_previous:.3f}, fitted {f.chi2_after:.3f}; "
                   f"{refits[-1][2]:.1f} s wall, {refits[-1][3]:.1f} s CPU", flush=True)
+            if wrong_at:
+                inj = {s for s in f.used if s >= INJECTED}
+                rej = {s: why for s, why in f.rejected.items() if s >= INJECTED}
+                print(f"    injected: used {sorted(inj)}, rejected "
+                      f"{ {s: why[:60] for s, why in sorted(rej.items())} }", flush=True)
             for line in parameter_lines(f, truth):
                 print(line, flush=True)
     loc_med = float(np.median(t_loc))
