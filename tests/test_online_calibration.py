@@ -85,19 +85,10 @@ def test_temperature_moves_toward_the_truth_and_chi2_improves(stated, refined):
     assert any(line.startswith("temperature_c: stated 20, fitted") for line in lines)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "a defect found at round 4's merge, not fixed: with stage 6d capture 34 of this walk is "
-    "ambiguous 3.1 cm off (was ok 17.5 cm), so the last 20 ok captures take one earlier "
-    "capture; with them the start screen (3x the median chi^2) rejects neither forced-in "
-    "capture, and they drag the fit: 20.15 against 20.92 C, Lx 3.7176 against 3.7312 m"))
-def test_captures_from_another_room_do_not_drag_the_fit(stated, stream):
-    """Captures from a larger, colder room. The locator, told the office, does not call
-    them ``ok`` (seen when this test was first run: both ``ambiguous``), so they do not
-    enter the window. Forced in as ``ok`` with chi^2 1 (a locator fooled), they do not
-    drag the fit. (Development: a capture of seed 32 that the locator did call ok, chi^2
-    1.09, pulled the ceiling 1 cm down before the screen at the fit's start was added.
-    First run of this test, seed 33: the screen rejected one, 3.4 times the median;
-    the other stayed in without moving the fit.)"""
+@pytest.fixture(scope="module")
+def another_room(stated, stream):
+    """The last 20 ok captures of the walk fitted alone (clean) and with two captures from a
+    larger, colder room forced in as ``ok`` (dragged): (clean fit, dragged fit)."""
     good = [(c, r) for c, r in stream if r.status == "ok"][-20:]
     other = World.from_scene(stated).replace(room_m=(5.0, 9.0, 3.4), temperature_c=12.0)
     rng = np.random.default_rng(33)
@@ -121,13 +112,44 @@ def test_captures_from_another_room_do_not_drag_the_fit(stated, stream):
         assert f is not None
         return f
 
-    clean, dragged = fit(False), fit(True)
+    return fit(False), fit(True)
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "a defect found at round 4's merge, not fixed (round 2, fifth session: measured, see "
+    "docs/calibration.md 'Online: the start screen'): with stage 6d the last 20 ok captures "
+    "take one earlier capture; the start screen (3x the median chi^2) rejects neither "
+    "forced-in capture (2.93 and 1.68 x the median; 900 alone it rejects, 3.2 x: 901 raises "
+    "the median) and they drag the fit: 20.15 against 20.92 C, Lx 3.7176 against 3.7312 m "
+    "(two good captures left out instead: 0.03 C, 0.1 mm). No per-capture statistic tried "
+    "separates them "
+    "from the walk's own captures (chi^2 at the start, at each capture's own best pose, "
+    "Cook's distance of a linearised leave-one-out, each capture's pull on the profile's "
+    "temperature)"))
+def test_captures_from_another_room_do_not_drag_the_fit(another_room):
+    """Captures from a larger, colder room. The locator, told the office, does not call
+    them ``ok`` (seen when this test was first run: both ``ambiguous``, chi^2 1.29 and
+    1.76, as good as the walk's own), so they do not enter the window. Forced in as ``ok``
+    with chi^2 1 (a locator fooled), they do not drag the fit. (Development: a capture of
+    seed 32 that the locator did call ok, chi^2 1.09, pulled the ceiling 1 cm down before
+    the screen at the fit's start was added. First run of this test, seed 33: the screen
+    rejected one, 3.4 times the median; the other stayed in without moving the fit.)"""
+    clean, dragged = another_room
     assert {900, 901} & set(dragged.rejected), dragged.rejected
     assert dragged.values["temperature_c"] == pytest.approx(clean.values["temperature_c"], abs=0.2)
     for a in "xyz":
         n = f"room.size_m.{a}"
         assert dragged.values[n] == pytest.approx(clean.values[n], abs=0.003), n
     assert dragged.undetermined.keys() == clean.undetermined.keys()
+
+
+def test_the_start_screen_rejects_at_most_one_good_capture_of_a_clean_window(another_room):
+    """A screen must not thin a clean window: of the last 20 ok captures of walk 31 fitted
+    alone, at most one is rejected (by the start screen or calibrate's robust weights).
+    (Measured when written: none; their chi^2 at the start 0.32-2.11 x the median.)"""
+    clean, _ = another_room
+    assert len(clean.rejected) <= 1, clean.rejected
+    assert len(clean.used) >= 19, clean.rejected
 
 
 def test_memory_is_bounded_by_the_window(stated, stream):
