@@ -141,9 +141,14 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
               f"+- {sg:8.4f}  truth {t:10.4f}  error {v - t:+9.4f}  z {(v - t) / sg:+6.2f}"
               f"  (noise {parts.get('noise', np.nan):.4f}, spread {parts.get('spread', np.nan):.4f},"
               f" fixed {fixed:.4f}"
-              + (f", valley {parts['valley']:.4f}" if "valley" in parts else "") + f"){flag}")
+              + (f", valley {parts['valley']:.4f}" if "valley" in parts else "")
+              + (f", profile {parts['profile']:.4f}" if "profile" in parts else "") + f"){flag}")
     for w in res.warnings:
         print("    warning:", w)
+    for n, rounds in getattr(res, "profiles", {}).items():
+        for k, (grid, cost) in enumerate(rounds):
+            print(f"    profile {n} round {k}: " + "  ".join(
+                f"{g:.4g}:{c - np.min(cost):.0f}" for g, c in zip(grid, cost, strict=True)))
 
 
 def main() -> int:

@@ -98,6 +98,9 @@ class CalibrationResult:
     #: prior's share) and ``fixed: NAME`` (a fixed parameter at its tolerance); ``sigma``
     #: is their honest total (:func:`_uncertainty`).
     sigma_parts: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: Self mode's profiles, per parameter one (grid, cost) pair per round: the temperature
+    #: along the valley and the far walls' sizes, each capture's pose refitted at every point.
+    profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=dict)
 
     def report(self) -> dict[str, Any]:
         """A JSON-serialisable report."""
@@ -145,6 +148,8 @@ def header_lines(fit: Any) -> list[str]:
                 why = (f"; from the noise {parts['noise']:.2g}, the captures' spread "
                        f"{parts['spread']:.2g}, the fixed parameters {fixed:.2g}"
                        + (f", the valley's priors {parts['valley']:.2g}" if "valley" in parts
+                          else "")
+                       + (f", the size profile's vertex {parts['profile']:.2g}" if "profile" in parts
                           else ""))
             lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
                          f"(stated {v0:g}{why})")
@@ -472,13 +477,7 @@ def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: fl
     the globals at the best grid temperature (a parabola through it and its
     neighbours), the grid and the costs (data chi^2 + prior, in the fit's units).
     """
-    live = np.flatnonzero(prob.weights > 0)
-    pick = live[np.unique(np.linspace(0, live.size - 1, min(int(_PROFILE["captures"]), live.size))
-                          .round().astype(int))]
-    sub = prob.subset(pick.tolist())
-    per = prob.per
-    xs = np.concatenate([x[:prob.n_global]] + [x[prob.n_global + i * per:prob.n_global + (i + 1) * per]
-                                               for i in pick])
+    sub, xs = _profile_subset(prob, x, int(_PROFILE["captures"]))
     t0 = prob.values(x[:prob.n_global])["temperature_c"]
     grid = t0 + np.arange(-half, half + step / 2, step)
     costs = []
@@ -497,6 +496,103 @@ def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: fl
             best += float(np.clip(0.5 * step * (c[k - 1] - c[k + 1]) / den, -step, step))
     xg = along_valley(prob, x[:prob.n_global], best)
     return np.concatenate([xg, x[prob.n_global:]]), grid, c
+
+
+#: The room-size profile of self mode (:func:`_profile_size`): each round's grid half-width
+#: and step (m), the captures it uses and the per-capture fits' evaluations.
+_SIZE_GRIDS: tuple[tuple[float, float], ...] = ((0.02, 0.005), (0.01, 0.0025))
+_SIZE_CAPTURES = 24
+_SIZE_NFEV = 8
+
+#: The room sizes self mode profiles (the ceiling, 2 cm above the base station, has its
+#: first-order echo with the line of sight: a scan with the positions held finds it).
+_SIZE_PROFILED = ("room.size_m.x", "room.size_m.y")
+
+
+def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Profile of the cost over one room size, each capture's position and tilt fitted
+    again at every grid value (on a subset of the captures, as the temperature's).
+
+    Issue 10's self-mode bias (the far wall x = Lx 7-14 mm short on foreign walks): a
+    scan with the positions held (:func:`_scan`) has a sharp minimum at the size the
+    positions and tilts were last fitted with, since a capture's sub-millimetre pose
+    fits the carrier's phases of that room (dev walk 2101, 25 captures at the true
+    globals: held, the cost rose 1300-2400 within 2.5 mm of the size the poses belong
+    to; with the poses refitted the profile is a smooth bowl and the poses move less
+    than 1 mm per cm of wall). So the captures located with the stated room held the
+    wall at the stated size, and the local fit cannot cross the 2 mm ripples. The
+    profile's best value is the vertex of a least-squares parabola through all grid
+    points (a ripple of a few hundred on the bowl would move a three-point one), kept
+    within the grid. Returns the globals and nuisances with the size at that value (the
+    nuisances as they were), the grid (m) and the costs.
+    """
+    i = next(k for k, vs in enumerate(prob.variables) if vs == [name])
+    scale = FIT_PARAMETERS[name].scale
+    sub, xs = _profile_subset(prob, x, _SIZE_CAPTURES)
+    now = prob.values(x[:prob.n_global])[name]
+    lo, hi = prob.bounds()
+    offsets = np.arange(-half, half + step / 2, step)
+    costs = []
+    for d in offsets:
+        y = xs.copy()
+        y[i] = float(np.clip(x[i] + d / scale, lo[i] + 1e-9, hi[i] - 1e-9))
+        y = _fit_nuisances(sub, y, max_nfev=_SIZE_NFEV)
+        f = sub(y)
+        costs.append(float(f @ f))
+    c = np.array(costs)
+    best, _ = profile_vertex(offsets, c)
+    out = x.copy()
+    out[i] = float(np.clip(x[i] + best / scale, lo[i] + 1e-9, hi[i] - 1e-9))
+    return out, now + offsets, c
+
+
+def profile_vertex(grid: np.ndarray, costs: np.ndarray) -> tuple[float, float]:
+    """The best value of a rippled profile and its uncertainty: the vertex of the
+    least-squares parabola through every (grid, cost) point, kept within the grid, and the
+    vertex's standard error from the parabola's coefficients (their covariance scaled by the
+    points' scatter about it, the delta method on -b / 2a). The scatter is the ripple, so
+    the error says how well this grid locates the bowl's bottom; it is infinite when the
+    costs do not curve upwards (the best grid point is then returned)."""
+    grid, costs = np.asarray(grid, dtype=float), np.asarray(costs, dtype=float)
+    best = float(grid[int(np.argmin(costs))])
+    if grid.size < 4:
+        return best, float("inf")
+    coef, cov = np.polyfit(grid, costs, 2, cov=True)
+    a, b = float(coef[0]), float(coef[1])
+    if a <= 0:
+        return best, float("inf")
+    v = -b / (2 * a)
+    d = np.array([b / (2 * a * a), -1 / (2 * a)])
+    sd = float(np.sqrt(max(float(d @ cov[:2, :2] @ d), 0.0)))
+    return float(np.clip(v, grid[0], grid[-1])), sd
+
+
+def _profile_subset(prob: _Problem, x: np.ndarray, n: int) -> tuple[_Problem, np.ndarray]:
+    """A profile's captures (at most ``n`` of the live ones, spread over the set) and
+    their part of ``x``."""
+    live = np.flatnonzero(prob.weights > 0)
+    pick = live[np.unique(np.linspace(0, live.size - 1, min(n, live.size)).round().astype(int))]
+    per = prob.per
+    xs = np.concatenate([x[:prob.n_global]] + [x[prob.n_global + i * per:prob.n_global + (i + 1) * per]
+                                               for i in pick])
+    return prob.subset(pick.tolist()), xs
+
+
+def _measured(scene: Scene, caps: Sequence[CalCapture], positions: np.ndarray
+              ) -> tuple[list[Measured], Predictor]:
+    """Each capture's measured signature (its window placed about the line of sight from
+    ``positions``, (n, 3) m) through the stated scene's chain, and a predictor long enough
+    for every window."""
+    chain = stated_chain(scene)
+    bs = np.asarray(scene.base_position_m)
+    c0 = chain.speed_m_s
+    meas = [measure(cap, float(np.linalg.norm(p - bs)) * c0 / float(capture_speed(scene, cap)),
+                    chain=chain) for cap, p in zip(caps, positions, strict=True)]
+    pulse_m = chain.template.size / chain.adc_rate_hz * c0
+    far = max(float(np.max([(m.k1 + 1) * chain.decimation / chain.adc_rate_hz * c0 + c0 * m.t0_s
+                            for m in meas])) + pulse_m, 1.0)
+    return meas, Predictor(chain, max_distance_m=far)
 
 
 def _chi2(prob: _Problem, x: np.ndarray) -> np.ndarray:
@@ -757,7 +853,6 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         return f
 
     # -- initial positions -------------------------------------------------------------
-    bs = np.asarray(scene.base_position_m)
     scene_t = scene  # the scene the captures were located with (self mode)
     located_at = scene
     x_temp = 0.0
@@ -794,15 +889,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             rejected[used[i].seq] = f"not needed: the fit uses {max_captures} captures spread over the set"
         used = [used[i] for i in spread]
         pos0 = pos0[spread]
-    c0 = chain.speed_m_s
-    meas = []
-    for cap, p in zip(used, pos0, strict=True):
-        d = float(np.linalg.norm(p - bs)) * c0 / float(capture_speed(scene, cap))
-        meas.append(measure(cap, d, chain=chain))
-    pulse_m = chain.template.size / chain.adc_rate_hz * c0
-    predictor = Predictor(chain, max_distance_m=max(float(np.max(
-        [(m.k1 + 1) * chain.decimation / chain.adc_rate_hz * c0 + c0 * m.t0_s for m in meas])) + pulse_m,
-        1.0))
+    meas, predictor = _measured(scene, used, pos0)
     variables, tied = _variables(names, warnings)
     width = _pulse_width(chain)
 
@@ -821,20 +908,28 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     sig = np.zeros(0)
     unc = Uncertainty(sig, sig, {}, sig, 0)  # set in the last round
     profile_t = mode == "self" and ["temperature_c"] in variables
-    profiles: list[tuple[np.ndarray, np.ndarray]] = []
+    profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for rnd in range(rounds + 1):
         # self mode scans coarse again after the captures were located anew: their
         # positions were off by centimetres before, and so may the far walls be
+        # self mode: the far walls are profiled with the poses refitted (_profile_size), not
+        # scanned with them held (a held scan keeps the wall where the poses were located)
+        profiled = [n for n in _SIZE_PROFILED if [n] in prob.variables] if mode == "self" else []
         x = _scan(prob, x, narrow=rnd > 0 and mode == "survey",
                   narrow_names=("temperature_c",) if x_temp else (),
-                  skip=("temperature_c",) if profile_t else ())
+                  skip=(("temperature_c",) if profile_t else ()) + tuple(profiled))
         x = _fit(prob, x, max_nfev=max_nfev)
         if profile_t and ["temperature_c"] in prob.variables:
             # self mode: the sound speed's valley (see along_valley), profiled
             half, step = ((_PROFILE["half"], _PROFILE["step"]) if rnd == 0
                           else (4 * _PROFILE["step"] / 2, _PROFILE["step"] / 2))
             x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
-            profiles.append((grid, costs))
+            profiles.setdefault("temperature_c", []).append((grid, costs))
+        for n in profiled:
+            half_m, step_m = _SIZE_GRIDS[min(rnd, len(_SIZE_GRIDS) - 1)]
+            x, grid, costs = _profile_size(prob, x, n, half=half_m, step=step_m)
+            profiles.setdefault(n, []).append((grid, costs))
+        if profiled or (profile_t and ["temperature_c"] in prob.variables):
             x = _fit(prob, x, max_nfev=max_nfev)
         _robust(prob, _chi2(prob, x), rejected)
         final = rnd == rounds
@@ -875,6 +970,13 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
                         **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
                         **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
+            if n in _SIZE_PROFILED and n in profiles:
+                # self mode: how well the last round's profile locates its bowl (the
+                # carrier's ripple on it), added to the total in quadrature
+                grid, cost = profiles[n][-1]
+                vertex_sd = profile_vertex(grid - grid[grid.size // 2], cost)[1]
+                parts[n]["profile"] = vertex_sd
+                sigma[n] = float(np.hypot(sigma[n], vertex_sd))
             # determined: by the recording's information (the noise's curvature); the
             # stated +- is the honest total, which may still exceed the resolution
             if noise > FIT_PARAMETERS[n].resolution:
@@ -919,7 +1021,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         chi2_before=before, chi2_after=after,
         used=[c.seq for c, wi in zip(used, prob.weights, strict=True) if wi > 0],
         rejected=rejected, positions=positions, warnings=warnings,
-        elapsed_s=time.perf_counter() - t_start, evaluations=count[0])
+        elapsed_s=time.perf_counter() - t_start, evaluations=count[0], profiles=profiles)
 
 
 def capture_speed(scene: Scene, cap: CalCapture) -> float:
