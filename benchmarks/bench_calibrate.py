@@ -145,6 +145,13 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
               + (f", profile {parts['profile']:.4f}" if "profile" in parts else "") + f"){flag}")
     for w in res.warnings:
         print("    warning:", w)
+    for k, vp in enumerate(getattr(res, "valley_profiles", [])):
+        sd = np.sqrt(np.diag(vp.cov))
+        print(f"    joint profile round {k} ({'a bowl' if vp.bowl else 'NO BOWL'}): vertex "
+              + ", ".join(f"{n} {v:.4f} +- {s_:.4f}" for n, v, s_ in zip(vp.names, vp.vertex, sd,
+                                                                          strict=True)))
+        print("      " + "  ".join("/".join(f"{v:.4g}" for v in p) + f":{c - vp.costs.min():.0f}"
+                                   for p, c in zip(vp.points, vp.costs, strict=True)))
     for n, rounds in getattr(res, "profiles", {}).items():
         for k, (grid, cost) in enumerate(rounds):
             print(f"    profile {n} round {k}: " + "  ".join(

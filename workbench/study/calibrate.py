@@ -101,6 +101,9 @@ class CalibrationResult:
     #: Self mode's profiles, per parameter one (grid, cost) pair per round: the temperature
     #: along the valley and the far walls' sizes, each capture's pose refitted at every point.
     profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=dict)
+    #: Self mode's joint profiles of the temperature and the far walls, one per round
+    #: (:func:`_profile_valley`).
+    valley_profiles: list[ValleyProfile] = field(default_factory=list)
 
     def report(self) -> dict[str, Any]:
         """A JSON-serialisable report."""
@@ -149,7 +152,7 @@ def header_lines(fit: Any) -> list[str]:
                        f"{parts['spread']:.2g}, the fixed parameters {fixed:.2g}"
                        + (f", the valley's priors {parts['valley']:.2g}" if "valley" in parts
                           else "")
-                       + (f", the size profile's vertex {parts['profile']:.2g}" if "profile" in parts
+                       + (f", the profile's vertex {parts['profile']:.2g}" if "profile" in parts
                           else ""))
             lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
                          f"(stated {v0:g}{why})")
@@ -547,6 +550,143 @@ def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step
     return out, now + offsets, c
 
 
+#: The joint profile of self mode (:func:`_profile_valley`): per round the half-widths of its
+#: design, the temperature's (degC, along the valley) and the far walls' (m, off it).
+_VALLEY_GRIDS: tuple[tuple[float, float], ...] = ((2.0, 0.015), (1.0, 0.0075))
+
+
+def _valley_design(n_sizes: int) -> np.ndarray:
+    """The design points of the joint profile in units of its half-widths: a full 3-level
+    factorial over the temperature and the sizes, plus the temperature's half steps at the
+    centre (the direction the valley makes shallow)."""
+    axes = [np.array([-1.0, 0.0, 1.0])] * (1 + n_sizes)
+    full = np.array(np.meshgrid(*axes, indexing="ij")).reshape(1 + n_sizes, -1).T
+    extra = np.zeros((2, 1 + n_sizes))
+    extra[:, 0] = (-0.5, 0.5)
+    return np.vstack([full, extra])
+
+
+def _quadratic_terms(u: np.ndarray) -> np.ndarray:
+    """(n, d) points -> (n, 1 + d + d(d+1)/2) columns: 1, u_i, u_i u_j (i <= j)."""
+    d = u.shape[1]
+    cols = [np.ones(len(u))] + [u[:, i] for i in range(d)]
+    cols += [u[:, i] * u[:, j] for i in range(d) for j in range(i, d)]
+    return np.column_stack(cols)
+
+
+def surface_vertex(u: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The minimum of the least-squares quadratic through costs at points ``u`` (n, d), its
+    covariance (the coefficients' covariance from the points' scatter about the surface,
+    propagated by the delta method) and whether the surface is a bowl (positive definite
+    Hessian). Not a bowl: the best point, an infinite covariance and False."""
+    u, costs = np.asarray(u, dtype=float), np.asarray(costs, dtype=float)
+    n, d = u.shape
+    a = _quadratic_terms(u)
+    if n <= a.shape[1]:
+        raise ParameterError("a quadratic surface needs more points than coefficients")
+    beta, *_ = np.linalg.lstsq(a, costs, rcond=None)
+    resid = costs - a @ beta
+    s2 = float(resid @ resid) / (n - a.shape[1])
+    cov_beta = s2 * np.linalg.pinv(a.T @ a)
+
+    def vertex(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = b[1:1 + d]
+        h = np.zeros((d, d))
+        k = 1 + d
+        for i in range(d):
+            for j in range(i, d):
+                h[i, j] += b[k] if i != j else 2 * b[k]
+                h[j, i] = h[i, j]
+                k += 1
+        return -np.linalg.solve(h, g), h
+
+    best = u[int(np.argmin(costs))].copy()
+    try:
+        v, h = vertex(beta)
+    except np.linalg.LinAlgError:
+        return best, np.full((d, d), np.inf), False
+    if np.any(np.linalg.eigvalsh(h) <= 0):
+        return best, np.full((d, d), np.inf), False
+    jac = np.zeros((d, beta.size))
+    for k in range(beta.size):
+        e = np.zeros(beta.size)
+        e[k] = 1e-6 * max(1.0, abs(beta[k]))
+        jac[:, k] = (vertex(beta + e)[0] - vertex(beta - e)[0]) / (2 * e[k])
+    return v, jac @ cov_beta @ jac.T, True
+
+
+@dataclass
+class ValleyProfile:
+    """One joint profile: the design (temperature in degC, sizes in m, absolute values), the
+    costs, the names of its coordinates, the vertex (absolute) and its covariance (in the
+    design's units: degC and m), and whether the costs made a bowl."""
+
+    names: list[str]
+    points: np.ndarray
+    costs: np.ndarray
+    vertex: np.ndarray
+    cov: np.ndarray
+    bowl: bool
+
+
+def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: float
+                    ) -> tuple[np.ndarray, ValleyProfile]:
+    """The temperature and the far walls profiled *jointly*, each capture's pose refitted at
+    every design point (issue 10's self mode, round 5).
+
+    A higher sound speed is matched almost exactly by the geometry scaled about the base
+    station (:func:`along_valley`): along the valley Lx moves 4.7 mm and Ly 13 mm per
+    degC. Profiled one at a time (the temperature with the walls held off the valley,
+    then each wall with the temperature held), the profiles are a coordinate descent in
+    a narrow tilted valley: each lands where the other left it (held-out walk 3201: the
+    temperature 1.3 C low and Lx 10.9 mm short, on one line of the valley). Here the
+    coordinates are the temperature *along* the valley (the sizes moving with it) and
+    each far wall's offset *off* it; a quadratic surface through a 3-level factorial
+    design (:func:`_valley_design`) gives their joint minimum (:func:`surface_vertex`).
+    Returns x at the vertex (clipped to the design box; the best design point when the
+    costs make no bowl), and the profile.
+    """
+    names = ["temperature_c"] + [n for n in _SIZE_PROFILED if [n] in prob.variables]
+    idx = [next(k for k, vs in enumerate(prob.variables) if vs == [n]) for n in names]
+    sub, xs = _profile_subset(prob, x, _SIZE_CAPTURES)
+    ng = prob.n_global
+    design = _valley_design(len(names) - 1)
+    half = np.array([half_t] + [half_s] * (len(names) - 1))
+    t_now = prob.values(x[:ng])["temperature_c"]
+    lo, hi = prob.bounds()
+
+    def point(u: np.ndarray) -> np.ndarray:
+        xg = along_valley(prob, x[:ng], t_now + float(u[0]) * half_t)
+        for k, i in enumerate(idx[1:], start=1):
+            xg[i] += float(u[k]) * half_s / FIT_PARAMETERS[names[k]].scale
+        return np.clip(xg, lo[:ng] + 1e-9, hi[:ng] - 1e-9)
+
+    costs = []
+    for u in design:
+        y = xs.copy()
+        y[:ng] = point(u)
+        y = _fit_nuisances(sub, y, max_nfev=_SIZE_NFEV)
+        f = sub(y)
+        costs.append(float(f @ f))
+    c = np.array(costs)
+    v, cov_u, bowl = surface_vertex(design, c)
+    v = np.clip(v, -1.0, 1.0)
+    xg = point(v)
+    vals = prob.values(xg)
+    absolute = np.array([vals[n] for n in names])
+    pts = np.array([[prob.values(point(u))[n] for n in names] for u in design])
+    # the design's coordinates (along the valley, off it) to the absolute ones: the sizes
+    # move with the temperature along the valley
+    per_t = (along_valley(prob, x[:ng], t_now + 1.0) - x[:ng])
+    m = np.diag(half)
+    for k, i in enumerate(idx[1:], start=1):
+        m[k, 0] = per_t[i] * FIT_PARAMETERS[names[k]].scale * half_t
+    cov = m @ cov_u @ m.T if bowl else np.full_like(cov_u, np.inf)
+    out = x.copy()
+    out[:ng] = xg
+    return out, ValleyProfile(names, pts, c, absolute, cov, bowl)
+
+
 def profile_vertex(grid: np.ndarray, costs: np.ndarray) -> tuple[float, float]:
     """The best value of a rippled profile and its uncertainty: the vertex of the
     least-squares parabola through every (grid, cost) point, kept within the grid, and the
@@ -909,6 +1049,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     unc = Uncertainty(sig, sig, {}, sig, 0)  # set in the last round
     profile_t = mode == "self" and ["temperature_c"] in variables
     profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    valley_profiles: list[ValleyProfile] = []
     for rnd in range(rounds + 1):
         # self mode scans coarse again after the captures were located anew: their
         # positions were off by centimetres before, and so may the far walls be
@@ -919,13 +1060,20 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                   narrow_names=("temperature_c",) if x_temp else (),
                   skip=(("temperature_c",) if profile_t else ()) + tuple(profiled))
         x = _fit(prob, x, max_nfev=max_nfev)
-        if profile_t and ["temperature_c"] in prob.variables:
+        joint = profile_t and ["temperature_c"] in prob.variables and bool(profiled)
+        if joint:
+            # self mode: the temperature along the sound speed's valley and the far walls
+            # off it, profiled together (_profile_valley)
+            half_t, half_s = _VALLEY_GRIDS[min(rnd, len(_VALLEY_GRIDS) - 1)]
+            x, vp = _profile_valley(prob, x, half_t=half_t, half_s=half_s)
+            valley_profiles.append(vp)
+        elif profile_t and ["temperature_c"] in prob.variables:
             # self mode: the sound speed's valley (see along_valley), profiled
             half, step = ((_PROFILE["half"], _PROFILE["step"]) if rnd == 0
                           else (4 * _PROFILE["step"] / 2, _PROFILE["step"] / 2))
             x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
             profiles.setdefault("temperature_c", []).append((grid, costs))
-        for n in profiled:
+        for n in ([] if joint else profiled):
             half_m, step_m = _SIZE_GRIDS[min(rnd, len(_SIZE_GRIDS) - 1)]
             x, grid, costs = _profile_size(prob, x, n, half=half_m, step=step_m)
             profiles.setdefault(n, []).append((grid, costs))
@@ -970,7 +1118,15 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
                         **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
                         **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
-            if n in _SIZE_PROFILED and n in profiles:
+            if valley_profiles and n in valley_profiles[-1].names:
+                # self mode: how well the last joint profile locates its bowl, added to the
+                # total in quadrature (infinite when its costs made no bowl)
+                vp = valley_profiles[-1]
+                k = vp.names.index(n)
+                vertex_sd = float(np.sqrt(vp.cov[k, k])) if vp.bowl else float("inf")
+                parts[n]["profile"] = vertex_sd
+                sigma[n] = float(np.hypot(sigma[n], vertex_sd))
+            elif n in _SIZE_PROFILED and n in profiles:
                 # self mode: how well the last round's profile locates its bowl (the
                 # carrier's ripple on it), added to the total in quadrature
                 grid, cost = profiles[n][-1]
@@ -987,6 +1143,14 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                                  f"{FIT_PARAMETERS[n].unit} (the captures' spread, the fixed "
                                  f"parameters, in self mode the valley) exceeds its resolution "
                                  f"{FIT_PARAMETERS[n].resolution:g}")
+    if valley_profiles and not valley_profiles[-1].bowl:
+        # the data and the priors together make no bowl along the valley: the temperature
+        # and the walls that move with it are not decided by this recording
+        for n in valley_profiles[-1].names:
+            undetermined[n] = ("not determined by this recording: the joint profile of the "
+                               "temperature and the far walls (the sound speed's valley) has "
+                               "no minimum")
+            uncertain[:] = [u for u in uncertain if not u.startswith(n + ":")]
     fitted_values = {n: v for n, v in values.items() if n not in undetermined}
     out_scene = apply_offsets(scene, fitted_values)
     why = scene_is_physical(out_scene)
@@ -1021,7 +1185,8 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         chi2_before=before, chi2_after=after,
         used=[c.seq for c, wi in zip(used, prob.weights, strict=True) if wi > 0],
         rejected=rejected, positions=positions, warnings=warnings,
-        elapsed_s=time.perf_counter() - t_start, evaluations=count[0], profiles=profiles)
+        elapsed_s=time.perf_counter() - t_start, evaluations=count[0], profiles=profiles,
+        valley_profiles=valley_profiles)
 
 
 def capture_speed(scene: Scene, cap: CalCapture) -> float:
