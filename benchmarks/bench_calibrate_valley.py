@@ -57,6 +57,9 @@ def main() -> int:
     ap.add_argument("--cases", default="valley,walls-fixed")
     ap.add_argument("--grid", default="19.5,23.5,0.5", help="lo,hi,step in degC")
     ap.add_argument("--nfev", type=int, default=10)
+    ap.add_argument("--start-t", type=float, default=None,
+                    help="fit the poses first at this temperature (degC; default the truth's): "
+                         "a profile that stays at the truth from elsewhere is not anchored there")
     args = ap.parse_args()
     if args.seed in HELD_OUT:
         print(f"seed {args.seed} is held out: not used for diagnostics", file=sys.stderr)
@@ -94,7 +97,9 @@ def main() -> int:
         prob = _Problem(base, caps, meas, truth, variables, True, predictor, None)
         prob.prior_weight = 0.0
         x = np.zeros(prob.n_global + len(caps) * prob.per)
-        x = _fit_nuisances(prob, x, max_nfev=2 * args.nfev)  # poses at the base's temperature
+        if args.start_t is not None:
+            x[:prob.n_global] = along_valley(prob, x[:prob.n_global], args.start_t)
+        x = _fit_nuisances(prob, x, max_nfev=2 * args.nfev)  # the poses at the start
         costs, moved = [], []
         t = time.process_time()
         for temp in grid:
