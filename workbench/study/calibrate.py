@@ -555,6 +555,16 @@ def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step
 _VALLEY_GRIDS: tuple[tuple[float, float], ...] = ((2.0, 0.015), (1.0, 0.0075))
 
 
+#: The far walls profiled once more on their own after the last joint profile, at its
+#: temperature: the joint surface is dominated by the temperature's steep sides and put
+#: the wall x 5.7 mm short on a 12-capture walk of this project's simulator where a wall's
+#: own profile at a right temperature is within 0.1-4 mm (docs/calibration.md, round 5).
+#: Not y: its echo lies mostly beyond the window (7.66 m from the base station), its own
+#: profile was flat or did not curve on dev walks 2101 and 3201, and the prior (part of the
+#: joint surface) holds it.
+_SIZE_POLISHED = ("room.size_m.x",)
+
+
 def _valley_design(n_sizes: int) -> np.ndarray:
     """The design points of the joint profile in units of its half-widths: a full 3-level
     factorial over the temperature and the sizes, plus the temperature's half steps at the
@@ -1073,7 +1083,10 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                           else (4 * _PROFILE["step"] / 2, _PROFILE["step"] / 2))
             x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
             profiles.setdefault("temperature_c", []).append((grid, costs))
-        for n in ([] if joint else profiled):
+        # after the last joint profile the wall x is profiled once more on its own, at the
+        # joint temperature (_SIZE_POLISHED)
+        polish = [n for n in profiled if n in _SIZE_POLISHED] if joint and rnd == rounds else []
+        for n in ([] if joint else profiled) + polish:
             half_m, step_m = _SIZE_GRIDS[min(rnd, len(_SIZE_GRIDS) - 1)]
             x, grid, costs = _profile_size(prob, x, n, half=half_m, step=step_m)
             profiles.setdefault(n, []).append((grid, costs))
@@ -1118,7 +1131,13 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
                         **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
                         **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
-            if valley_profiles and n in valley_profiles[-1].names:
+            if n in _SIZE_POLISHED and n in profiles and valley_profiles:
+                # the wall's own profile at the joint temperature (last round)
+                grid, cost = profiles[n][-1]
+                vertex_sd = profile_vertex(grid - grid[grid.size // 2], cost)[1]
+                parts[n]["profile"] = vertex_sd
+                sigma[n] = float(np.hypot(sigma[n], vertex_sd))
+            elif valley_profiles and n in valley_profiles[-1].names:
                 # self mode: how well the last joint profile locates its bowl, added to the
                 # total in quadrature (infinite when its costs made no bowl)
                 vp = valley_profiles[-1]
