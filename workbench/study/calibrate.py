@@ -17,7 +17,10 @@ them. Two modes:
   (:func:`along_valley`); only the walls through the origin (x = 0, the floor)
   and rays off several surfaces speak against it. The temperature is therefore
   found by a profile along that valley, each capture's position and tilt fitted
-  again at every grid temperature (:func:`_profile_temperature`), and the room's
+  again at every grid temperature; when the far walls are fitted too, the
+  temperature along the valley and the walls off it are profiled jointly
+  (:func:`_profile_valley`; one at a time they were a coordinate descent in the
+  valley, :func:`_profile_temperature` without them), and the room's
   stated sizes enter as a prior (a tape measure's 1 cm,
   :data:`~workbench.study.fitparams.PRIOR_SIGMA`), which alone holds the
   temperature to about 0.7 C in the paper's office (docs/calibration.md).
