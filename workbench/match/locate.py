@@ -583,26 +583,30 @@ class Locator:
         sch = self.options.off_sphere_schedule
         if not sch.screen:
             return dec.status == "los_blocked" or dec.best.chi2 > sch.trigger_chi2
-        p = self.pulses
         e = expected_envelopes(self.model, dec.best.position_m[None], dec.best.speed_m_s,
                                axis=axis, t_origin_s=ctx.t_origin_s, table=self.table,
                                comp=ctx.comp)[0]
         return screen(dec.status, dec.best.chi2, dec.best.position_m,
                       base_m=np.asarray(self.scene.base_position_m, dtype=float),
                       room_m=np.asarray(self.scene.room.size_m, dtype=float),
-                      resolution_m=p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s,
+                      resolution_m=self._resolution_m(),
                       sch=sch, unexplained=unexplained_share(ctx.s, ctx.w, e[:ctx.s.size])
                       ) is not None
 
     def _doubt(self, dec: Decision, k_eff: float) -> str | None:
         """Why the answer ``dec`` cannot be trusted, or None
         (:func:`~workbench.match.offsphere.doubt`; docs/blocked-los.md "Unknown furniture")."""
-        p = self.pulses
         return doubt(dec.status, dec.best.chi2, dec.best.position_m, k_eff=k_eff,
                      base_m=np.asarray(self.scene.base_position_m, dtype=float),
                      room_m=np.asarray(self.scene.room.size_m, dtype=float),
-                     resolution_m=p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s,
+                     resolution_m=self._resolution_m(),
                      sch=self.options.off_sphere_schedule, false_alarm=self.options.false_alarm)
+
+    def _resolution_m(self) -> float:
+        """The pulse's correlation length in metres (its width in samples at the signature
+        rate times the sound speed): the screen's and the doubt step's resolution."""
+        p = self.pulses
+        return p.pulse_width * p.table.sample_period_s * p.chain.speed_m_s
 
     def _apply(self, dec: Decision, v: Verdict) -> tuple[Decision, np.ndarray | None]:
         """A verdict of stage 9 applied to the decision: a rival makes it ``ambiguous``, a

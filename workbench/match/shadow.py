@@ -36,7 +36,7 @@ from ..physics.rays import RayModel
 from .blocked import fit_p_value
 from .decide import Decision
 from .measure import MatchContext
-from .offsphere import h1_scores
+from .offsphere import _lattice, h1_scores
 from .pulse import PulseTable
 from .refine import ModeFit
 
@@ -110,12 +110,6 @@ def body_offsets(gaps_m: tuple[float, ...], spacing_m: float) -> tuple[np.ndarra
         dirs.append(np.column_stack([np.cos(a), np.sin(a)]))
         gaps.append(np.full(n, g))
     return np.vstack(dirs), np.concatenate(gaps)
-
-
-def _lattice(center: np.ndarray, half: float, step: float) -> np.ndarray:
-    o = np.arange(-half, half + 1e-12, step)
-    g = np.stack(np.meshgrid(o, o, o, indexing="ij"), axis=-1).reshape(-1, 3)
-    return center[None, :] + g
 
 
 def shadow_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
