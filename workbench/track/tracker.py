@@ -495,16 +495,13 @@ class Tracker:
         a full search's fix 30 cm off and ran away from the truth, ``ok`` to 80 cm; round 3's
         ridge snap at seed 12's 121 was the same path)."""
         o = self.options
-        if o.split_distance_m <= 0 or not h.confirmed \
-                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_distance_m:
+        if not self._splits_at(h, g):
             return []
         f = self.measurer.local(ev, h.position_m, o.split_radius_m,
                                 prior_cov=self._innovation_cov(h))
         if float(np.linalg.norm(f.position_m - g.position_m)) < o.merge_m:
             return []
-        if h.split_id is None:
-            self._splits += 1
-        return [(h.branch(self._splits if h.split_id is None else h.split_id, seq), f)]
+        return [self._sibling(h, f, seq)]
 
     def _split_associated(self, h: Hypothesis, f: Fix, g: Fix, seq: int
                           ) -> list[tuple[Hypothesis, Fix]]:
@@ -512,14 +509,10 @@ class Tracker:
         prediction instead of its local fix ``f``, a sibling keeps ``f`` (the same split as
         :meth:`_split`; seed 1703 with the range scale, capture 189: the track took a fix
         30 cm off that fitted better and ran away from the truth to 1.4 m, ``ok`` to 80 cm)."""
-        o = self.options
-        if o.split_distance_m <= 0 or not h.confirmed \
-                or float(np.linalg.norm(g.position_m - h.position_m)) <= o.split_distance_m \
-                or float(np.linalg.norm(g.position_m - f.position_m)) < o.merge_m:
+        if not self._splits_at(h, g) \
+                or float(np.linalg.norm(g.position_m - f.position_m)) < self.options.merge_m:
             return []
-        if h.split_id is None:
-            self._splits += 1
-        return [(h.branch(self._splits if h.split_id is None else h.split_id, seq), f)]
+        return [self._sibling(h, f, seq)]
 
     def _split(self, h: Hypothesis, f: Fix, ev: Evidence, radius: float, seq: int
                ) -> list[tuple[Hypothesis, Fix]]:
@@ -528,16 +521,27 @@ class Tracker:
         weights and the next captures decide). Only for a confirmed hypothesis, and only where
         the sibling's fix is not the same place (``merge_m``)."""
         o = self.options
-        if o.split_distance_m <= 0 or not h.confirmed \
-                or float(np.linalg.norm(f.position_m - h.position_m)) <= o.split_distance_m:
+        if not self._splits_at(h, f):
             return []
         g = self.measurer.local(ev, h.position_m, min(radius, o.split_radius_m),
                                 prior_cov=self._innovation_cov(h))
         if float(np.linalg.norm(g.position_m - f.position_m)) < o.merge_m:
             return []
-        if h.split_id is None:  # a split of a sibling stays in its family
+        return [self._sibling(h, g, seq)]
+
+    def _splits_at(self, h: Hypothesis, far: Fix) -> bool:
+        """Whether the fix ``far`` that ``h`` took (or would take) splits it: the split is on,
+        ``h`` is confirmed and ``far`` lies farther than ``split_m`` from its prediction."""
+        o = self.options
+        return o.split_distance_m > 0 and h.confirmed \
+            and float(np.linalg.norm(far.position_m - h.position_m)) > o.split_distance_m
+
+    def _sibling(self, h: Hypothesis, f: Fix, seq: int) -> tuple[Hypothesis, Fix]:
+        """``h``'s sibling born at ``seq`` with the fix ``f``, in ``h``'s family (a split of a
+        sibling stays in its family; a first split starts a new one)."""
+        if h.split_id is None:
             self._splits += 1
-        return [(h.branch(self._splits if h.split_id is None else h.split_id, seq), g)]
+        return h.branch(self._splits if h.split_id is None else h.split_id, seq), f
 
     def _sibling_is_rival(self, h: Hypothesis, best: Hypothesis, seq: int) -> bool:
         """A sibling of the reported track (one split, :meth:`_split`) measured at this
