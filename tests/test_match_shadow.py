@@ -118,3 +118,35 @@ def test_shadow_schedule_is_validated() -> None:
         with pytest.raises(ParameterError, match="shadow"):
             LocateOptions(shadow_schedule=bad).validated()
     assert LocateOptions().validated().shadow_schedule.enabled
+
+
+def test_no_searched_body_stands_closer_to_a_wall_than_half_its_width(
+        office: Scene, locator: Locator, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression: ``shadow_search``'s room test for a body read ``half``, the body's
+    half-width (0.225 m), and the lattice loop rebound that name to each lattice's
+    half-width (0.16 m down to 2.5 mm). So from the first lattice on, and for every later
+    mode from its start, the bodies fitted about a mode were tested against the lattice's
+    half-width: a body's centre could stand 0.0025 m from a wall, its box through it.
+
+    Every call of the scorer that places bodies (several distances: the coarse grid and
+    the body fits; the lattices move one fixed body with the receiver) is recorded through
+    the real scorer, on person set 2161's capture #8, where stage 8b runs."""
+    from workbench.match import shadow
+
+    real = shadow.h1_scores
+    centres: list[np.ndarray] = []
+
+    def recording(model, x, gaps, *args, direction=None, **kw):  # type: ignore[no-untyped-def]
+        if direction is not None and np.unique(gaps).size > 1:
+            centres.append(np.asarray(x)[:, :2] + np.asarray(gaps)[:, None] * direction)
+        return real(model, x, gaps, *args, direction=direction, **kw)
+
+    monkeypatch.setattr(shadow, "h1_scores", recording)
+    cap = _person_2161(office, 8)
+    r = locator.locate(cap.samples, t0_s=cap.t0_s)
+    assert "shadow" in r.timings_s and len(centres) > 2  # the grid and several body fits
+    c = np.vstack(centres)
+    room = np.asarray(office.room.size_m)[:2]
+    half = 0.5 * max(ShadowSchedule().body_size_m[:2])
+    margin = np.minimum(c, room - c).min()
+    assert margin > half, f"a body's centre {margin:.4f} m from a wall (half-width {half} m)"

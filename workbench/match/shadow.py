@@ -134,13 +134,14 @@ def shadow_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
                          interp=full, direction=ds)
 
     room = np.asarray(room_m, dtype=float)
-    half = 0.5 * max(sch.body_size_m[0], sch.body_size_m[1])
+    body_half = 0.5 * max(sch.body_size_m[0], sch.body_size_m[1])
 
     def inside(xs: np.ndarray, gs: np.ndarray, ds: np.ndarray) -> np.ndarray:
-        """Whether each body stands inside the room (its centre half its width from the
-        walls): a body beyond a wall shadows other paths than its mirror image in it."""
+        """Whether each body stands inside the room (its centre half its width,
+        ``body_half``, from the walls): a body beyond a wall shadows other paths than its
+        mirror image in it."""
         c = xs[:, :2] + gs[:, None] * ds
-        return np.all((c > half) & (c < room[None, :2] - half), axis=1)
+        return np.all((c > body_half) & (c < room[None, :2] - body_half), axis=1)
 
     cd, cg = body_offsets(sch.coarse_gaps_m, sch.coarse_spacing_m)
     nb = cg.size
@@ -176,8 +177,10 @@ def shadow_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
             continue
         d, g = cd[int(np.argmax(per[j]))].copy(), float(cg[int(np.argmax(per[j]))])
         d, g = fit_body(p, d, g)
-        for n, (half, step, full) in enumerate(sch.lattices):
-            pts = _lattice(p, half, step)
+        # the lattice's half-width is not the body's (the loop once rebound the name the
+        # body test reads, so later modes' bodies stood up to 0.22 m closer to a wall)
+        for n, (lattice_half, step, full) in enumerate(sch.lattices):
+            pts = _lattice(p, lattice_half, step)
             pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)]
             v = h(pts, np.full(len(pts), g), np.repeat(d[None], len(pts), axis=0), full)
             p = pts[int(np.argmax(v))]
