@@ -2,6 +2,7 @@
 scene, and an unknown person with a clear LoS.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_obstacles_foreign.py [--n 20] [--seeds 2101,2102]
+        [--detail]
 
 Captures from :mod:`workbench.testing.foreign` (pyroomacoustics image sources, its own
 broadband acoustics, its own occlusion and obstacle reflections), SNR 24-30 dB, unknown
@@ -20,7 +21,8 @@ Seeds: furnished ``seed``, person ``seed + 50``. The median and p90 are over the
 answers (issue 13's reading); ``all_p90`` is over every answer with a position. ``8b``:
 on how many captures stage 8b (an unknown body's shadow, :mod:`workbench.match.shadow`)
 ran, and on how many of those the answer is ``ok`` or ``ambiguous`` (it overturned stage
-8's ``los_blocked``).
+8's ``los_blocked``). ``--detail``: one line per capture (status, error, chi^2, whether
+stage 8b ran, the message) before each set's row.
 
 Seeds looked at (development): furnished 2101, 2111; person 2151, 2161 (2161's three
 ``los_blocked`` were the cases of stage 8b). Held out, run once at the end of stage 8b's
@@ -65,8 +67,10 @@ def person_captures(world: World, n: int, seed: int) -> list[ForeignCapture]:
     return out
 
 
-def evaluate(loc: Locator, caps: list[ForeignCapture]) -> list[tuple[str, float, float, bool]]:
+def evaluate(loc: Locator, caps: list[ForeignCapture], *, detail: bool = False
+             ) -> list[tuple[str, float, float, bool]]:
     out = []
+    lines = []
     for i, cap in enumerate(caps):
         t = time.perf_counter()
         r = loc.locate(cap.samples, t0_s=cap.t0_s)
@@ -74,8 +78,14 @@ def evaluate(loc: Locator, caps: list[ForeignCapture]) -> list[tuple[str, float,
         e = (float(np.linalg.norm(r.position_m - cap.position_m)) if r.position_m is not None
              else float("nan"))
         out.append((r.status, e, dt, "shadow" in r.timings_s))
+        if detail:
+            lines.append(f"    #{i:<2} {r.status:<11} err {e * 100:7.2f} cm  chi2 "
+                         f"{r.chi2 if r.chi2 is not None else float('nan'):7.3f}  8b "
+                         f"{'ran' if 'shadow' in r.timings_s else '-  '} | {r.message}")
         print(f"\r  {i + 1}/{len(caps)}", end="", file=sys.stderr, flush=True)
     print("\r", end="", file=sys.stderr)
+    if lines:
+        print("\n".join(lines), flush=True)
     return out
 
 
@@ -106,6 +116,7 @@ def main() -> None:
     n = int(args[args.index("--n") + 1]) if "--n" in args else 20
     seeds = ([int(s) for s in args[args.index("--seeds") + 1].split(",")] if "--seeds" in args
              else [2101])
+    detail = "--detail" in args
     office = load_scene("dijk2003-office")
     furnished = load_scene("dijk2003-office-furnished")
     w_furn, w_empty = World.from_scene(furnished), World.from_scene(office)
@@ -115,9 +126,9 @@ def main() -> None:
     print(f"{'set':<10} {'seed':>5} {'n':>3}  {'statuses':<36} {'ok':>5} {'med_ok':>7} "
           f"{'p90_ok':>7} {'all_p90':>8} {'ok>30cm':>7} {'ms':>7}  target   8b ran/won", flush=True)
     for seed in seeds:
-        res = evaluate(loc_furn, furnished_captures(w_furn, n, seed))
+        res = evaluate(loc_furn, furnished_captures(w_furn, n, seed), detail=detail)
         print(row("furnished", seed, res, ok_min=0.95, med_max=1.5, p90_max=4.0), flush=True)
-        res = evaluate(loc_empty, person_captures(w_empty, n, seed + 50))
+        res = evaluate(loc_empty, person_captures(w_empty, n, seed + 50), detail=detail)
         print(row("person", seed + 50, res, ok_min=0.90, med_max=None, p90_max=5.0), flush=True)
 
 
