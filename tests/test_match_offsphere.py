@@ -23,6 +23,8 @@ from workbench.match.offsphere import (
     judge,
     judge_side,
     merged_paths,
+    quasi_delta,
+    rivals,
     screen,
     side_starts,
 )
@@ -233,6 +235,21 @@ def test_judge_side_by_hand() -> None:
     # a side fit near the answer confirms it: no rival even where it fits better
     assert judge_side(0.8, h0, [_fit(2.8, 0.4)], **kw).rival is None
     assert judge_side(0.8, h0, [], **kw).rival is None
+
+
+def test_quasi_delta_and_rivals_by_hand() -> None:
+    """The one quasi-likelihood ratio stages 8b and 9 judge with (and the ambiguity test's):
+    chi^2 difference x k_eff over max(1, the smaller chi^2)."""
+    assert quasi_delta(3.0, 0.8, 50.0) == pytest.approx(2.2 * 50)  # dispersion 1 (0.8 < 1)
+    assert quasi_delta(3.0, 2.0, 50.0) == pytest.approx(1.0 * 50 / 2.0)  # the better's 2.0
+    assert quasi_delta(2.0, 3.0, 50.0) == pytest.approx(-1.0 * 50 / 2.0)  # either order
+    fits = [_fit(1.0, 0.8), _fit(1.1, 0.81), _fit(3.0, 0.9), _fit(3.0, 1.2)]
+    # 0.1 m from the best: the same position; 0.1 x 60 = 6 < 2 ln 100 = 9.2: a rival;
+    # 0.4 x 60 = 24: clearly worse
+    got = rivals(fits, k_eff=60.0, evidence=100.0, near_m=0.5)
+    assert [f for f, _ in got] == [fits[2]]
+    assert got[0][1] == pytest.approx(0.1 * 60)
+    assert rivals(fits[:1], k_eff=60.0, evidence=100.0, near_m=0.5) == []
 
 
 def test_at_surface_by_hand(office: Scene) -> None:

@@ -74,8 +74,9 @@ located if its fit passes the test and is unambiguous, ``no_los`` as before othe
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol, TypeVar
 
 import numba
 import numpy as np
@@ -90,8 +91,8 @@ from .pulse import PulseTable
 
 __all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "at_surface", "body_boxes",
            "blocked_by_body", "doubt", "Verdict", "h1_scores", "image_candidates", "judge",
-           "judge_side", "merged_paths", "screen", "search", "side_search", "side_starts",
-           "unexplained_share"]
+           "judge_side", "merged_paths", "quasi_delta", "rivals", "screen", "search",
+           "side_search", "side_starts", "unexplained_share"]
 
 
 @dataclass(frozen=True)
@@ -686,6 +687,41 @@ class Verdict:
     rival_ratio: float = float("nan")
 
 
+def quasi_delta(worse_chi2: float, better_chi2: float, k_eff: float) -> float:
+    """Twice the log quasi-likelihood ratio of one fit over another (the ambiguity test's,
+    :func:`~workbench.match.decide.decide`): the difference of their chi^2 per sample
+    times ``k_eff`` independent samples, over the dispersion max(1, the smaller chi^2).
+    Positive where ``better_chi2`` is the better fit; compared with 2 ln(evidence)."""
+    return (worse_chi2 - better_chi2) * k_eff / max(1.0, min(worse_chi2, better_chi2))
+
+
+class _Fit(Protocol):
+    """A fit with a position (3,) and chi^2 per sample (OffSphereFit, shadow.ShadowFit)."""
+
+    @property
+    def position_m(self) -> np.ndarray: ...
+    @property
+    def chi2(self) -> float: ...
+
+
+_F = TypeVar("_F", bound=_Fit)
+
+
+def rivals(fits: Sequence[_F], *, k_eff: float, evidence: float, near_m: float
+           ) -> list[tuple[_F, float]]:
+    """The fits after the best (``fits[0]``; sorted by chi^2, best first) more than
+    ``near_m`` from it that are not clearly worse (:func:`quasi_delta` against it below
+    2 ln(evidence)), each with that delta."""
+    best, thr = fits[0], 2.0 * np.log(evidence)
+    out = []
+    for f in fits[1:]:
+        if np.linalg.norm(f.position_m - best.position_m) > near_m:
+            delta = quasi_delta(f.chi2, best.chi2, k_eff)
+            if delta < thr:
+                out.append((f, delta))
+    return out
+
+
 def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: float,
           fit_false_alarm: float, near_m: float,
           h0_position_m: np.ndarray | None = None) -> Verdict:
@@ -702,7 +738,7 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
                 f"from it, fits with chi^2 {best.chi2:.2f} per sample over {k_eff:.0f} "
                 "independent samples")
     else:
-        delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
+        delta = quasi_delta(h0_chi2, best.chi2, k_eff)
         if delta <= thr:
             far = (h0_position_m is None
                    or np.linalg.norm(best.position_m - h0_position_m) > near_m)
@@ -721,11 +757,9 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
     if p < fit_false_alarm:
         return Verdict(True, None, f"{head}; but that fit fails the goodness-of-fit test "
                                    f"(p = {p:.1e}): no position")
-    disp = max(1.0, best.chi2)
-    rivals = [f for f in fits[1:] if np.linalg.norm(f.position_m - best.position_m) > near_m
-              and (f.chi2 - best.chi2) * k_eff / disp < thr]
-    if rivals:
-        return Verdict(True, None, f"{head}; {len(rivals)} other position(s) behind a body "
+    close = rivals(fits, k_eff=k_eff, evidence=evidence, near_m=near_m)
+    if close:
+        return Verdict(True, None, f"{head}; {len(close)} other position(s) behind a body "
                                    "fit as well: no position")
     return Verdict(True, best, f"{head}; located from its reflections")
 
@@ -741,7 +775,7 @@ def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFi
     if not far or not np.isfinite(h0_chi2):
         return Verdict(False, None, "")
     best = far[0]
-    delta = (h0_chi2 - best.chi2) * k_eff / max(1.0, min(best.chi2, h0_chi2))
+    delta = quasi_delta(h0_chi2, best.chi2, k_eff)
     if delta <= -2.0 * np.log(evidence):
         return Verdict(False, None, "")
     how = ("fits better" if delta > 2.0 * np.log(evidence) else "fits nearly as well")

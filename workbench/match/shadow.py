@@ -36,7 +36,7 @@ from ..physics.rays import RayModel
 from .blocked import fit_p_value
 from .decide import Decision
 from .measure import MatchContext
-from .offsphere import _lattice, h1_scores
+from .offsphere import _lattice, h1_scores, quasi_delta, rivals
 from .pulse import PulseTable
 from .refine import ModeFit
 
@@ -204,7 +204,7 @@ def judge_shadow(dec: Decision, fits: list[ShadowFit], *, k_eff: float, evidence
     b = fits[0]
     thr = 2.0 * np.log(evidence)
     h0 = float(dec.best.chi2)
-    delta = (h0 - b.chi2) * k_eff / max(1.0, min(b.chi2, h0))
+    delta = quasi_delta(h0, b.chi2, k_eff)
     p = fit_p_value(b.chi2, k_eff)
     if delta <= thr or p < false_alarm:
         return dec
@@ -215,14 +215,11 @@ def judge_shadow(dec: Decision, fits: list[ShadowFit], *, k_eff: float, evidence
            f"{b.gap_m:.1f} m from the receiver, shadowing some echoes, a position on the "
            f"sphere fits with chi^2 {b.chi2:.2f} per sample over {k_eff:.0f} independent "
            f"samples (p = {p:.1e}, likelihood ratio e^{delta / 2:.0f})")
-    disp = max(1.0, b.chi2)
-    rivals = [f for f in fits[1:] if np.linalg.norm(f.position_m - b.position_m) > separation_m
-              and (f.chi2 - b.chi2) * k_eff / disp < thr]
-    if rivals:
+    close = rivals(fits, k_eff=k_eff, evidence=evidence, near_m=separation_m)
+    if close:
         alts = [ModeFit(f.position_m.copy(), dec.best.speed_m_s, -f.chi2, chi2=f.chi2)
-                for f in rivals]
+                for f, _ in close]
         return Decision(status="ambiguous", best=best, alternatives=alts,
-                        likelihood_ratios=[float(np.exp(0.5 * (f.chi2 - b.chi2) * k_eff / disp))
-                                           for f in rivals],
-                        message=f"{msg}; {len(rivals)} other position(s) with a body fit as well")
+                        likelihood_ratios=[float(np.exp(0.5 * d)) for _, d in close],
+                        message=f"{msg}; {len(close)} other position(s) with a body fit as well")
     return Decision(status="ok", best=best, message=msg)
