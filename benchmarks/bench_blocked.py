@@ -30,8 +30,9 @@ triggered only above chi^2 1, showed two ``ok`` answers 87 and 141 cm off, which
 running it on every capture), and body-b seed 2201. The screen and the side test
 (this session) were developed on all of those (now development seeds); held out and run
 once: 2301-2303 / 2801-2803 and body-b 2401 (at fca6e70), 2304-2306 / 2804-2806 and body-b
-2402 (2304, 2305, 2402 at bb43e06, 2306 at a8e22f7), 2307 / 2807 (at f097bb3); timing seeds
-2901-2903.
+2402 (2304, 2305, 2402 at bb43e06, 2306 at a8e22f7), 2307 / 2807 (at f097bb3), 2921 / 3421
+and body-b 2421 (at b8f76e9; development since: rerun before and after the shadow fix),
+2941, 2942 / 3441, 3442 and body-b 2441 (at 94d8df3); timing seeds 2901-2903.
 
 Columns: counts per status; median and p90 error (cm) of the reported positions; the
 largest error among ``ok``; ``ok`` answers more than 30 cm off; ``los_blocked`` answers
