@@ -96,7 +96,7 @@ def timed_update(tracker, c, k, x, ms, cpu, st, err) -> None:
 
 
 def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
-        cache: str | None = None, no_split: bool = False) -> None:
+        cache: str | None = None, no_split: bool = False, before_too: bool = False) -> None:
     scene, path, caps = cached_walk(seed, n, cache)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
@@ -106,6 +106,13 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         if range_scale else None
     unsplit = Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(rate_hz=10.0, split_m=0.0)) \
         if no_split else None
+    # round 5's tracker (before the ridge split rule): no split without the range scale, the
+    # split at any fix beyond 10 cm with it, the far twin reported at once
+    old = {"split_sigma": 0.0, "split_confirms": False}
+    before = [(name, Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(
+        rate_hz=10.0, range_scale=rs, split_m=None if rs else 0.0, **old)), [], [], [], [])
+        for name, rs in (("before: tracked", False), ("before: range scale", True))
+        if before_too and (rs is False or range_scale)]
     ns_err, ns_st, ns_ms, ns_cpu = [], [], [], []
     sc_err, sc_st, sc_ms, sc_cpu = [], [], [], []
     un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
@@ -124,6 +131,8 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         if unsplit is not None:
             timed_update(unsplit, c, k, x, ns_ms, ns_cpu, ns_st, ns_err)
         timed_update(tracker, c, k, x, tr_ms, tr_cpu, tr_st, tr_err)
+        for _, b_tr, b_ms, b_cpu, b_st, b_err in before:
+            timed_update(b_tr, c, k, x, b_ms, b_cpu, b_st, b_err)
     sm = smooth(tracker)
     sm_err = np.array([np.nan if u.position_m is None else np.linalg.norm(u.position_m - x)
                        for u, x in zip(sm, path, strict=True)])
@@ -148,6 +157,8 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         assert rs is not None
         print(f"range scale: {rs.offset * 100:+.3f} % (sd {rs.sd * 100:.3f} %) after "
               f"{rs.n_profiles} profiles")
+    for name, _, b_ms, b_cpu, b_st, b_err in before:
+        print(stats(name, np.array(b_err), b_st, np.array(b_ms), np.array(b_cpu)))
     if not untracked:
         print(f"full searches {sum(u.searched == 'full' for u in tracker.updates)} of {n}",
               flush=True)
@@ -169,6 +180,9 @@ def main() -> None:
     ap.add_argument("--range-scale", action="store_true")
     ap.add_argument("--no-split", action="store_true",
                     help="also track with TrackOptions(split_m=0) (round 4's tracker)")
+    ap.add_argument("--before", action="store_true",
+                    help="also track with round 5's split rule (TrackOptions(split_sigma=0, "
+                         "split_confirms=False); no split without the range scale)")
     ap.add_argument("--cache", help="a directory to keep the synthesised walks in")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
@@ -176,7 +190,7 @@ def main() -> None:
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
         run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale,
-            cache=a.cache, no_split=a.no_split)
+            cache=a.cache, no_split=a.no_split, before_too=a.before)
 
 
 if __name__ == "__main__":

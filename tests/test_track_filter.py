@@ -58,12 +58,23 @@ class Scripted:
         if inside:
             t = min(inside, key=lambda t: self._chi2(cap, t))
             x = t + self.rng.normal(0, self.noise_m, 3)
-            return Fix(x, self._chi2(cap, t))
+            return Fix(x, self._chi2(cap, t), cov=self._fix_cov(cap, x))
         # nothing there: the edge of the region towards the nearest target
         t = min(targets, key=lambda t: np.linalg.norm(t - centre_m))
         u = (t - centre_m) / np.linalg.norm(t - centre_m)
         x = centre_m + radius_m * u
         return Fix(x, self._chi2(cap, x), edge=True)
+
+    @staticmethod
+    def _fix_cov(cap: dict, x: np.ndarray) -> np.ndarray | None:
+        """A local fix's own covariance where the capture names its width across the line of
+        sight ('fix_sd_m': the landscape's, as LocatorMeasurer.local gives; 4 mm along it);
+        None: the tracker's stated accuracy."""
+        sd = cap.get("fix_sd_m")
+        if sd is None:
+            return None
+        u = (x - BASE) / np.linalg.norm(x - BASE)
+        return sd**2 * (np.eye(3) - np.outer(u, u)) + 0.004**2 * np.outer(u, u)
 
     def full(self, ev: Evidence) -> tuple[Evidence, list[Fix]]:
         self.full_calls += 1
@@ -327,64 +338,98 @@ def _ridge_caps(n: int, start: int, offset_m: float, decoy_chi2: float) -> tuple
     return truth, caps
 
 
-def test_a_local_fix_far_from_the_prediction_splits_the_track_and_the_report_is_ambiguous():
-    """Issue 12, round 5 (seed 12's azimuth ridge with the range scale on): a local fix
-    30 cm from the prediction, on a place that fits within the misfit of the truth's
-    (0.95 against 1), made the single track jump there and report ``ok``. Now the
-    prediction is kept as a sibling hypothesis, measured within ``split_radius_m`` of it,
-    and the report is ``ambiguous`` with the sibling as the alternative while both fit
-    within ``clear_chi2_ratio``; without the split it is ``ok`` on the decoy."""
-    # fixes uncertain across the line of sight (a flat ridge): a region wide enough to reach it
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
+ROUND5 = {"split_sigma": 0.0, "split_confirms": False}  # round 5's split rule
+
+
+def _widths(caps: list[dict], start: int, before_m: float, after_m: float) -> list[dict]:
+    """The captures with their local fixes' width across the line of sight: ``before_m``
+    before ``start`` (a flat ridge: the prediction grows as wide), ``after_m`` from it."""
+    return [{**c, "fix_sd_m": before_m if k < start else after_m} for k, c in enumerate(caps)]
+
+
+def test_a_sharp_fix_far_from_the_prediction_splits_and_the_track_stays_on_the_prediction():
+    """Issue 12 (seed 12's azimuth ridge, captures 121-125): a local fix 30 cm from the
+    prediction, sharp (its own landscape 1.5 cm wide), on a place that fits within the misfit
+    of the truth's (0.95 against 1). Round 4's single track jumped there, ``ok``; round 5's
+    split reported the far fix (the twin) and made it ``ambiguous``. Now the far fix is a
+    second place that must fit clearly better ``confirm_captures`` captures in a row, as a
+    jump must, before it is reported: the prediction's sibling stays the track, ``ok``, and
+    the decoy, never clearly better, is never reported."""
+    # a region wide enough to reach the decoy (the prediction's spread), sharp fixes
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.95)
+    caps = _widths(caps, 20, 0.1, 0.015)
     ups = run(Tracker(Scripted(), opts), caps)
     assert all(u.status == "ok" for u in ups[:20])
     at = ups[20]
-    assert np.linalg.norm(at.position_m - truth[20]) > 0.1  # the track moved towards the decoy
-    assert at.status == "ambiguous" and at.n_hypotheses == 2
-    assert min(np.linalg.norm(a - truth[20]) for a in at.alternatives_m) < 0.03
-    # no ok answer on the decoy while the truth's sibling lives (its own wide searches split
-    # off more siblings on the decoy, one family); the data decide only once it is 30 log
-    # units behind (the decoy fits better at every capture here), when it is pruned
-    for u, x in zip(ups[20:26], truth[20:26], strict=True):
-        assert u.status == "ambiguous"
-        assert min(np.linalg.norm(a - x) for a in u.alternatives_m) < 0.03
+    assert at.status == "ok" and at.n_hypotheses == 2  # the decoy kept as the twin
+    for u, x in zip(ups[20:], truth[20:], strict=True):
+        assert np.linalg.norm(u.position_m - x) < 0.03
+    # what broke: no split, the track on the decoy, ok; round 5's split: ambiguous (its
+    # sibling rule: any far twin fitting within the ratio), an ok answer lost
     plain = run(Tracker(Scripted(), dataclasses.replace(opts, split_m=0.0)), caps)
     assert plain[20].status == "ok" and np.linalg.norm(plain[20].position_m - truth[20]) > 0.1
+    old = run(Tracker(Scripted(), dataclasses.replace(opts, **ROUND5, split_m=0.1)), caps)
+    assert old[20].status == "ambiguous"
 
 
-def test_the_split_is_on_by_default_only_with_the_range_scale():
-    assert TrackOptions().split_distance_m == 0.0
+def test_a_fix_far_along_a_flat_ridge_that_reaches_the_prediction_does_not_split():
+    """A fix as far from the prediction whose own landscape is as wide as the distance (a
+    flat ridge: the fix's covariance, 12 cm, covers the prediction within ``split_sigma``) is
+    one uncertain measurement, weighed against the prediction by the Kalman update: no split
+    (seed 12, capture 120: 11 cm from the prediction, 8 cm sd along the ridge). Round 5's rule
+    split there too."""
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    truth, caps = _ridge_caps(30, 20, 0.3, 0.95)
+    caps = _widths(caps, 20, 0.1, 0.12)
+    ups = run(Tracker(Scripted(), opts), caps)
+    assert ups[20].n_hypotheses == 1
+    old = run(Tracker(Scripted(), dataclasses.replace(opts, **ROUND5, split_m=0.1)), caps)
+    assert old[20].n_hypotheses == 2
+
+
+def test_the_split_is_on_by_default():
+    assert TrackOptions().split_distance_m == 0.1
     assert TrackOptions(range_scale=True).split_distance_m == 0.1
-    assert TrackOptions(range_scale=True, split_m=0.0).split_distance_m == 0.0
+    assert TrackOptions(split_m=0.0).split_distance_m == 0.0
+    # round 5's rule: on only with the range scale
+    assert TrackOptions(**ROUND5).split_distance_m == 0.0
+    assert TrackOptions(range_scale=True, **ROUND5).split_distance_m == 0.1
     with pytest.raises(ParameterError):
         TrackOptions(split_m=-0.1).validated()
+    with pytest.raises(ParameterError):
+        TrackOptions(split_sigma=-1.0).validated()
 
 
-def test_a_decoy_that_fits_clearly_better_is_not_an_ambiguity_after_the_split():
-    """The split's sibling is a rival only while its fit is within ``clear_chi2_ratio`` of
-    the reported track's: a far better fit elsewhere (the truth after a turn the prediction
-    missed) is followed, ``ok``."""
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
+def test_a_far_place_that_fits_clearly_better_takes_over_after_the_split():
+    """The far twin is reported once it fitted clearly better (``clear_chi2_ratio``) than the
+    track: a far better fit elsewhere (the truth after a turn the prediction missed) is
+    ``ambiguous`` at its first capture, then followed, ``ok``, within ``confirm_captures``."""
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.5)
+    caps = _widths(caps, 20, 0.1, 0.015)
     ups = run(Tracker(Scripted(), opts), caps)
-    assert ups[20].status == "ok"
+    assert ups[20].status != "ok" or np.linalg.norm(ups[20].position_m - truth[20]) < 0.03
+    decoy = [c["decoys"][0][0] for c in caps[20:]]
+    for u, d in zip(ups[20 + opts.confirm_captures:], decoy[opts.confirm_captures:], strict=True):
+        assert u.status == "ok" and np.linalg.norm(u.position_m - d) < 0.03
 
 
 def test_a_full_search_fix_far_from_the_prediction_splits_the_track_too():
     """Issue 12, round 5 (seed 1703 with the range scale, capture 189): a hypothesis took a
     full search's fix 30 cm from its prediction (it fitted better: the association) and ran
     away from the truth, ``ok`` to 80 cm. Now the association splits the track as a far
-    local fix does: a sibling keeps the local fix, and the report is ``ambiguous`` while it
-    fits within ``clear_chi2_ratio``; without the split the jump is ``ok``."""
-    opts = TrackOptions(tangential_std_m=0.06, full_every=1, split_m=0.1)  # a full search every capture
+    local fix does: a sibling keeps the local fix and stays the track, the far fix waits to
+    be confirmed; round 5 reported the far fix, ``ambiguous``; without the split the jump is
+    ``ok``."""
+    opts = TrackOptions(tangential_std_m=0.06, full_every=1)  # a full search every capture
     truth, caps = _ridge_caps(30, 20, 0.3, 0.83)  # the decoy beyond the local region
-    m = Scripted()
-    ups = run(Tracker(m, opts), caps)
+    ups = run(Tracker(Scripted(), opts), caps)
     assert all(u.status == "ok" for u in ups[:20])
-    at = ups[20]
-    assert np.linalg.norm(at.position_m - truth[20]) > 0.1  # the track took the full fix
-    assert at.status == "ambiguous"
-    assert min(np.linalg.norm(a - truth[20]) for a in at.alternatives_m) < 0.03
+    for u, x in zip(ups[20:], truth[20:], strict=True):
+        assert np.linalg.norm(u.position_m - x) < 0.03
+    assert ups[20].n_hypotheses >= 2
+    old = run(Tracker(Scripted(), dataclasses.replace(opts, **ROUND5, split_m=0.1)), caps)
+    assert old[20].status == "ambiguous" and np.linalg.norm(old[20].position_m - truth[20]) > 0.1
     plain = run(Tracker(Scripted(), dataclasses.replace(opts, split_m=0.0)), caps)
     assert plain[20].status == "ok" and np.linalg.norm(plain[20].position_m - truth[20]) > 0.1

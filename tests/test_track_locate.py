@@ -241,16 +241,6 @@ def test_the_range_scaled_track_sliding_along_the_ridge_is_not_ok_far_off_seed_1
     assert err0[ok0].max() > 0.3, np.round(err0 * 100, 1)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 12, not fixed: the ridge decision is still a knife-edge of the search regions. "
-    "Started at capture 107, the track's region at 121 is 24.5 cm wide (from 12 cm after "
-    "the full search at 120 when started at 108) and reaches the ridge 27 cm off, which fits "
-    "capture 121 better (chi^2 0.57 against about 0.80 at the truth: 8 log units, more than "
-    "the prediction's 3): the local fix is on the ridge and the track slides to 46 cm. Round 5's "
-    "split (TrackOptions(split_m=0.1); off by default without the range scale) makes 122-125 "
-    "ambiguous (the sibling on the truth), but 121 is still ok 25 cm off (the sibling there "
-    "fits worse than clear_chi2_ratio allows), and ambiguous answers are not ok: the slide "
-    "itself is not fixed"))
 def test_the_track_started_one_capture_earlier_does_not_slide_along_the_ridge_seed_12(setup):
     """The ridge test's walk and captures, the tracker started one capture earlier (107):
     only the full-search schedule differs (strict xfail: it passes once the tracker no

@@ -68,6 +68,8 @@ class Hypothesis:
     #: report ``ambiguous`` (``TrackOptions.split_m``)
     split_id: int | None = None
     split_seq: int = -1  # the capture of the family's latest split
+    #: the squared Mahalanobis distance of the latest fix from the prediction (inf: none)
+    last_m2: float = float("inf")
 
     @classmethod
     def born(cls, position_m: np.ndarray, position_cov: np.ndarray, *, motion: MotionModel,

@@ -149,6 +149,8 @@ class TrackOptions:
     split_m: float | None = None
     split_radius_m: float = 0.04
     split_captures: int = 10
+    split_sigma: float = 3.0
+    split_confirms: bool = True
     range_scale: bool = False
     range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
 
@@ -156,7 +158,7 @@ class TrackOptions:
     def split_distance_m(self) -> float:
         """``split_m`` in force (0: no split)."""
         if self.split_m is None:
-            return 0.1 if self.range_scale else 0.0
+            return 0.1 if (self.range_scale or self.split_sigma > 0) else 0.0
         return float(self.split_m)
 
     def validated(self) -> TrackOptions:
@@ -175,6 +177,8 @@ class TrackOptions:
                 and np.isfinite(self.split_radius_m) and self.split_radius_m > 0):
             raise ParameterError(f"split_m must be >= 0 and split_radius_m positive, got "
                                  f"{self.split_m}, {self.split_radius_m}")
+        if not (np.isfinite(self.split_sigma) and self.split_sigma >= 0):
+            raise ParameterError(f"split_sigma must be >= 0, got {self.split_sigma}")
         if not (np.isfinite(self.clear_chi2_ratio) and self.clear_chi2_ratio >= 1):
             raise ParameterError(f"clear_chi2_ratio must be >= 1, got {self.clear_chi2_ratio}")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
@@ -533,28 +537,68 @@ class Tracker:
         """Whether the fix ``far`` that ``h`` took (or would take) splits it: the split is on,
         ``h`` is confirmed and ``far`` lies farther than ``split_m`` from its prediction."""
         o = self.options
-        return o.split_distance_m > 0 and h.confirmed \
-            and float(np.linalg.norm(far.position_m - h.position_m)) > o.split_distance_m
+        if not (o.split_distance_m > 0 and h.confirmed
+                and float(np.linalg.norm(far.position_m - h.position_m)) > o.split_distance_m):
+            return False
+        if o.split_sigma <= 0:
+            return True
+        # a family splits once per split_captures: the prediction's sibling (a copy of the
+        # track that left it) carries the old velocity, and its next local fix may move as far
+        # to the place the twin's data agree with (seed 12, 122); splitting again would make
+        # the stale prediction the track
+        # the stale prediction the track (unless the far fix joins the family's twin that
+        # waits for confirmation: then it is that place's data again, not the sibling's)
+        recent = h.split_id is not None and self._last_seq is not None \
+            and self._last_seq - h.split_seq < o.split_captures \
+            and not any(t.split_id == h.split_id and not t.confirmed
+                        and np.linalg.norm(t.position_m - far.position_m) < o.split_distance_m
+                        for t in self.hypotheses)
+        return not recent and self._excludes_prediction(h, far)
+
+    def _excludes_prediction(self, h: Hypothesis, far: Fix) -> bool:
+        """Whether the fix ``far`` is a place apart from ``h``'s prediction, not the same broad
+        basin: the prediction lies more than ``split_sigma`` of the fix's own standard
+        deviations from it across the line of sight (the fix's covariance is the region's
+        landscape, :meth:`~workbench.track.measure.LocatorMeasurer.local`). A fix far along
+        a flat ridge whose landscape reaches back to the prediction (seed 12, capture 120:
+        11 cm from it, 8 cm sd along the ridge) is one uncertain measurement, which the
+        Kalman update weighs against the prediction; a sharp fix far from it (121: 19 cm
+        off, 2.5 cm sd) is a second place the receiver may be."""
+        r = self._fix_cov(far.position_m) if far.cov is None else far.cov
+        u = far.position_m - self.measurer.base_position()
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        d = h.position_m - far.position_m
+        d = d - (d @ u) * u  # across the line of sight (the sphere's radius is the LoS's)
+        m2 = float(d @ np.linalg.solve(r, d))
+        return m2 > self.options.split_sigma ** 2
 
     def _sibling(self, h: Hypothesis, f: Fix, seq: int) -> tuple[Hypothesis, Fix]:
         """``h``'s sibling born at ``seq`` with the fix ``f``, in ``h``'s family (a split of a
         sibling stays in its family; a first split starts a new one)."""
         if h.split_id is None:
             self._splits += 1
-        return h.branch(self._splits if h.split_id is None else h.split_id, seq), f
+        sib = h.branch(self._splits if h.split_id is None else h.split_id, seq)
+        if self.options.split_confirms:
+            # the far place must fit clearly better confirm_captures captures in a row, as a
+            # jump must, before it is reported; the prediction's sibling stays the track
+            h.confirmed, h.wins, h.born_seq = False, 0, seq
+        return sib, f
 
     def _sibling_is_rival(self, h: Hypothesis, best: Hypothesis, seq: int) -> bool:
         """A sibling of the reported track (one split, :meth:`_split`) measured at this
         capture whose fit is within ``clear_chi2_ratio`` of the track's: the data do not
         tell the two places apart. For ``split_captures`` captures after the family's latest
         split; later the weights alone decide."""
-        if h.split_id is None or h.split_id != best.split_id \
+        if h.split_id is None or h.split_id != best.split_id or not h.confirmed \
                 or seq - max(h.split_seq, best.split_seq) >= self.options.split_captures:
             return False
         c_best = self._leader_chi2(best, seq)
         c_h = self._leader_chi2(h, seq)
-        return c_best is not None and c_h is not None \
-            and c_h <= self.options.clear_chi2_ratio * c_best
+        if c_best is None or c_h is None or c_h > self.options.clear_chi2_ratio * c_best:
+            return False
+        # a sibling that fits worse and whose fix is farther from its prediction (Mahalanobis)
+        # than the track's is dominated on both terms of the weights: no alternative
+        return c_h <= c_best or h.last_m2 < best.last_m2
 
     def _prune(self) -> None:
         o = self.options
@@ -570,7 +614,13 @@ class Tracker:
         for h in hs:
             if h.coasted_run > o.max_coast:
                 continue
-            if any(np.linalg.norm(h.position_m - k.position_m) < o.merge_m for k in kept):
+            near = [k for k in kept if np.linalg.norm(h.position_m - k.position_m) < o.merge_m]
+            if near:
+                # one place: a split's far twin that the prediction's sibling has caught up
+                # with is the track, not a jump (not so a birth that reached it: seed 12's
+                # range-scaled 122, the full search's fix on the ridge)
+                if h.split_id is not None and h.split_id == near[0].split_id:
+                    near[0].confirmed = near[0].confirmed or h.confirmed
                 continue
             if kept and h.log_w < kept[0].log_w - 30.0 and not (
                     h is keep and h.confirmed and not self._clean_jump(kept[0])):
@@ -578,6 +628,14 @@ class Tracker:
             kept.append(h)
             if len(kept) >= o.max_hypotheses:
                 break
+        # a split's far twin whose confirmed family is gone (the prediction's sibling pruned:
+        # its fits fell far behind) is the track: it is within reach, not a jump
+        families = {h.split_id for h in hs if h.confirmed and h.split_id is not None
+                    and h not in kept}
+        if families and not any(k.confirmed and k.split_id in families for k in kept):
+            for k in kept:
+                if k.split_id in families:
+                    k.confirmed = True
         if kept:
             top = kept[0].log_w
             for h in kept:
@@ -681,6 +739,7 @@ class Tracker:
                     r_cov = self._fix_cov(f.position_m) if f.cov is None else f.cov
                     m2, _ = h.innovation(f.position_m, r_cov)
                     h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp - 0.5 * m2
+                    h.last_m2 = m2
                     h.update(f.position_m, r_cov, seq)
                     h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
                 for h in self.hypotheses:
