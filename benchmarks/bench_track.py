@@ -29,7 +29,12 @@ track whose fix left its prediction: round 4's tracker), on the same captures. S
 c3f5c00 the split is on by default only with the range scale, so the plain "tracked" line
 is the same tracker as "no split" (the flag is kept for round 5's table, measured while the
 split was on by default). Seeds 1701-1703 and 1704-1706 were held out in round 5, each set
-run once for its table (1703 looked at since).
+run once for its table (1703 looked at since). Round 6 (the ridge split rule, on by default
+in both modes: ``TrackOptions.split_sigma``, ``split_confirms``): ``--before`` also tracks
+with round 5's rule (no split without the range scale; with it, any fix beyond 10 cm splits
+and the far twin is reported at once), plain and (with ``--range-scale``) range-scaled, on
+the same captures; dev walks 12, 1302, 1701, 1703 were looked at, 4201-4203 held out and run
+once.
 """
 
 from __future__ import annotations

@@ -106,21 +106,36 @@ class TrackOptions:
         mode at 68-73: 0.94-0.98 against 1.05-1.11); after a real jump the old place fits
         far worse. 1: any fit at least as good counts (round 3's confirmation; the status
         rule then still needs a win or a worsened track).
-    split_m, split_radius_m : where a confirmed hypothesis' local fix lies farther than
-        ``split_m`` from its prediction, a second local search within ``split_radius_m`` of
-        the prediction makes a sibling hypothesis with that fix (the track split in two:
-        :meth:`Tracker._split`); while both live, a sibling whose fit this capture is within
-        ``clear_chi2_ratio`` of the reported track's makes the report ``ambiguous``. On a
-        flat ridge of the landscape (seed 12, captures 119-125: the azimuth about the base
-        station) the local fix can move 20 cm along it in one capture to a place that fits
-        as well as the truth, within the mismatch's misfit; the single track then followed
-        the ridge to 39 cm, every answer ``ok``. 0: no split. None (the default): 0.1 m
-        with ``range_scale``, no split without it: on round 5's held-out walks without the
-        range scale the split cost ``ok`` answers (1701 -3, 1703 -2, 1705 -6 of 200) and
-        made one ``ok`` 36 cm off (1705) that the unsplit tracker did not; with the range
-        scale it removed the far-off ``ok`` of walks 12 and 1703 (docs/tracking.md, round 5).
+    split_m, split_radius_m : where a confirmed hypothesis' fix (its local fix, or a full
+        search's fix it takes) lies farther than ``split_m`` from its prediction, and the fix
+        excludes the prediction (``split_sigma``), a second local search within
+        ``split_radius_m`` of the prediction makes a sibling hypothesis with that fix (the
+        track split in two: :meth:`Tracker._split`). On a flat ridge of the landscape (seed
+        12, captures 119-125: the azimuth about the base station) the local fix can move 20
+        cm along it in one capture to a place that fits better than the truth, within the
+        mismatch's misfit; the single track then followed the ridge to 46 cm, every answer
+        ``ok``. 0: no split. None (the default): 0.1 m (round 5's rule, ``split_sigma=0``:
+        with ``range_scale`` only).
+    split_sigma : the far fix splits the track only where its own covariance (the region's
+        landscape) puts the prediction more than this many standard deviations away across
+        the line of sight: a sharp second place (seed 12, 121: 19 cm off, 2.5 cm sd), not a
+        fix far along a flat ridge whose landscape reaches back to the prediction (120: 11
+        cm, 8 cm sd), which the Kalman update weighs as one uncertain measurement. A family
+        splits once per ``split_captures`` (unless the far fix joins the family's twin that
+        waits for confirmation). 0: round 5's rule (any fix beyond ``split_m``).
+    split_confirms : the hypothesis that took the far fix (the twin) is reported only once
+        it fitted clearly better (``clear_chi2_ratio``) ``confirm_captures`` captures in a
+        row, as a jump must, or at once where it fits clearly better while the track's own
+        fit worsened by that ratio against its recent fits (the prediction no longer fits);
+        until then the prediction's sibling is the track, and the twin a rival by the jump
+        rules. False: round 5's rule (the twin reported by its weight; a sibling whose fit is
+        within ``clear_chi2_ratio`` of the track's makes the report ``ambiguous`` for
+        ``split_captures``: on round 5's held-out walks without the range scale that cost
+        ``ok`` answers, 1701 -3, 1703 -2, 1705 -6 of 200).
     split_captures : the sibling rule holds for this many captures after the latest split of
-        the family (a split of a sibling stays in its family); later the weights decide.
+        the family (a split of a sibling stays in its family); later the weights decide. A
+        sibling that fits worse than the track and whose fix is farther from its prediction
+        (Mahalanobis) is dominated: no rival.
     range_scale : estimate a sound-speed (range) scale common to every capture online and
         apply it to the measurements (:mod:`workbench.track.range_scale`; the measurer
         must offer ``scale_profile``, ``set_range_scale``, ``applied_range_scale`` and
@@ -366,6 +381,14 @@ class Tracker:
             h.wins = h.wins + 1 if scores[id(h)] >= top \
                 and self._clearly_better(-scores[id(h)], None if lead is None else -lead) else 0
             if h.wins >= self.options.confirm_captures:
+                h.confirmed = True
+            elif h.wins > 0 and h.split_id is not None and leader is not None \
+                    and lead is not None and leader.chi2_recent \
+                    and -lead > self.options.clear_chi2_ratio * float(np.median(leader.chi2_recent)):
+                # a split's far twin (within reach: not a jump) that fits clearly better while
+                # the track's own fit worsened clearly against its recent fits: the prediction
+                # no longer fits, the far fix was the receiver (seed 1703, 164-166: the track
+                # had drifted 9-15 cm, its fits 0.97-1.07 against 0.7-0.8 before)
                 h.confirmed = True
 
     def _clearly_better(self, chi2: float, chi2_leader: float | None) -> bool:
