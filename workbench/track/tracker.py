@@ -15,8 +15,10 @@ be. One capture, as a list of named stages:
    from the region's landscape. A capture without a credible LoS (or a bad one)
    is not measured: every hypothesis coasts. Where a hypothesis' fix (local, or a
    full search's it takes in stage 3) lies farther than ``split_m`` from its
-   prediction, the track splits: a sibling keeps the prediction, and the report
-   is ``ambiguous`` while the two fit alike (:meth:`Tracker._split`).
+   prediction and its own landscape excludes the prediction, the track splits: a
+   sibling keeps the prediction and stays the track, and the far place is reported
+   only once confirmed, as a jump is (:meth:`Tracker._split`, ``split_sigma``,
+   ``split_confirms``).
 3. **Full search** when there is no track yet, when the best hypothesis' local
    fit is clearly worse than its recent fits or ends on its region's edge (a
    jump, or a lost track), when a hypothesis that may take over is too
