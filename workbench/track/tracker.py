@@ -15,8 +15,10 @@ be. One capture, as a list of named stages:
    from the region's landscape. A capture without a credible LoS (or a bad one)
    is not measured: every hypothesis coasts. Where a hypothesis' fix (local, or a
    full search's it takes in stage 3) lies farther than ``split_m`` from its
-   prediction, the track splits: a sibling keeps the prediction, and the report
-   is ``ambiguous`` while the two fit alike (:meth:`Tracker._split`).
+   prediction and its own landscape excludes the prediction, the track splits: a
+   sibling keeps the prediction and stays the track, and the far place is reported
+   only once confirmed, as a jump is (:meth:`Tracker._split`, ``split_sigma``,
+   ``split_confirms``).
 3. **Full search** when there is no track yet, when the best hypothesis' local
    fit is clearly worse than its recent fits or ends on its region's edge (a
    jump, or a lost track), when a hypothesis that may take over is too
@@ -106,21 +108,36 @@ class TrackOptions:
         mode at 68-73: 0.94-0.98 against 1.05-1.11); after a real jump the old place fits
         far worse. 1: any fit at least as good counts (round 3's confirmation; the status
         rule then still needs a win or a worsened track).
-    split_m, split_radius_m : where a confirmed hypothesis' local fix lies farther than
-        ``split_m`` from its prediction, a second local search within ``split_radius_m`` of
-        the prediction makes a sibling hypothesis with that fix (the track split in two:
-        :meth:`Tracker._split`); while both live, a sibling whose fit this capture is within
-        ``clear_chi2_ratio`` of the reported track's makes the report ``ambiguous``. On a
-        flat ridge of the landscape (seed 12, captures 119-125: the azimuth about the base
-        station) the local fix can move 20 cm along it in one capture to a place that fits
-        as well as the truth, within the mismatch's misfit; the single track then followed
-        the ridge to 39 cm, every answer ``ok``. 0: no split. None (the default): 0.1 m
-        with ``range_scale``, no split without it: on round 5's held-out walks without the
-        range scale the split cost ``ok`` answers (1701 -3, 1703 -2, 1705 -6 of 200) and
-        made one ``ok`` 36 cm off (1705) that the unsplit tracker did not; with the range
-        scale it removed the far-off ``ok`` of walks 12 and 1703 (docs/tracking.md, round 5).
+    split_m, split_radius_m : where a confirmed hypothesis' fix (its local fix, or a full
+        search's fix it takes) lies farther than ``split_m`` from its prediction, and the fix
+        excludes the prediction (``split_sigma``), a second local search within
+        ``split_radius_m`` of the prediction makes a sibling hypothesis with that fix (the
+        track split in two: :meth:`Tracker._split`). On a flat ridge of the landscape (seed
+        12, captures 119-125: the azimuth about the base station) the local fix can move 20
+        cm along it in one capture to a place that fits better than the truth, within the
+        mismatch's misfit; the single track then followed the ridge to 46 cm, every answer
+        ``ok``. 0: no split. None (the default): 0.1 m (round 5's rule, ``split_sigma=0``:
+        with ``range_scale`` only).
+    split_sigma : the far fix splits the track only where its own covariance (the region's
+        landscape) puts the prediction more than this many standard deviations away across
+        the line of sight: a sharp second place (seed 12, 121: 19 cm off, 2.5 cm sd), not a
+        fix far along a flat ridge whose landscape reaches back to the prediction (120: 11
+        cm, 8 cm sd), which the Kalman update weighs as one uncertain measurement. A family
+        splits once per ``split_captures`` (unless the far fix joins the family's twin that
+        waits for confirmation). 0: round 5's rule (any fix beyond ``split_m``).
+    split_confirms : the hypothesis that took the far fix (the twin) is reported only once
+        it fitted clearly better (``clear_chi2_ratio``) ``confirm_captures`` captures in a
+        row, as a jump must, or at once where it fits clearly better while the track's own
+        fit worsened by that ratio against its recent fits (the prediction no longer fits);
+        until then the prediction's sibling is the track, and the twin a rival by the jump
+        rules. False: round 5's rule (the twin reported by its weight; a sibling whose fit is
+        within ``clear_chi2_ratio`` of the track's makes the report ``ambiguous`` for
+        ``split_captures``: on round 5's held-out walks without the range scale that cost
+        ``ok`` answers, 1701 -3, 1703 -2, 1705 -6 of 200).
     split_captures : the sibling rule holds for this many captures after the latest split of
-        the family (a split of a sibling stays in its family); later the weights decide.
+        the family (a split of a sibling stays in its family); later the weights decide. A
+        sibling that fits worse than the track and whose fix is farther from its prediction
+        (Mahalanobis) is dominated: no rival.
     range_scale : estimate a sound-speed (range) scale common to every capture online and
         apply it to the measurements (:mod:`workbench.track.range_scale`; the measurer
         must offer ``scale_profile``, ``set_range_scale``, ``applied_range_scale`` and
@@ -149,6 +166,8 @@ class TrackOptions:
     split_m: float | None = None
     split_radius_m: float = 0.04
     split_captures: int = 10
+    split_sigma: float = 3.0
+    split_confirms: bool = True
     range_scale: bool = False
     range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
 
@@ -156,7 +175,7 @@ class TrackOptions:
     def split_distance_m(self) -> float:
         """``split_m`` in force (0: no split)."""
         if self.split_m is None:
-            return 0.1 if self.range_scale else 0.0
+            return 0.1 if (self.range_scale or self.split_sigma > 0) else 0.0
         return float(self.split_m)
 
     def validated(self) -> TrackOptions:
@@ -175,6 +194,8 @@ class TrackOptions:
                 and np.isfinite(self.split_radius_m) and self.split_radius_m > 0):
             raise ParameterError(f"split_m must be >= 0 and split_radius_m positive, got "
                                  f"{self.split_m}, {self.split_radius_m}")
+        if not (np.isfinite(self.split_sigma) and self.split_sigma >= 0):
+            raise ParameterError(f"split_sigma must be >= 0, got {self.split_sigma}")
         if not (np.isfinite(self.clear_chi2_ratio) and self.clear_chi2_ratio >= 1):
             raise ParameterError(f"clear_chi2_ratio must be >= 1, got {self.clear_chi2_ratio}")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
@@ -363,6 +384,14 @@ class Tracker:
                 and self._clearly_better(-scores[id(h)], None if lead is None else -lead) else 0
             if h.wins >= self.options.confirm_captures:
                 h.confirmed = True
+            elif h.wins > 0 and h.split_id is not None and leader is not None \
+                    and lead is not None and leader.chi2_recent \
+                    and -lead > self.options.clear_chi2_ratio * float(np.median(leader.chi2_recent)):
+                # a split's far twin (within reach: not a jump) that fits clearly better while
+                # the track's own fit worsened clearly against its recent fits: the prediction
+                # no longer fits, the far fix was the receiver (seed 1703, 164-166: the track
+                # had drifted 9-15 cm, its fits 0.97-1.07 against 0.7-0.8 before)
+                h.confirmed = True
 
     def _clearly_better(self, chi2: float, chi2_leader: float | None) -> bool:
         """A jump's fit counts as better than the reported track's: the track's chi^2 is at
@@ -533,28 +562,68 @@ class Tracker:
         """Whether the fix ``far`` that ``h`` took (or would take) splits it: the split is on,
         ``h`` is confirmed and ``far`` lies farther than ``split_m`` from its prediction."""
         o = self.options
-        return o.split_distance_m > 0 and h.confirmed \
-            and float(np.linalg.norm(far.position_m - h.position_m)) > o.split_distance_m
+        if not (o.split_distance_m > 0 and h.confirmed
+                and float(np.linalg.norm(far.position_m - h.position_m)) > o.split_distance_m):
+            return False
+        if o.split_sigma <= 0:
+            return True
+        # a family splits once per split_captures: the prediction's sibling (a copy of the
+        # track that left it) carries the old velocity, and its next local fix may move as far
+        # to the place the twin's data agree with (seed 12, 122); splitting again would make
+        # the stale prediction the track
+        # the stale prediction the track (unless the far fix joins the family's twin that
+        # waits for confirmation: then it is that place's data again, not the sibling's)
+        recent = h.split_id is not None and self._last_seq is not None \
+            and self._last_seq - h.split_seq < o.split_captures \
+            and not any(t.split_id == h.split_id and not t.confirmed
+                        and np.linalg.norm(t.position_m - far.position_m) < o.split_distance_m
+                        for t in self.hypotheses)
+        return not recent and self._excludes_prediction(h, far)
+
+    def _excludes_prediction(self, h: Hypothesis, far: Fix) -> bool:
+        """Whether the fix ``far`` is a place apart from ``h``'s prediction, not the same broad
+        basin: the prediction lies more than ``split_sigma`` of the fix's own standard
+        deviations from it across the line of sight (the fix's covariance is the region's
+        landscape, :meth:`~workbench.track.measure.LocatorMeasurer.local`). A fix far along
+        a flat ridge whose landscape reaches back to the prediction (seed 12, capture 120:
+        11 cm from it, 8 cm sd along the ridge) is one uncertain measurement, which the
+        Kalman update weighs against the prediction; a sharp fix far from it (121: 19 cm
+        off, 2.5 cm sd) is a second place the receiver may be."""
+        r = self._fix_cov(far.position_m) if far.cov is None else far.cov
+        u = far.position_m - self.measurer.base_position()
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        d = h.position_m - far.position_m
+        d = d - (d @ u) * u  # across the line of sight (the sphere's radius is the LoS's)
+        m2 = float(d @ np.linalg.solve(r, d))
+        return m2 > self.options.split_sigma ** 2
 
     def _sibling(self, h: Hypothesis, f: Fix, seq: int) -> tuple[Hypothesis, Fix]:
         """``h``'s sibling born at ``seq`` with the fix ``f``, in ``h``'s family (a split of a
         sibling stays in its family; a first split starts a new one)."""
         if h.split_id is None:
             self._splits += 1
-        return h.branch(self._splits if h.split_id is None else h.split_id, seq), f
+        sib = h.branch(self._splits if h.split_id is None else h.split_id, seq)
+        if self.options.split_confirms:
+            # the far place must fit clearly better confirm_captures captures in a row, as a
+            # jump must, before it is reported; the prediction's sibling stays the track
+            h.confirmed, h.wins, h.born_seq = False, 0, seq
+        return sib, f
 
     def _sibling_is_rival(self, h: Hypothesis, best: Hypothesis, seq: int) -> bool:
         """A sibling of the reported track (one split, :meth:`_split`) measured at this
         capture whose fit is within ``clear_chi2_ratio`` of the track's: the data do not
         tell the two places apart. For ``split_captures`` captures after the family's latest
         split; later the weights alone decide."""
-        if h.split_id is None or h.split_id != best.split_id \
+        if h.split_id is None or h.split_id != best.split_id or not h.confirmed \
                 or seq - max(h.split_seq, best.split_seq) >= self.options.split_captures:
             return False
         c_best = self._leader_chi2(best, seq)
         c_h = self._leader_chi2(h, seq)
-        return c_best is not None and c_h is not None \
-            and c_h <= self.options.clear_chi2_ratio * c_best
+        if c_best is None or c_h is None or c_h > self.options.clear_chi2_ratio * c_best:
+            return False
+        # a sibling that fits worse and whose fix is farther from its prediction (Mahalanobis)
+        # than the track's is dominated on both terms of the weights: no alternative
+        return c_h <= c_best or h.last_m2 < best.last_m2
 
     def _prune(self) -> None:
         o = self.options
@@ -570,7 +639,13 @@ class Tracker:
         for h in hs:
             if h.coasted_run > o.max_coast:
                 continue
-            if any(np.linalg.norm(h.position_m - k.position_m) < o.merge_m for k in kept):
+            near = [k for k in kept if np.linalg.norm(h.position_m - k.position_m) < o.merge_m]
+            if near:
+                # one place: a split's far twin that the prediction's sibling has caught up
+                # with is the track, not a jump (not so a birth that reached it: seed 12's
+                # range-scaled 122, the full search's fix on the ridge)
+                if h.split_id is not None and h.split_id == near[0].split_id:
+                    near[0].confirmed = near[0].confirmed or h.confirmed
                 continue
             if kept and h.log_w < kept[0].log_w - 30.0 and not (
                     h is keep and h.confirmed and not self._clean_jump(kept[0])):
@@ -578,6 +653,14 @@ class Tracker:
             kept.append(h)
             if len(kept) >= o.max_hypotheses:
                 break
+        # a split's far twin whose confirmed family is gone (the prediction's sibling pruned:
+        # its fits fell far behind) is the track: it is within reach, not a jump
+        families = {h.split_id for h in hs if h.confirmed and h.split_id is not None
+                    and h not in kept}
+        if families and not any(k.confirmed and k.split_id in families for k in kept):
+            for k in kept:
+                if k.split_id in families:
+                    k.confirmed = True
         if kept:
             top = kept[0].log_w
             for h in kept:
@@ -681,6 +764,7 @@ class Tracker:
                     r_cov = self._fix_cov(f.position_m) if f.cov is None else f.cov
                     m2, _ = h.innovation(f.position_m, r_cov)
                     h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp - 0.5 * m2
+                    h.last_m2 = m2
                     h.update(f.position_m, r_cov, seq)
                     h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
                 for h in self.hypotheses:
