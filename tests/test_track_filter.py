@@ -356,7 +356,7 @@ def test_a_sharp_fix_far_from_the_prediction_splits_and_the_track_stays_on_the_p
     jump must, before it is reported: the prediction's sibling stays the track, ``ok``, and
     the decoy, never clearly better, is never reported."""
     # a region wide enough to reach the decoy (the prediction's spread), sharp fixes
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.95)
     caps = _widths(caps, 20, 0.1, 0.015)
     ups = run(Tracker(Scripted(), opts), caps)
@@ -379,7 +379,7 @@ def test_a_fix_far_along_a_flat_ridge_that_reaches_the_prediction_does_not_split
     one uncertain measurement, weighed against the prediction by the Kalman update: no split
     (seed 12, capture 120: 11 cm from the prediction, 8 cm sd along the ridge). Round 5's rule
     split there too."""
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.95)
     caps = _widths(caps, 20, 0.1, 0.12)
     ups = run(Tracker(Scripted(), opts), caps)
@@ -388,8 +388,10 @@ def test_a_fix_far_along_a_flat_ridge_that_reaches_the_prediction_does_not_split
     assert old[20].n_hypotheses == 2
 
 
-def test_the_split_is_on_by_default():
-    assert TrackOptions().split_distance_m == 0.1
+def test_the_split_is_on_with_the_range_scale_only_by_default():
+    # held-out walks 4201-4203: the split cost the plain tracker ok answers (577 / 592)
+    assert TrackOptions().split_distance_m == 0.0
+    assert TrackOptions(split_m=0.1).split_distance_m == 0.1
     assert TrackOptions(range_scale=True).split_distance_m == 0.1
     assert TrackOptions(split_m=0.0).split_distance_m == 0.0
     # round 5's rule: on only with the range scale
@@ -405,7 +407,7 @@ def test_a_far_place_that_fits_clearly_better_takes_over_after_the_split():
     """The far twin is reported once it fitted clearly better (``clear_chi2_ratio``) than the
     track: a far better fit elsewhere (the truth after a turn the prediction missed) is
     ``ambiguous`` at its first capture, then followed, ``ok``, within ``confirm_captures``."""
-    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0)
+    opts = TrackOptions(tangential_std_m=0.12, max_search_m=0.6, full_every=0, split_m=0.1)
     truth, caps = _ridge_caps(30, 20, 0.3, 0.5)
     caps = _widths(caps, 20, 0.1, 0.015)
     ups = run(Tracker(Scripted(), opts), caps)
@@ -422,7 +424,7 @@ def test_a_full_search_fix_far_from_the_prediction_splits_the_track_too():
     local fix does: a sibling keeps the local fix and stays the track, the far fix waits to
     be confirmed; round 5 reported the far fix, ``ambiguous``; without the split the jump is
     ``ok``."""
-    opts = TrackOptions(tangential_std_m=0.06, full_every=1)  # a full search every capture
+    opts = TrackOptions(tangential_std_m=0.06, full_every=1, split_m=0.1)  # a full search every capture
     truth, caps = _ridge_caps(30, 20, 0.3, 0.83)  # the decoy beyond the local region
     ups = run(Tracker(Scripted(), opts), caps)
     assert all(u.status == "ok" for u in ups[:20])

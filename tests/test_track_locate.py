@@ -241,13 +241,24 @@ def test_the_range_scaled_track_sliding_along_the_ridge_is_not_ok_far_off_seed_1
     assert err0[ok0].max() > 0.3, np.round(err0 * 100, 1)
 
 
-def test_the_track_started_one_capture_earlier_does_not_slide_along_the_ridge_seed_12(setup):
+@pytest.mark.parametrize("split", [
+    pytest.param(None, marks=pytest.mark.xfail(strict=True, reason=(
+        "issue 12, not fixed in the plain tracker: the ridge decision is a knife-edge of the "
+        "search regions. Started at capture 107, the track's region at 121 is 24.5 cm wide and "
+        "reaches a sharp place on the ridge 27 cm off that fits capture 121 better than the truth "
+        "(chi^2 0.57 against 0.87), and the track slides to 46 cm. Round 6's split rule "
+        "(split_m=0.1 with split_sigma and split_confirms) fixes it (the other case), but on "
+        "held-out walks 4201-4203 it cost the plain tracker ok answers (577 against 592 of 600), "
+        "so plain --track does not split by default"))),
+    0.1], ids=["plain-default", "split"])
+def test_the_track_started_one_capture_earlier_does_not_slide_along_the_ridge_seed_12(
+        setup, split):
     """The ridge test's walk and captures, the tracker started one capture earlier (107):
-    only the full-search schedule differs (strict xfail: it passes once the tracker no
-    longer depends on which capture the full search lands on)."""
+    only the full-search schedule differs. With round 6's split rule the track keeps the
+    prediction at 121 and does not slide; the plain default (no split) still slides."""
     scene, _, loc = setup
     path, caps = _bench_walk_window(12, 107, 128)
-    tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0))
+    tr = Tracker(LocatorMeasurer(loc), TrackOptions(rate_hz=10.0, split_m=split))
     ups = [tr.update(c, seq=107 + k) for k, c in enumerate(caps)][1:]
     err = np.array([np.linalg.norm(u.position_m - x) for u, x in zip(ups, path[1:], strict=True)])
     ok = np.array([u.status == "ok" for u in ups])

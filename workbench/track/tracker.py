@@ -116,8 +116,10 @@ class TrackOptions:
         12, captures 119-125: the azimuth about the base station) the local fix can move 20
         cm along it in one capture to a place that fits better than the truth, within the
         mismatch's misfit; the single track then followed the ridge to 46 cm, every answer
-        ``ok``. 0: no split. None (the default): 0.1 m (round 5's rule, ``split_sigma=0``:
-        with ``range_scale`` only).
+        ``ok``. 0: no split. None (the default): 0.1 m with ``range_scale``, no split
+        without it. Round 6's held-out walks 4201-4203 decided this: without the range
+        scale the split cost ``ok`` answers (577 against 592 of 600; 4202's p90 45.6 cm
+        against 11.1), with it the split gained them (588 against 581).
     split_sigma : the far fix splits the track only where its own covariance (the region's
         landscape) puts the prediction more than this many standard deviations away across
         the line of sight: a sharp second place (seed 12, 121: 19 cm off, 2.5 cm sd), not a
@@ -175,7 +177,7 @@ class TrackOptions:
     def split_distance_m(self) -> float:
         """``split_m`` in force (0: no split)."""
         if self.split_m is None:
-            return 0.1 if (self.range_scale or self.split_sigma > 0) else 0.0
+            return 0.1 if self.range_scale else 0.0
         return float(self.split_m)
 
     def validated(self) -> TrackOptions:
