@@ -7,11 +7,14 @@ the scene as an obstacle must remove the same wall-image paths.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from workbench.match import Locator
 from workbench.match.blocked import fit_p_value
+from workbench.match.decide import Decision
 from workbench.match.offsphere import (
     OffSphereFit,
     OffSphereSchedule,
@@ -26,11 +29,13 @@ from workbench.match.offsphere import (
     quasi_delta,
     rivals,
     screen,
+    side_move,
     side_starts,
 )
+from workbench.match.refine import ModeFit
 from workbench.physics.rays import RayModel
 from workbench.scene import Scene, box_obstacle
-from workbench.testing import furnished_office
+from workbench.testing import World, furnished_office, person
 
 
 def test_body_mask_matches_the_physics_occlusion_of_the_same_box(office: Scene,
@@ -237,6 +242,55 @@ def test_judge_side_by_hand() -> None:
     assert judge_side(0.8, h0, [], **kw).rival is None
 
 
+def test_judge_side_moves_the_answer_only_for_a_clear_win_with_a_good_fit() -> None:
+    """With ``fit_false_alarm``, where the answer fits worse than ``move_chi2``, a far side
+    fit clearly better than it that passes the goodness-of-fit test is its new position
+    (``moved``), not a rival; one clearly better that fails the test, one only nearly as
+    good, or any where the answer fits within ``move_chi2``, stays a rival as before."""
+    kw = dict(k_eff=60.0, evidence=100.0, near_m=0.5, fit_false_alarm=1e-3, move_chi2=0.7)
+    h0 = np.array([3.0, 1.0, 1.2])
+    assert fit_p_value(0.5, 60.0) >= 1e-3 and fit_p_value(2.0, 60.0) < 1e-3
+    v = judge_side(0.8, h0, [_fit(1.0, 0.5)], **kw)  # 0.3 x 60 = 18 > 2 ln 100 = 9.2
+    assert v.moved is not None and v.rival is None and not v.blocked
+    assert v.moved.chi2 == 0.5 and "fits better" in v.message
+    # clearly better but a bad fit (p < 1e-3): a rival, not moved
+    v = judge_side(3.0, h0, [_fit(1.0, 2.0)], **kw)  # (3 - 2) x 60 / 2 = 30
+    assert v.moved is None and v.rival is not None
+    # nearly as good: a rival, not moved
+    v = judge_side(0.8, h0, [_fit(1.0, 0.85)], **kw)
+    assert v.moved is None and v.rival is not None
+    # near the answer: a confirmation, neither
+    v = judge_side(0.8, h0, [_fit(2.8, 0.4)], **kw)
+    assert v.moved is None and v.rival is None
+    # the answer explained by its weights (chi^2 0.8 <= move_chi2 = 1): a rival, not moved
+    v = judge_side(0.8, h0, [_fit(1.0, 0.5)], **dict(kw, move_chi2=1.0))
+    assert v.moved is None and v.rival is not None
+    # without the level (as before): never moved
+    assert judge_side(0.8, h0, [_fit(1.0, 0.5)], k_eff=60.0, evidence=100.0,
+                      near_m=0.5).moved is None
+
+
+def test_side_move_by_hand() -> None:
+    """The moved answer is ``ok`` unless a competitor far from it is not clearly worse (the
+    same quasi-likelihood ratio); competitors near it or clearly worse are dropped."""
+    dec = Decision(status="ambiguous", best=ModeFit(np.array([3.0, 1.0, 1.2]), 343.0, -1.7,
+                                                     chi2=1.7))
+    moved = _fit(1.0, 0.5)
+    kw = dict(message="m", k_eff=60.0, evidence=100.0, near_m=0.5)
+    d = side_move(dec, moved, [], **kw)
+    assert d.status == "ok" and np.allclose(d.best.position_m, moved.position_m)
+    assert d.best.chi2 == 0.5 and d.best.speed_m_s == 343.0 and d.message == "m"
+    # clearly worse (0.3 x 60 = 18 > 9.2), near it (0.2 m), or not finite: still ok
+    far, close = np.array([2.0, 1.0, 1.2]), np.array([1.2, 1.0, 1.2])
+    assert side_move(dec, moved, [(far, 0.8), (close, 0.5), (far, float("inf"))],
+                     **kw).status == "ok"
+    # not clearly worse (0.1 x 60 = 6 < 9.2): ambiguous with it, its likelihood ratio e^3
+    d = side_move(dec, moved, [(far, 0.6), (far + 0.01, 0.55)], **kw)
+    assert d.status == "ambiguous" and len(d.alternatives) == 1  # the second is the first
+    assert d.likelihood_ratios[0] == pytest.approx(np.exp(0.5 * 0.1 * 60))
+    assert np.allclose(d.alternatives[0].position_m, far)
+
+
 def test_quasi_delta_and_rivals_by_hand() -> None:
     """The one quasi-likelihood ratio stages 8b and 9 judge with (and the ambiguity test's):
     chi^2 difference x k_eff over max(1, the smaller chi^2)."""
@@ -306,3 +360,26 @@ def test_an_answer_that_unknown_furniture_drove_to_the_floor_is_not_ok(office: S
     assert r.status == "ambiguous" and "floor" in r.message
     assert r.position_m is not None and np.allclose(r.position_m, r0.position_m)
     assert r.alternatives_m == []
+
+
+def test_a_side_fit_clearly_better_than_the_answer_is_the_answer(office: Scene) -> None:
+    """Regression (round 2, sixth session): a clear LoS, the holder's body beside the
+    receiver blocking some echoes; the side test's fit near the truth beat the sphere's
+    answer (without a body) clearly, but was only listed as an alternative, so the answer
+    stayed ``ambiguous`` 0.8-1 m off. The geometry of dev set bench_foreign e-h 2207 #12
+    (``--reseed 1200``: ``ambiguous`` 84 cm off, the side fit 0.7 cm from the truth, chi^2
+    0.69 against 1.36), the noise drawn anew."""
+    x = np.array([0.957937063496082, 4.998646572186263, 1.5088158993059944])
+    body = person(0.6655474881670292, 4.656581759264945, facing="y", name="holder")
+    cap = World.from_scene(office).capture(x, snr_db=28.2, seed=2, extra_obstacles=(body,))
+    assert not cap.los_blocked
+    loc = Locator(office)
+    before = loc.with_options(off_sphere_schedule=dataclasses.replace(
+        loc.options.off_sphere_schedule, side_moves=False)).locate(cap.samples, t0_s=cap.t0_s)
+    assert before.status == "ambiguous" and before.position_m is not None
+    assert np.linalg.norm(before.position_m - x) > 0.5  # the sphere's answer, far off
+    assert any(np.linalg.norm(a - x) < 0.05 for a in before.alternatives_m)
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "ok", (r.status, r.message)
+    assert r.position_m is not None and np.linalg.norm(r.position_m - x) < 0.05
+    assert "beside the receiver" in r.message

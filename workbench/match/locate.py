@@ -49,7 +49,9 @@ module with small frozen dataclasses in and out:
    the same likelihood ratio: ``los_blocked`` with the position found from the
    reflections (or without one), ``ambiguous`` where neither is clearly better;
    then a body *beside* the receiver (the LoS clear, a wall's echoes blocked) at
-   the refined modes' mirror images, a rival that makes the answer ``ambiguous``.
+   the refined modes' mirror images, a rival that makes the answer ``ambiguous``,
+   or, where it fits clearly better and passes the goodness-of-fit test at
+   ``false_alarm``, the answer itself (``OffSphereSchedule.side_moves``).
    A cheap screen first (on by default; ``OffSphereSchedule.screen``)
    (:func:`~workbench.match.offsphere.screen`): the stage runs where stage 8
    rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of
@@ -144,6 +146,7 @@ from .offsphere import (
     judge,
     judge_side,
     screen,
+    side_move,
     side_search,
     side_starts,
     unexplained_share,
@@ -573,8 +576,32 @@ class Locator:
         if found is not None:
             dec, located = self._apply(dec, found[0])
         if sch.side and dec.status in ("ok", "ambiguous"):
-            dec = self._apply(dec, self._side_verdict(dec, axis, starts, common))[0]
+            v, side_fits = self._side_verdict(dec, axis, starts, common)
+            if v.moved is None:
+                dec = self._apply(dec, v)[0]
+            else:  # the side fit is the answer (offsphere.side_move)
+                dec = self._side_moved(dec, v.moved, v.message, side_fits,
+                                       None if found is None else found[1], axis, common)
         return dec, located
+
+    def _side_moved(self, dec: Decision, moved: OffSphereFit, message: str,
+                    side_fits: list[OffSphereFit], h1: OffSphereFit | None, axis: np.ndarray,
+                    common: tuple[MatchContext, MatchContext, float, float]) -> Decision:
+        """The side test's win as the decision (:func:`~workbench.match.offsphere.side_move`),
+        against the best off-sphere fit ``h1``, the decision's alternatives (rescored on the
+        common window) and the other side fits."""
+        _, ctx_f, k_eff, _ = common
+        # H1's fit first: a rival stage 9 listed is its position (scored here without a body)
+        others: list[tuple[np.ndarray, float]] = [] if h1 is None else [(h1.position_m, h1.chi2)]
+        if dec.alternatives:
+            x = np.array([a.position_m for a in dec.alternatives])
+            chi = -scores(self.model, x, np.array([a.speed_m_s for a in dec.alternatives]),
+                          ctx_f, self.table, K.WLS, axis=axis)
+            others += [(x[i], float(chi[i])) for i in range(len(x))]
+        others += [(f.position_m, f.chi2) for f in side_fits if f is not moved]
+        return side_move(dec, moved, others, message=message, k_eff=k_eff,
+                         evidence=self.options.ambiguity_evidence,
+                         near_m=self.options.separation_m)
 
     def _needs_off_sphere(self, dec: Decision, ctx: MatchContext, axis: np.ndarray) -> bool:
         """Whether stage 9 searches this capture: the cheap screen
@@ -651,10 +678,11 @@ class Locator:
         return ctx_c, ctx_f, k_eff, h0
 
     def _side_verdict(self, dec: Decision, axis: np.ndarray, starts: np.ndarray,
-                      common: tuple[MatchContext, MatchContext, float, float]) -> Verdict:
+                      common: tuple[MatchContext, MatchContext, float, float]
+                      ) -> tuple[Verdict, list[OffSphereFit]]:
         """A body beside the receiver, LoS clear (:func:`~workbench.match.offsphere.side_search`)
         at the refined modes ``starts``, their mirrors and a grid on the LoS sphere, judged
-        against the sphere's answer."""
+        against the sphere's answer; with the side fits."""
         opt, sch = self.options, self.options.off_sphere_schedule
         ctx_c, ctx_f, k_eff, h0 = common
         base = np.asarray(self.scene.base_position_m, dtype=float)
@@ -672,7 +700,9 @@ class Locator:
                            ctx=ctx_f, table_coarse=self.table_coarse, table=self.table,
                            axis=axis, sch=sch)
         return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
-                          evidence=opt.ambiguity_evidence, near_m=sch.side_near_m)
+                          evidence=opt.ambiguity_evidence, near_m=sch.side_near_m,
+                          fit_false_alarm=opt.false_alarm if sch.side_moves else None,
+                          move_chi2=sch.side_move_chi2), fits
 
     def _off_sphere_fits(self, hyp: LosHypothesis, dec: Decision | None, axis: np.ndarray,
                          common: tuple[MatchContext, MatchContext, float, float]

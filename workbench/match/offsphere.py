@@ -66,7 +66,9 @@ the receiver blocking some wall echoes (foreign set e-h #5: ``ok`` 1.86 m off at
 wall, the truth its mirror in the plane x = x_T). Searched at the refined modes, their
 mirror images in the base station's vertical planes (:func:`side_starts`) and a grid on
 the LoS sphere, the body in eight directions; a far side fit not clearly worse than the
-answer makes it ``ambiguous``.
+answer makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
+``false_alarm`` is the answer (:func:`side_move`: ``ok``, or ``ambiguous`` with the fits not
+clearly worse than it; ``OffSphereSchedule.side_moves``).
 Where the LoS sphere holds no point of the room (the first arrival is longer than the
 room allows: status ``no_los`` before), H0 is impossible and H1 is judged on its own:
 located if its fit passes the test and is unambiguous, ``no_los`` as before otherwise.
@@ -86,13 +88,15 @@ from ..physics.rays import RayModel
 from . import _kernels as K
 from .blocked import fit_p_value
 from .candidates import sphere_grid
+from .decide import Decision
 from .measure import MatchContext
 from .pulse import PulseTable
+from .refine import ModeFit
 
 __all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "at_surface", "body_boxes",
            "blocked_by_body", "doubt", "Verdict", "h1_scores", "image_candidates", "judge",
            "judge_side", "merged_paths", "quasi_delta", "rivals", "screen", "search",
-           "side_search", "side_starts", "unexplained_share"]
+           "side_move", "side_search", "side_starts", "unexplained_share"]
 
 
 @dataclass(frozen=True)
@@ -149,6 +153,23 @@ class OffSphereSchedule:
     #: and their mirror images (measured: held-out e-h 1607 #10, ``ok`` 1.27 m off, the
     #: truth neither a mode nor a mirror of one).
     side_grid: bool = True
+    #: Where the side test's best fit beats the answer by more than the ambiguity test's
+    #: likelihood ratio and passes the goodness-of-fit test at ``LocateOptions.false_alarm``,
+    #: it *is* the answer (:func:`side_move`): the estimate moves there (``ok``, or
+    #: ``ambiguous`` with the fits not clearly worse than it). False: it stays a rival of the
+    #: sphere's answer (``ambiguous``, the estimate the sphere's; as before round 2's sixth
+    #: session). Measured: dev e-h 2207 #0 and #12 (the LoS clear), ``ambiguous`` 149 and
+    #: 84 cm off with a side fit 2.5 and 0.7 cm from the truth, chi^2 0.57 against 1.70 and
+    #: 0.69 against 1.36 (likelihood ratios e^42, e^25; docs/blocked-los.md).
+    side_moves: bool = True
+    #: ... and only where the sphere's answer fits worse than its weights explain on the
+    #: common window (chi^2 per sample above this; 1: the stated errors', the screen's
+    #: level): the side model has more freedom (a body's gap and direction at every point
+    #: of the sphere), so a small gain over a fit the stated errors explain is no evidence
+    #: for it. Chosen after seeing dev e-h 1807 #4 (moved 1.19 m off the truth with
+    #: e^6, the answer's chi^2 0.79; #0 and #3 moved right, 0.59 and 0.68); the right moves
+    #: seen had 1.36-1.70.
+    side_move_chi2: float = 1.0
     #: Gaps of the side test's coarse grid (the middle one of ``coarse_gaps_m``: the sphere
     #: grid x 8 directions x 3 gaps cost 2.8x the whole locate on average; every gap is
     #: fitted about each mode).
@@ -685,6 +706,10 @@ class Verdict:
     #: makes the sphere's answer ambiguous; None otherwise.
     rival: OffSphereFit | None = None
     rival_ratio: float = float("nan")
+    #: The side test's (:func:`judge_side` with ``fit_false_alarm``): a side fit clearly
+    #: better than the sphere's answer that passes the goodness-of-fit test, the answer's
+    #: new position (:func:`side_move`); None otherwise.
+    moved: OffSphereFit | None = None
 
 
 def quasi_delta(worse_chi2: float, better_chi2: float, k_eff: float) -> float:
@@ -766,11 +791,16 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
 
 
 def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFit], *,
-               k_eff: float, evidence: float, near_m: float) -> Verdict:
+               k_eff: float, evidence: float, near_m: float,
+               fit_false_alarm: float | None = None, move_chi2: float = 1.0) -> Verdict:
     """A body beside the receiver (:func:`side_search`) against the sphere's answer, on the
     common window: the best side fit more than ``near_m`` from the answer that is not clearly
     worse (likelihood ratio below ``evidence``, the ambiguity test's) is a rival; a side fit
-    near the answer confirms it (a body there blocks some echoes: the position stands)."""
+    near the answer confirms it (a body there blocks some echoes: the position stands).
+    With ``fit_false_alarm``: where the answer fits worse than ``move_chi2`` per sample, a
+    far side fit clearly *better* (the ratio above ``evidence``) that passes the
+    goodness-of-fit test at that level is the answer's new position (``moved``, no rival;
+    :func:`side_move`)."""
     far = [f for f in fits if np.linalg.norm(f.position_m - h0_position_m) > near_m]
     if not far or not np.isfinite(h0_chi2):
         return Verdict(False, None, "")
@@ -779,9 +809,46 @@ def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFi
     if delta <= -2.0 * np.log(evidence):
         return Verdict(False, None, "")
     how = ("fits better" if delta > 2.0 * np.log(evidence) else "fits nearly as well")
+    if (fit_false_alarm is not None and h0_chi2 > move_chi2 and delta > 2.0 * np.log(evidence)
+            and fit_p_value(best.chi2, k_eff) >= fit_false_alarm):
+        return Verdict(False, None, (
+            f"the line of sight is clear, and a body beside the receiver "
+            f"({best.gap_m:.2f} m) blocks some echoes: with it, a position "
+            f"{np.linalg.norm(best.position_m - h0_position_m):.2f} m from the sphere's best "
+            f"fit (without a body) fits better (chi^2 {best.chi2:.2f} against {h0_chi2:.2f} "
+            f"per sample over {k_eff:.0f} independent samples, likelihood ratio "
+            f"e^{delta / 2:.0f}, p = {fit_p_value(best.chi2, k_eff):.1e})"), moved=best)
     return Verdict(False, None, (
         f"a position {np.linalg.norm(best.position_m - h0_position_m):.2f} m away on the "
         f"first arrival's sphere, with a body beside it ({best.gap_m:.2f} m) that blocks some "
         f"echoes, {how} (chi^2 {best.chi2:.2f} against {h0_chi2:.2f} per sample over "
         f"{k_eff:.0f} independent samples): a missing echo, not the position, may explain "
         "the fit"), rival=best, rival_ratio=float(np.exp(-delta / 2)))
+
+
+def side_move(dec: Decision, moved: OffSphereFit, others: Sequence[tuple[np.ndarray, float]],
+              *, message: str, k_eff: float, evidence: float, near_m: float) -> Decision:
+    """The side test's win (:func:`judge_side`'s ``moved``) as the decision: the estimate
+    at the side fit (its chi^2 on the common window), ``ok``, or ``ambiguous`` with every
+    competitor of ``others`` (position (3,), chi^2 per sample on the same window: the other
+    modes, the off-sphere fit, the other side fits) more than ``near_m`` from it that is not
+    clearly worse (:func:`quasi_delta` below 2 ln(evidence)); the sphere's answer is
+    clearly worse by construction and is dropped."""
+    best = ModeFit(moved.position_m.copy(), dec.best.speed_m_s, -moved.chi2, chi2=moved.chi2)
+    thr = 2.0 * np.log(evidence)
+    alts: list[ModeFit] = []
+    ratios: list[float] = []
+    for x, chi2 in others:
+        x = np.asarray(x, dtype=float)
+        if not np.isfinite(chi2) or any(np.linalg.norm(x - q.position_m) <= near_m
+                                        for q in [best, *alts]):
+            continue
+        delta = quasi_delta(chi2, moved.chi2, k_eff)
+        if delta < thr:
+            alts.append(ModeFit(x.copy(), dec.best.speed_m_s, -chi2, chi2=chi2))
+            ratios.append(float(np.exp(0.5 * delta)))
+    if alts:
+        return Decision(status="ambiguous", best=best, alternatives=alts,
+                        likelihood_ratios=ratios,
+                        message=f"{message}; {len(alts)} other position(s) fit as well")
+    return Decision(status="ok", best=best, message=message)
