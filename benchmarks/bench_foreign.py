@@ -1,7 +1,7 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
-                                       [--no-doubt]
+                                       [--no-doubt] [--side-moves]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs).
 ``--screen``: every set located again with the screen before stage 9 the other way from the
@@ -10,6 +10,9 @@ default (``OffSphereSchedule.screen``, on by default since round 2's fifth sessi
 ``--no-doubt``: every set located again without the last check of an ``ok`` answer
 (``OffSphereSchedule(doubt=False)``, :func:`workbench.match.offsphere.doubt`: the locator as
 before it), a row ``doubt off`` after the default's, on the same captures.
+``--side-moves``: every set located again with stage 9's side fit moving the answer where it
+fits clearly better (``OffSphereSchedule(side_moves=True)``, off by default:
+:func:`workbench.match.offsphere.side_move`), a row ``side moves``.
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -240,6 +243,20 @@ def main() -> None:
             ev_d, caps_d = run_set(trusting, seed, make, n)
             print(_row("  doubt off", seed, ev_d, caps_d), flush=True)
             _bad(ev_d, caps_d)
+        if "--side-moves" in args:  # the same captures, the side fit moving the answer
+            base = Locator(other) if other is not None else loc
+            moving = base.with_options(off_sphere_schedule=dataclasses.replace(
+                base.options.off_sphere_schedule, side_moves=True))
+            ev_m, caps_m = run_set(moving, seed, make, n)
+            print(_row("  side moves", seed, ev_m, caps_m), flush=True)
+            if name.startswith("e-"):
+                idx = [i for i, c in enumerate(caps_m) if not c.los_blocked]
+                if idx:
+                    sub = Evaluation(truth_m=ev_m.truth_m[idx], results=[ev_m.results[i] for i in idx],
+                                     errors_m=ev_m.errors_m[idx], elapsed_s=ev_m.elapsed_s[idx])
+                    print(_row(f"    LoS clear ({len(idx)})", seed, sub, [caps_m[i] for i in idx]),
+                          flush=True)
+            _bad(ev_m, caps_m)
         if "--screen" in args:  # the same captures, stage 9 behind its screen
             base = Locator(other) if other is not None else loc
             flip = not base.options.off_sphere_schedule.screen

@@ -265,6 +265,10 @@ def test_judge_side_moves_the_answer_only_for_a_clear_win_with_a_good_fit() -> N
     # the answer explained by its weights (chi^2 0.8 <= move_chi2 = 1): a rival, not moved
     v = judge_side(0.8, h0, [_fit(1.0, 0.5)], **dict(kw, move_chi2=1.0))
     assert v.moved is None and v.rival is not None
+    # a gain (18) below the move's own evidence (2 ln 1e6 = 27.6; the side test's trials):
+    # a rival, not moved
+    v = judge_side(0.8, h0, [_fit(1.0, 0.5)], **dict(kw, move_evidence=1e6))
+    assert v.moved is None and v.rival is not None
     # without the level (as before): never moved
     assert judge_side(0.8, h0, [_fit(1.0, 0.5)], k_eff=60.0, evidence=100.0,
                       near_m=0.5).moved is None
@@ -368,18 +372,21 @@ def test_a_side_fit_clearly_better_than_the_answer_is_the_answer(office: Scene) 
     answer (without a body) clearly, but was only listed as an alternative, so the answer
     stayed ``ambiguous`` 0.8-1 m off. The geometry of dev set bench_foreign e-h 2207 #12
     (``--reseed 1200``: ``ambiguous`` 84 cm off, the side fit 0.7 cm from the truth, chi^2
-    0.69 against 1.36), the noise drawn anew."""
+    0.69 against 1.36), the noise drawn anew. The move is an option
+    (``OffSphereSchedule.side_moves``), off by default: on held-out e-h 2307 #12 it made a
+    far-off ``ok`` (docs/blocked-los.md)."""
     x = np.array([0.957937063496082, 4.998646572186263, 1.5088158993059944])
     body = person(0.6655474881670292, 4.656581759264945, facing="y", name="holder")
     cap = World.from_scene(office).capture(x, snr_db=28.2, seed=2, extra_obstacles=(body,))
     assert not cap.los_blocked
     loc = Locator(office)
-    before = loc.with_options(off_sphere_schedule=dataclasses.replace(
-        loc.options.off_sphere_schedule, side_moves=False)).locate(cap.samples, t0_s=cap.t0_s)
+    assert not loc.options.off_sphere_schedule.side_moves
+    before = loc.locate(cap.samples, t0_s=cap.t0_s)  # the default: only a rival
     assert before.status == "ambiguous" and before.position_m is not None
     assert np.linalg.norm(before.position_m - x) > 0.5  # the sphere's answer, far off
     assert any(np.linalg.norm(a - x) < 0.05 for a in before.alternatives_m)
-    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    r = loc.with_options(off_sphere_schedule=dataclasses.replace(
+        loc.options.off_sphere_schedule, side_moves=True)).locate(cap.samples, t0_s=cap.t0_s)
     assert r.status == "ok", (r.status, r.message)
     assert r.position_m is not None and np.linalg.norm(r.position_m - x) < 0.05
     assert "beside the receiver" in r.message

@@ -50,8 +50,8 @@ module with small frozen dataclasses in and out:
    reflections (or without one), ``ambiguous`` where neither is clearly better;
    then a body *beside* the receiver (the LoS clear, a wall's echoes blocked) at
    the refined modes' mirror images, a rival that makes the answer ``ambiguous``,
-   or, where it fits clearly better and passes the goodness-of-fit test at
-   ``false_alarm``, the answer itself (``OffSphereSchedule.side_moves``).
+   or, with ``OffSphereSchedule.side_moves`` (off by default), where it fits clearly
+   better and passes the goodness-of-fit test at ``false_alarm``, the answer itself.
    A cheap screen first (on by default; ``OffSphereSchedule.screen``)
    (:func:`~workbench.match.offsphere.screen`): the stage runs where stage 8
    rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of
@@ -139,6 +139,7 @@ from .measure import (
 )
 from .modes import Mirror, mirror_images, mirror_planes, pick_modes
 from .offsphere import (
+    SIDE_DIRECTIONS,
     OffSphereFit,
     OffSphereSchedule,
     Verdict,
@@ -702,7 +703,9 @@ class Locator:
         return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
                           evidence=opt.ambiguity_evidence, near_m=sch.side_near_m,
                           fit_false_alarm=opt.false_alarm if sch.side_moves else None,
-                          move_chi2=sch.side_move_chi2), fits
+                          move_chi2=sch.side_move_chi2, move_evidence=opt.ambiguity_evidence * (
+                              len(x) * len(SIDE_DIRECTIONS) * len(sch.side_coarse_gaps_m)
+                              if sch.side_move_trials else 1)), fits
 
     def _off_sphere_fits(self, hyp: LosHypothesis, dec: Decision | None, axis: np.ndarray,
                          common: tuple[MatchContext, MatchContext, float, float]

@@ -68,7 +68,8 @@ mirror images in the base station's vertical planes (:func:`side_starts`) and a 
 the LoS sphere, the body in eight directions; a far side fit not clearly worse than the
 answer makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
 ``false_alarm`` is the answer (:func:`side_move`: ``ok``, or ``ambiguous`` with the fits not
-clearly worse than it; ``OffSphereSchedule.side_moves``).
+clearly worse than it; ``OffSphereSchedule.side_moves``, off by default: it made a far-off
+``ok`` on held-out data).
 Where the LoS sphere holds no point of the room (the first arrival is longer than the
 room allows: status ``no_los`` before), H0 is impossible and H1 is judged on its own:
 located if its fit passes the test and is unambiguous, ``no_los`` as before otherwise.
@@ -156,12 +157,14 @@ class OffSphereSchedule:
     #: Where the side test's best fit beats the answer by more than the ambiguity test's
     #: likelihood ratio and passes the goodness-of-fit test at ``LocateOptions.false_alarm``,
     #: it *is* the answer (:func:`side_move`): the estimate moves there (``ok``, or
-    #: ``ambiguous`` with the fits not clearly worse than it). False: it stays a rival of the
-    #: sphere's answer (``ambiguous``, the estimate the sphere's; as before round 2's sixth
-    #: session). Measured: dev e-h 2207 #0 and #12 (the LoS clear), ``ambiguous`` 149 and
-    #: 84 cm off with a side fit 2.5 and 0.7 cm from the truth, chi^2 0.57 against 1.70 and
-    #: 0.69 against 1.36 (likelihood ratios e^42, e^25; docs/blocked-los.md).
-    side_moves: bool = True
+    #: ``ambiguous`` with the fits not clearly worse than it). False (the default): it stays
+    #: a rival of the sphere's answer (``ambiguous``, the estimate the sphere's). Measured:
+    #: dev e-h 2207 #0 and #12 (the LoS clear), ``ambiguous`` 149 and 84 cm off with a side
+    #: fit 2.5 and 0.7 cm from the truth, chi^2 0.57 against 1.70 and 0.69 against 1.36
+    #: (likelihood ratios e^42, e^25), both ``ok`` within 3 cm with it; but on new held-out
+    #: seeds (bench_foreign --reseed 1300) it made e-h 2307 #12 ``ok`` 1.03 m off (it was
+    #: ``ambiguous``), so it is off: not sound yet (docs/blocked-los.md, sixth session).
+    side_moves: bool = False
     #: ... and only where the sphere's answer fits worse than its weights explain on the
     #: common window (chi^2 per sample above this; 1: the stated errors', the screen's
     #: level): the side model has more freedom (a body's gap and direction at every point
@@ -170,6 +173,13 @@ class OffSphereSchedule:
     #: e^6, the answer's chi^2 0.79; #0 and #3 moved right, 0.59 and 0.68); the right moves
     #: seen had 1.36-1.70.
     side_move_chi2: float = 1.0
+    #: ... and only where the side fit's likelihood ratio over the answer exceeds the
+    #: ambiguity test's evidence times the number of side hypotheses the coarse search
+    #: scored (starts x directions x coarse gaps; a Bonferroni bound: the side fit is the
+    #: best of that many, and the best of N wrong ones gains about ln N by chance). True;
+    #: False: the ambiguity test's evidence alone (the first version, which made held-out
+    #: e-h 2307 #12 ``ok`` 1.03 m off at e^6). Added after that held-out run.
+    side_move_trials: bool = True
     #: Gaps of the side test's coarse grid (the middle one of ``coarse_gaps_m``: the sphere
     #: grid x 8 directions x 3 gaps cost 2.8x the whole locate on average; every gap is
     #: fitted about each mode).
@@ -792,15 +802,16 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
 
 def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFit], *,
                k_eff: float, evidence: float, near_m: float,
-               fit_false_alarm: float | None = None, move_chi2: float = 1.0) -> Verdict:
+               fit_false_alarm: float | None = None, move_chi2: float = 1.0,
+               move_evidence: float | None = None) -> Verdict:
     """A body beside the receiver (:func:`side_search`) against the sphere's answer, on the
     common window: the best side fit more than ``near_m`` from the answer that is not clearly
     worse (likelihood ratio below ``evidence``, the ambiguity test's) is a rival; a side fit
     near the answer confirms it (a body there blocks some echoes: the position stands).
     With ``fit_false_alarm``: where the answer fits worse than ``move_chi2`` per sample, a
-    far side fit clearly *better* (the ratio above ``evidence``) that passes the
-    goodness-of-fit test at that level is the answer's new position (``moved``, no rival;
-    :func:`side_move`)."""
+    far side fit clearly *better* (the ratio above ``move_evidence``, default ``evidence``)
+    that passes the goodness-of-fit test at that level is the answer's new position
+    (``moved``, no rival; :func:`side_move`)."""
     far = [f for f in fits if np.linalg.norm(f.position_m - h0_position_m) > near_m]
     if not far or not np.isfinite(h0_chi2):
         return Verdict(False, None, "")
@@ -809,7 +820,8 @@ def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFi
     if delta <= -2.0 * np.log(evidence):
         return Verdict(False, None, "")
     how = ("fits better" if delta > 2.0 * np.log(evidence) else "fits nearly as well")
-    if (fit_false_alarm is not None and h0_chi2 > move_chi2 and delta > 2.0 * np.log(evidence)
+    move_thr = 2.0 * np.log(evidence if move_evidence is None else move_evidence)
+    if (fit_false_alarm is not None and h0_chi2 > move_chi2 and delta > move_thr
             and fit_p_value(best.chi2, k_eff) >= fit_false_alarm):
         return Verdict(False, None, (
             f"the line of sight is clear, and a body beside the receiver "
