@@ -3,7 +3,8 @@
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
                                        [--no-doubt] [--side-moves]
 
-``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs).
+``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs;
+reseeds 1300-1600 were run once in round 2's sixth session, benchmarks/results/foreign.txt).
 ``--screen``: every set located again with the screen before stage 9 the other way from the
 default (``OffSphereSchedule.screen``, on by default since round 2's fifth session: so a row
 ``screen off``), with how many captures went to stage 9 in that row.

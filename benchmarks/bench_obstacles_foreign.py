@@ -27,7 +27,8 @@ stage 8b ran, the message) before each set's row.
 Seeds looked at (development): furnished 2101, 2111; person 2151, 2161 (2161's three
 ``los_blocked`` were the cases of stage 8b). Held out, run once at the end of stage 8b's
 session: 2121, 2122 (person 2171, 2172); both development since (rerun after the shadow
-fix). Held out, run once at 94d8df3: 2131, 2132, 2183 (person 2181, 2182, 2233).
+fix). Held out, run once at 94d8df3: 2131, 2132, 2183 (person 2181, 2182, 2233); at 6a80fc1 and
+b019eba (round 2, sixth session, ehclear): 2191 (person 2241).
 """
 
 from __future__ import annotations
