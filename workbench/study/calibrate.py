@@ -45,6 +45,7 @@ stated value, and the rest fitted again without it.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
@@ -58,6 +59,7 @@ from scipy.optimize import least_squares
 from ..errors import ParameterError
 from ..match import LocateOptions, Locator
 from ..scene import Scene
+from .corepool import CorePool, chunks
 from .fitparams import (
     FIT_PARAMETERS,
     apply_offsets,
@@ -243,6 +245,19 @@ class _Problem:
         #: A change applied to every scene the problem builds (a fixed parameter moved by
         #: its tolerance, :func:`_uncertainty`); None for none.
         self.modify: Callable[[Scene], Scene] | None = None
+        #: Worker processes that share the captures of each evaluation (:meth:`per_capture`);
+        #: None: this process.
+        self.pool: CorePool | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # sent to a worker process (corepool): the progress counter stays here (the
+        # worker counts its evaluations and returns the count); the predictor goes without
+        # its caches (memos of deterministic builds, rebuilt there)
+        state = dict(self.__dict__)
+        state["counter"] = None
+        state["pool"] = None
+        state["predictor"] = Predictor(self.predictor.chain, max_distance_m=self.predictor.max_distance_m)
+        return state
 
     def values(self, xg: np.ndarray) -> dict[str, float]:
         out: dict[str, float] = {}
@@ -272,6 +287,19 @@ class _Problem:
         return pos, axes
 
     def per_capture(self, x: np.ndarray) -> list[np.ndarray]:
+        """Each capture's residuals (unweighted) at ``x``; with a pool, the captures are
+        shared among its workers (each residual is computed as here)."""
+        n = len(self.caps)
+        if (self.pool is not None and self.pool.workers > 1 and self.modify is None
+                and n >= 2 * self.pool.workers):
+            ng, per = self.n_global, self.per
+            pieces = [(self.subset(idx), np.concatenate(
+                [x[:ng]] + [x[ng + i * per:ng + (i + 1) * per] for i in idx]))
+                for idx in chunks(n, -(-n // self.pool.workers))]
+            out = [r for part in self.pool.imap(_residual_piece, pieces) for r in part]
+            if self.counter:
+                self.counter()
+            return out
         sc = self.scene(x[:self.n_global])
         pos, axes = self.poses(x)
         out = []
@@ -331,6 +359,11 @@ class _Problem:
         hi_a = np.where(hi_a <= 0, 1e-9, hi_a)
         lo_a = np.where(lo_a >= 0, -1e-9, lo_a)
         return (np.concatenate([lo_a, np.full(n, -10.0)]), np.concatenate([hi_a, np.full(n, 10.0)]))
+
+
+def _residual_piece(sub: _Problem, x: np.ndarray) -> list[np.ndarray]:
+    """:meth:`_Problem.per_capture` of some captures (in a worker process)."""
+    return sub.per_capture(x)
 
 
 def _variables(names: list[str], warnings: list[str]) -> tuple[list[list[str]], list[list[str]]]:
@@ -440,6 +473,41 @@ def _fit_nuisances(prob: _Problem, x: np.ndarray, *, max_nfev: int) -> np.ndarra
     return np.concatenate([x[:ng], res.x])
 
 
+def _refit_piece(sub: _Problem, starts: list[np.ndarray], nfev: int, *, here: bool = False
+                 ) -> tuple[list[float], int]:
+    """A profile's costs at ``starts`` (each capture's pose refitted with the globals held,
+    :func:`_fit_nuisances`) and the evaluations it took. ``here``: in this process, counting
+    on ``sub``'s own counter (else in a worker, which counts for itself)."""
+    n = [0]
+    if not here:
+        sub = copy.copy(sub)
+
+        def count() -> None:
+            n[0] += 1
+        sub.counter = count
+    costs = []
+    for y in starts:
+        f = sub(_fit_nuisances(sub, y, max_nfev=nfev))
+        costs.append(float(f @ f))
+    return costs, n[0]
+
+
+def _refit_costs(sub: _Problem, starts: list[np.ndarray], nfev: int, pool: CorePool | None
+                 ) -> np.ndarray:
+    """:func:`_refit_piece` over every start, the starts shared among ``pool``'s workers
+    (they are independent: one design point each)."""
+    if pool is None or pool.workers == 1:
+        return np.array(_refit_piece(sub, starts, nfev, here=True)[0])
+    size = -(-len(starts) // (2 * pool.workers))
+    costs: list[float] = []
+    for c, n in pool.imap(_refit_piece, [(sub, [starts[i] for i in idx], nfev)
+                                         for idx in chunks(len(starts), size)]):
+        costs += c
+        for _ in range(n if sub.counter else 0):
+            sub.counter()  # type: ignore[misc]
+    return np.array(costs)
+
+
 def along_valley(prob: _Problem, xg: np.ndarray, temperature_c: float) -> np.ndarray:
     """Globals ``xg`` moved to ``temperature_c`` along the valley of the sound speed.
 
@@ -472,8 +540,8 @@ def along_valley(prob: _Problem, xg: np.ndarray, temperature_c: float) -> np.nda
 _PROFILE = {"half": 3.0, "step": 0.5, "captures": 24, "nfev": 8}
 
 
-def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: float
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: float,
+                         pool: CorePool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Profile of the cost over the temperature along the valley (:func:`along_valley`),
     each capture's position and tilt fitted again at every temperature.
 
@@ -486,14 +554,12 @@ def _profile_temperature(prob: _Problem, x: np.ndarray, *, half: float, step: fl
     sub, xs = _profile_subset(prob, x, int(_PROFILE["captures"]))
     t0 = prob.values(x[:prob.n_global])["temperature_c"]
     grid = t0 + np.arange(-half, half + step / 2, step)
-    costs = []
+    starts = []
     for t in grid:
         y = xs.copy()
         y[:prob.n_global] = along_valley(sub, xs[:prob.n_global], float(t))
-        y = _fit_nuisances(sub, y, max_nfev=int(_PROFILE["nfev"]))
-        f = sub(y)
-        costs.append(float(f @ f))
-    c = np.array(costs)
+        starts.append(y)
+    c = _refit_costs(sub, starts, int(_PROFILE["nfev"]), pool)
     k = int(np.argmin(c))
     best = float(grid[k])
     if 0 < k < grid.size - 1:  # the parabola's vertex through the best and its neighbours
@@ -515,8 +581,8 @@ _SIZE_NFEV = 8
 _SIZE_PROFILED = ("room.size_m.x", "room.size_m.y")
 
 
-def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step: float,
+                  pool: CorePool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Profile of the cost over one room size, each capture's position and tilt fitted
     again at every grid value (on a subset of the captures, as the temperature's).
 
@@ -539,14 +605,12 @@ def _profile_size(prob: _Problem, x: np.ndarray, name: str, *, half: float, step
     now = prob.values(x[:prob.n_global])[name]
     lo, hi = prob.bounds()
     offsets = np.arange(-half, half + step / 2, step)
-    costs = []
+    starts = []
     for d in offsets:
         y = xs.copy()
         y[i] = float(np.clip(x[i] + d / scale, lo[i] + 1e-9, hi[i] - 1e-9))
-        y = _fit_nuisances(sub, y, max_nfev=_SIZE_NFEV)
-        f = sub(y)
-        costs.append(float(f @ f))
-    c = np.array(costs)
+        starts.append(y)
+    c = _refit_costs(sub, starts, _SIZE_NFEV, pool)
     best, _ = profile_vertex(offsets, c)
     out = x.copy()
     out[i] = float(np.clip(x[i] + best / scale, lo[i] + 1e-9, hi[i] - 1e-9))
@@ -642,8 +706,8 @@ class ValleyProfile:
     bowl: bool
 
 
-def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: float
-                    ) -> tuple[np.ndarray, ValleyProfile]:
+def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: float,
+                    pool: CorePool | None = None) -> tuple[np.ndarray, ValleyProfile]:
     """The temperature and the far walls profiled *jointly*, each capture's pose refitted at
     every design point (issue 10's self mode, round 5).
 
@@ -674,14 +738,12 @@ def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: flo
             xg[i] += float(u[k]) * half_s / FIT_PARAMETERS[names[k]].scale
         return np.clip(xg, lo[:ng] + 1e-9, hi[:ng] - 1e-9)
 
-    costs = []
+    starts = []
     for u in design:
         y = xs.copy()
         y[:ng] = point(u)
-        y = _fit_nuisances(sub, y, max_nfev=_SIZE_NFEV)
-        f = sub(y)
-        costs.append(float(f @ f))
-    c = np.array(costs)
+        starts.append(y)
+    c = _refit_costs(sub, starts, _SIZE_NFEV, pool)
     v, cov_u, bowl = surface_vertex(design, c)
     v = np.clip(v, -1.0, 1.0)
     xg = point(v)
@@ -959,10 +1021,16 @@ def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
             rejected.pop(prob.caps[i].seq, None)
 
 
+#: Below this many captures ``calibrate`` runs in one process unless asked otherwise: the
+#: workers' start (an import of the package each) costs more than they save.
+_POOL_MIN_CAPTURES = 20
+
+
 def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str] | None = None,
               mode: str | None = None, rounds: int = 1, max_nfev: int = 10, max_captures: int = 80,
               progress: Callable[[str, int], None] | None = None,
-              locate_options: LocateOptions | None = None) -> CalibrationResult:
+              locate_options: LocateOptions | None = None,
+              workers: int | None = None) -> CalibrationResult:
     """Fit the scene's room-wide parameters to ``captures`` (see the module docstring).
 
     mode : "survey" (every used capture needs ``truth_m``), "self", or None:
@@ -971,8 +1039,24 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         the recording (the others are listed as not needed): a walk's neighbouring
         captures say nearly the same, and the cost grows with their number.
     progress : called with (stage, count) as the work goes.
+    workers : processes that share the independent pieces of the work (the captures of
+        each evaluation, their locates, self mode's profile points;
+        :mod:`workbench.study.corepool`); None: one per core (one process below
+        20 captures), 1: this process only. The result does not depend on it.
     Raises :class:`CalibrationError` when the recording cannot support a fit.
     """
+    if workers is None and len(captures) < _POOL_MIN_CAPTURES:
+        workers = 1
+    with CorePool(workers) as pool:
+        return _calibrate(scene, captures, fit=fit, mode=mode, rounds=rounds, max_nfev=max_nfev,
+                          max_captures=max_captures, progress=progress,
+                          locate_options=locate_options, pool=pool)
+
+
+def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str] | None,
+               mode: str | None, rounds: int, max_nfev: int, max_captures: int,
+               progress: Callable[[str, int], None] | None,
+               locate_options: LocateOptions | None, pool: CorePool) -> CalibrationResult:
     t_start = time.perf_counter()
     caps = list(captures)
     if not caps:
@@ -1017,7 +1101,8 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         used = caps
         pos0 = np.array([c.truth_m for c in caps], dtype=float)
     else:
-        used, pos0, speeds = _locate_all(scene, caps, rejected, locate_options, tick("locate"))
+        used, pos0, speeds = _locate_all(scene, caps, rejected, locate_options, tick("locate"),
+                                         pool)
         # The locator fits each capture's sound speed too (with a +-1 C prior about the
         # scene's temperature): their median is where the temperature scan starts. The
         # captures are located again there until it settles (at most 3 times), so that
@@ -1029,7 +1114,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
                     break
                 scene_t = scene_t.with_air(temperature_c=t_new)
                 used, pos0, speeds = _locate_all(scene_t, caps, rejected, locate_options,
-                                                 tick("locate"))
+                                                 tick("locate"), pool)
             x_temp = (scene_t.air.temperature_c - scene.air.temperature_c) / FIT_PARAMETERS[
                 "temperature_c"].scale
             located_at = scene_t
@@ -1049,6 +1134,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     def problem(vs: list[list[str]], p0: np.ndarray) -> _Problem:
         pr = _Problem(scene, used, meas, p0, vs, mode == "self", predictor, tick("fit"))
         pr.prior_weight = float(np.sqrt(width))
+        pr.pool = pool
         return pr
 
     prob = problem(variables, pos0)
@@ -1078,20 +1164,20 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             # self mode: the temperature along the sound speed's valley and the far walls
             # off it, profiled together (_profile_valley)
             half_t, half_s = _VALLEY_GRIDS[min(rnd, len(_VALLEY_GRIDS) - 1)]
-            x, vp = _profile_valley(prob, x, half_t=half_t, half_s=half_s)
+            x, vp = _profile_valley(prob, x, half_t=half_t, half_s=half_s, pool=pool)
             valley_profiles.append(vp)
         elif profile_t and ["temperature_c"] in prob.variables:
             # self mode: the sound speed's valley (see along_valley), profiled
             half, step = ((_PROFILE["half"], _PROFILE["step"]) if rnd == 0
                           else (4 * _PROFILE["step"] / 2, _PROFILE["step"] / 2))
-            x, grid, costs = _profile_temperature(prob, x, half=half, step=step)
+            x, grid, costs = _profile_temperature(prob, x, half=half, step=step, pool=pool)
             profiles.setdefault("temperature_c", []).append((grid, costs))
         # after the last joint profile the wall x is profiled once more on its own, at the
         # joint temperature (_SIZE_POLISHED)
         polish = [n for n in profiled if n in _SIZE_POLISHED] if joint and rnd == rounds else []
         for n in ([] if joint else profiled) + polish:
             half_m, step_m = _SIZE_GRIDS[min(rnd, len(_SIZE_GRIDS) - 1)]
-            x, grid, costs = _profile_size(prob, x, n, half=half_m, step=step_m)
+            x, grid, costs = _profile_size(prob, x, n, half=half_m, step=step_m, pool=pool)
             profiles.setdefault(n, []).append((grid, costs))
         if profiled or (profile_t and ["temperature_c"] in prob.variables):
             x = _fit(prob, x, max_nfev=max_nfev)
@@ -1121,7 +1207,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         if final:
             break
         if mode == "self":
-            x = _relocate(prob, x, scene, rejected, locate_options, tick("locate"))
+            x = _relocate(prob, x, scene, rejected, locate_options, tick("locate"), pool)
     values = prob.values(x[:prob.n_global])  # sig, unc: computed at this x in the last round
     sigma: dict[str, float] = {}
     parts: dict[str, dict[str, float]] = {}
@@ -1134,25 +1220,20 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
                         **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
                         **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
-            if n in _SIZE_POLISHED and n in profiles and valley_profiles:
-                # the wall's own profile at the joint temperature (last round)
+            # self mode: how well the profile that placed the value locates its bowl (the
+            # carrier's ripple on it), added to the total in quadrature: the wall's own
+            # profile (the polished wall x after the joint one, or every profiled wall
+            # without it), else the last joint profile (infinite when it made no bowl)
+            if n in profiles and n in _SIZE_PROFILED and (n in _SIZE_POLISHED or not valley_profiles):
                 grid, cost = profiles[n][-1]
                 vertex_sd = profile_vertex(grid - grid[grid.size // 2], cost)[1]
-                parts[n]["profile"] = vertex_sd
-                sigma[n] = float(np.hypot(sigma[n], vertex_sd))
             elif valley_profiles and n in valley_profiles[-1].names:
-                # self mode: how well the last joint profile locates its bowl, added to the
-                # total in quadrature (infinite when its costs made no bowl)
                 vp = valley_profiles[-1]
                 k = vp.names.index(n)
                 vertex_sd = float(np.sqrt(vp.cov[k, k])) if vp.bowl else float("inf")
-                parts[n]["profile"] = vertex_sd
-                sigma[n] = float(np.hypot(sigma[n], vertex_sd))
-            elif n in _SIZE_PROFILED and n in profiles:
-                # self mode: how well the last round's profile locates its bowl (the
-                # carrier's ripple on it), added to the total in quadrature
-                grid, cost = profiles[n][-1]
-                vertex_sd = profile_vertex(grid - grid[grid.size // 2], cost)[1]
+            else:
+                vertex_sd = None
+            if vertex_sd is not None:
                 parts[n]["profile"] = vertex_sd
                 sigma[n] = float(np.hypot(sigma[n], vertex_sd))
             # determined: by the recording's information (the noise's curvature); the
@@ -1237,22 +1318,54 @@ def _locators(scene: Scene, options: LocateOptions | None) -> Callable[[CalCaptu
     return get
 
 
-def _locate_all(scene: Scene, caps: list[CalCapture], rejected: dict[int, str],
-                options: LocateOptions | None, tick: Callable[[], None]
-                ) -> tuple[list[CalCapture], np.ndarray, np.ndarray]:
+#: What self mode keeps of one locate: the status, the position (m) and the sound speed.
+_Located = tuple[str, "np.ndarray | None", "float | None"]
+
+
+def _locate_piece(scene: Scene, options: LocateOptions | None, caps: list[CalCapture],
+                  tick: Callable[[], None] | None = None) -> list[_Located]:
+    """Each of ``caps`` located with ``scene`` (in this process or a worker's)."""
     get = _locators(scene, options)
-    used, pos, speeds = [], [], []
+    out: list[_Located] = []
     for cap in caps:
         r = get(cap).locate(cap.samples, t0_s=cap.t0_s)
-        tick()
-        if r.status == "ok" and r.position_m is not None:
+        if tick:
+            tick()
+        out.append((r.status, None if r.position_m is None else np.asarray(r.position_m, dtype=float),
+                    None if r.speed_m_s is None else float(r.speed_m_s)))
+    return out
+
+
+def _locate_many(scene: Scene, options: LocateOptions | None, caps: list[CalCapture],
+                 tick: Callable[[], None], pool: CorePool | None) -> list[_Located]:
+    """:func:`_locate_piece` over ``caps``, shared among ``pool``'s workers (each capture is
+    located on its own; a worker builds its locators once per piece)."""
+    if pool is None or pool.workers == 1 or len(caps) < 2:
+        return _locate_piece(scene, options, caps, tick)
+    size = -(-len(caps) // (2 * pool.workers))
+    out: list[_Located] = []
+    for part in pool.imap(_locate_piece, [(scene, options, [caps[i] for i in idx])
+                                          for idx in chunks(len(caps), size)]):
+        out += part
+        for _ in part:
+            tick()
+    return out
+
+
+def _locate_all(scene: Scene, caps: list[CalCapture], rejected: dict[int, str],
+                options: LocateOptions | None, tick: Callable[[], None],
+                pool: CorePool | None = None) -> tuple[list[CalCapture], np.ndarray, np.ndarray]:
+    used, pos, speeds = [], [], []
+    for cap, (status, position, speed_) in zip(caps, _locate_many(scene, options, caps, tick, pool),
+                                               strict=True):
+        if status == "ok" and position is not None:
             used.append(cap)
-            pos.append(np.asarray(r.position_m, dtype=float))
-            if r.speed_m_s and cap.temperature_c is None:
-                speeds.append(float(r.speed_m_s))
+            pos.append(position)
+            if speed_ and cap.temperature_c is None:
+                speeds.append(speed_)
             rejected.pop(cap.seq, None)
         else:
-            rejected[cap.seq] = f"not located ({r.status})"
+            rejected[cap.seq] = f"not located ({status})"
     return used, np.array(pos).reshape(-1, 3), np.array(speeds)
 
 
@@ -1262,27 +1375,27 @@ def _temperature_of(speed_m_s: float) -> float:
 
 
 def _relocate(prob: _Problem, x: np.ndarray, stated: Scene, rejected: dict[int, str],
-              options: LocateOptions | None, tick: Callable[[], None]) -> np.ndarray:
+              options: LocateOptions | None, tick: Callable[[], None],
+              pool: CorePool | None = None) -> np.ndarray:
     """Locate the used captures again with the fitted scene; a capture whose new estimate is
     a different mode (> 0.3 m from its fitted position) is rejected."""
     fitted = prob.scene(x[:prob.n_global])
     # the sound speed as fitted: a position then belongs to it (poses scales about it)
-    get = _locators(fitted, dataclasses.replace(options or LocateOptions(), estimate_speed=False))
+    opts = dataclasses.replace(options or LocateOptions(), estimate_speed=False)
     pos, _ = prob.poses(x)
     x = x.copy()
-    for i, cap in enumerate(prob.caps):
-        if prob.weights[i] == 0:
-            continue
-        r = get(cap).locate(cap.samples, t0_s=cap.t0_s)
-        tick()
-        if r.status != "ok" or r.position_m is None:
+    live = [i for i in range(len(prob.caps)) if prob.weights[i] != 0]
+    found = _locate_many(fitted, opts, [prob.caps[i] for i in live], tick, pool)
+    for i, (status, position, _) in zip(live, found, strict=True):
+        cap = prob.caps[i]
+        if status != "ok" or position is None:
             prob.weights[i] = 0.0
-            rejected[cap.seq] = f"not located with the fitted scene ({r.status})"
-        elif np.linalg.norm(r.position_m - pos[i]) > 0.3:
+            rejected[cap.seq] = f"not located with the fitted scene ({status})"
+        elif np.linalg.norm(position - pos[i]) > 0.3:
             prob.weights[i] = 0.0
             rejected[cap.seq] = "located with the fitted scene away from its fitted position"
         else:  # alternate: the locator's position with the fitted scene is the new start
-            prob.p0[i] = np.asarray(r.position_m, dtype=float)
+            prob.p0[i] = position
             c0 = prob.n_global + i * prob.per
             x[c0:c0 + 3] = 0.0
     prob.located_at = fitted
