@@ -4,6 +4,8 @@ processes; the numbers must be the ones one process gives (real processes, no mo
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -39,6 +41,8 @@ def test_corepool_maps_in_order_over_worker_processes():
         out = pool.map(_square, [(v,) for v in range(7)])
     assert [o[0] for o in out] == [v * v for v in range(7)]
     assert any(pid != os.getpid() for _, pid in out)
+    if sys.platform == "linux":  # the workers' CPU, read before they stop (an import each)
+        assert pool.worker_cpu_s > 0
     with CorePool(1) as pool:  # one worker: this process
         assert {pid for _, pid in pool.map(_square, [(3,), (4,)])} == {os.getpid()}
 

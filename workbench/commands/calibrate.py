@@ -42,6 +42,9 @@ def register(subparsers: Any) -> None:
                    help="parameters or groups to fit (default: air, room, transducers)")
     p.add_argument("--max-captures", type=int, default=80, metavar="N",
                    help="fit at most N captures, spread over the recording (default 80)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes to share the work (default: one per core; 1: this one); "
+                        "the result does not depend on it")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
@@ -54,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{str(out)!r} exists (use --overwrite)")
     if args.max_captures < 1:
         raise UsageError("--max-captures must be at least 1")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("--workers must be at least 1")
     try:
         fit = expand_fit(args.fit)
     except ParameterError as exc:
@@ -74,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         res = calibrate(scene, caps, fit=fit, mode=mode, max_captures=args.max_captures,
-                        progress=progress)
+                        progress=progress, workers=args.workers)
     finally:
         bar.close()
     text = scene_to_toml(res.scene.replace(name=f"{scene.name}-calibrated"), header=res.header())

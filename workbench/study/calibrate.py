@@ -59,7 +59,7 @@ from scipy.optimize import least_squares
 from ..errors import ParameterError
 from ..match import LocateOptions, Locator
 from ..scene import Scene
-from .corepool import CorePool, chunks
+from .corepool import CorePool, chunks, one_blas_thread
 from .fitparams import (
     FIT_PARAMETERS,
     apply_offsets,
@@ -109,6 +109,9 @@ class CalibrationResult:
     #: Self mode's joint profiles of the temperature and the far walls, one per round
     #: (:func:`_profile_valley`).
     valley_profiles: list[ValleyProfile] = field(default_factory=list)
+    #: The processes that shared the work, and the CPU seconds of those other than this one.
+    workers: int = 1
+    worker_cpu_s: float = 0.0
 
     def report(self) -> dict[str, Any]:
         """A JSON-serialisable report."""
@@ -1047,10 +1050,15 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     """
     if workers is None and len(captures) < _POOL_MIN_CAPTURES:
         workers = 1
-    with CorePool(workers) as pool:
-        return _calibrate(scene, captures, fit=fit, mode=mode, rounds=rounds, max_nfev=max_nfev,
-                          max_captures=max_captures, progress=progress,
-                          locate_options=locate_options, pool=pool)
+    with CorePool(workers) as pool, one_blas_thread():
+        res = _calibrate(scene, captures, fit=fit, mode=mode, rounds=rounds, max_nfev=max_nfev,
+                         max_captures=max_captures, progress=progress,
+                         locate_options=locate_options, pool=pool)
+    res.workers = pool.workers
+    res.worker_cpu_s = pool.worker_cpu_s
+    if pool.broken:
+        res.warnings.append(pool.broken)
+    return res
 
 
 def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str] | None,
@@ -1149,6 +1157,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
     profile_t = mode == "self" and ["temperature_c"] in variables
     profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     valley_profiles: list[ValleyProfile] = []
+    own_last: set[str] = set()  # the sizes profiled on their own in the last round
     for rnd in range(rounds + 1):
         # self mode scans coarse again after the captures were located anew: their
         # positions were off by centimetres before, and so may the far walls be
@@ -1175,7 +1184,9 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         # after the last joint profile the wall x is profiled once more on its own, at the
         # joint temperature (_SIZE_POLISHED)
         polish = [n for n in profiled if n in _SIZE_POLISHED] if joint and rnd == rounds else []
-        for n in ([] if joint else profiled) + polish:
+        own = ([] if joint else profiled) + polish
+        own_last = set(own) if rnd == rounds else set()
+        for n in own:
             half_m, step_m = _SIZE_GRIDS[min(rnd, len(_SIZE_GRIDS) - 1)]
             x, grid, costs = _profile_size(prob, x, n, half=half_m, step=step_m, pool=pool)
             profiles.setdefault(n, []).append((grid, costs))
@@ -1222,9 +1233,10 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
                         **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
             # self mode: how well the profile that placed the value locates its bowl (the
             # carrier's ripple on it), added to the total in quadrature: the wall's own
-            # profile (the polished wall x after the joint one, or every profiled wall
-            # without it), else the last joint profile (infinite when it made no bowl)
-            if n in profiles and n in _SIZE_PROFILED and (n in _SIZE_POLISHED or not valley_profiles):
+            # profile in the last round (the polished wall x after the joint one, or every
+            # profiled wall without it), else the last joint profile (infinite when it
+            # made no bowl)
+            if n in own_last:
                 grid, cost = profiles[n][-1]
                 vertex_sd = profile_vertex(grid - grid[grid.size // 2], cost)[1]
             elif valley_profiles and n in valley_profiles[-1].names:
