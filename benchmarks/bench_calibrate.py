@@ -137,12 +137,14 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
         sg = res.sigma.get(n, float("nan"))
         parts = res.sigma_parts.get(n, {})
         fixed = np.sqrt(sum(x ** 2 for k, x in parts.items() if k.startswith("fixed")))
+        # the uncertainties with 2 significant digits: a ceiling's +- of 0.045 mm printed
+        # with 4 decimals in metres read as 0.0000 (held-out walk 3203)
         print(f"    {n:36s} stated {res.stated_values[n]:10.4f}  fitted {v:10.4f} "
-              f"+- {sg:8.4f}  truth {t:10.4f}  error {v - t:+9.4f}  z {(v - t) / sg:+6.2f}"
-              f"  (noise {parts.get('noise', np.nan):.4f}, spread {parts.get('spread', np.nan):.4f},"
-              f" fixed {fixed:.4f}"
-              + (f", valley {parts['valley']:.4f}" if "valley" in parts else "")
-              + (f", profile {parts['profile']:.4f}" if "profile" in parts else "") + f"){flag}")
+              f"+- {sg:8.2g}  truth {t:10.4f}  error {v - t:+9.4f}  z {(v - t) / sg:+6.2f}"
+              f"  (noise {parts.get('noise', np.nan):.2g}, spread {parts.get('spread', np.nan):.2g},"
+              f" fixed {fixed:.2g}"
+              + (f", valley {parts['valley']:.2g}" if "valley" in parts else "")
+              + (f", profile {parts['profile']:.2g}" if "profile" in parts else "") + f"){flag}")
     for w in res.warnings:
         print("    warning:", w)
     for k, vp in enumerate(getattr(res, "valley_profiles", [])):

@@ -892,17 +892,27 @@ class Uncertainty:
 
 
 #: Parameters of the model that no fit moves, with the tolerance (1 sigma) of their
-#: stated values: the humidity is rarely measured (a room is at 20-80 %RH).
-CONSIDER_SIGMA: dict[str, float] = {"humidity_pct": 15.0}
+#: stated values: the humidity is rarely measured (a room is at 20-80 %RH); each
+#: transducer's beam pattern, an ideal piston whose radius stands for a datasheet's beam
+#: angle (known to about 10 %: ``piston_radius`` is relative).
+CONSIDER_SIGMA: dict[str, float] = {"humidity_pct": 15.0, "piston_radius": 0.10}
 
 
 def _setter(name: str, value: float) -> Callable[[Scene], Scene]:
     return lambda s: apply_offsets(s, {name: value})
 
 
+def _radius_setter(which: str, factor: float) -> Callable[[Scene], Scene]:
+    def change(s: Scene) -> Scene:
+        tr = getattr(s, which)
+        return s.replace(**{which: dataclasses.replace(tr, piston_radius_m=tr.piston_radius_m * factor)})
+    return change
+
+
 def _considered(prob: _Problem) -> dict[str, Callable[[Scene], Scene]]:
     """The fixed parameters of ``prob``, each a change of the scene by its tolerance: the
-    humidity (unless every frame measured it), every fittable parameter not fitted (but
+    humidity (unless every frame measured it), each transducer's beam pattern (its piston
+    radius), every fittable parameter not fitted (but
     the base station, whose stated position and axis define the frame the room is fitted
     in) at its prior, and for each tied transducer pair the split the tie forbids (each
     transducer has its own tolerance; their difference is unseen at first order, since
@@ -913,6 +923,15 @@ def _considered(prob: _Problem) -> dict[str, Callable[[Scene], Scene]]:
         out["humidity_pct"] = lambda s: s.with_air(humidity_pct=float(np.clip(
             s.air.humidity_pct + dh if s.air.humidity_pct + dh <= 100 else s.air.humidity_pct - dh,
             0.0, 100.0)))
+    # The beam patterns: the ceiling, 2 cm above the base station, is fitted from its
+    # echo's interference with the line of sight, and that echo leaves the transmitter
+    # backwards: the ratio of the two rays' amplitudes is the beam pattern's. Held at its
+    # stated radius it was in no term of the ceiling's +- (held-out walk 3203: +- 0.045 mm,
+    # printed 0.0000, with the ceiling 0.3 mm off, z -6.7; 0.1-0.5 mm off on every foreign
+    # walk); the transmitter's radius 10 % larger moves it 0.38 mm (10 foreign captures).
+    for which in ("transmitter", "receiver"):
+        out[f"transducers.{which}.piston_radius_m"] = _radius_setter(
+            which, 1.0 + CONSIDER_SIGMA["piston_radius"])
     fitted = {n for vs in prob.variables for n in vs}
     for n, p in FIT_PARAMETERS.items():
         if n in fitted or n.startswith("base_station.") or not np.isfinite(p.prior_sigma):
