@@ -126,3 +126,13 @@ def test_an_evaluation_shared_among_two_workers_gives_each_captures_residuals(of
     assert len(one) == len(two) == len(walk)
     for a, b in zip(one, two, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_command_refuses_a_worker_count_below_one(tmp_path):
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-m", "workbench", "calibrate", "dijk2003-office",
+                        str(tmp_path / "x.usig"), "-o", str(tmp_path / "o.toml"), "--workers", "0"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--workers must be at least 1" in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "o.toml").exists()
