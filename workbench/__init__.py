@@ -74,6 +74,7 @@ _EXPORTS: dict[str, str] = {
     "orientation_map": "workbench.match.axis_map",
     "match_over_axes": "workbench.match.axis_map",
     "AxisMap": "workbench.match.axis_map",
+    "track_calibrated": "workbench.track.calibrated",
 }
 
 __all__ = [
@@ -86,6 +87,7 @@ __all__ = [
     "WorkbenchError", "ParameterError", "SceneError", "CaptureError",
     "ImuOrientation", "ImuModel", "axis_from_quaternion", "quaternion_from_axis", "angle_deg",
     "random_axis_in_cone", "orientation_map", "match_over_axes", "AxisMap",
+    "track_calibrated",
 ]
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ loads these
@@ -113,6 +115,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ loads t
     )
     from .physics.synthesiser import Capture, Synthesiser
     from .scene import Scene, load_scene
+    from .track.calibrated import track_calibrated
 
 
 def __getattr__(name: str) -> Any:

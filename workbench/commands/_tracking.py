@@ -20,6 +20,7 @@ from ..capture import AnnotationFrame, CaptureFrame
 from ..match import Locator
 from ..track import Tracker, TrackOptions, TrackUpdate, smooth
 from ..track.measure import LocatorMeasurer
+from . import _selfcal
 from ._common import UsageError, annotation_truth, positive
 
 
@@ -37,6 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --track: estimate a sound-speed (range) scale common to the captures "
                         "online and apply it (docs/tracking.md, 'The range scale'; not with "
                         "--refine-room, which refits the temperature itself)")
+    _selfcal.add_arguments(g)  # --self-calibrate (docs/track-calibrated.md)
 
 
 def check_arguments(args: argparse.Namespace) -> None:
@@ -52,6 +54,8 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.range_scale and getattr(args, "refine_room", None):
         raise UsageError("--range-scale and --refine-room do not go together (both refit the "
                          "sound speed)")
+    if hasattr(args, "self_calibrate"):
+        _selfcal.check_arguments(args)
 
 
 def row(upd: TrackUpdate, truth: list[float] | None, n_candidates: int) -> dict[str, Any]:
@@ -100,7 +104,13 @@ def tracked_rows(args: argparse.Namespace, locator: Locator,
     ``refiner`` (``--refine-room``, :class:`~workbench.commands._refine.Refiner`): each
     tracked capture is offered to it, rows get ``scene_revision``, and when a refit is
     accepted the tracker measures the later captures with its scene (keeping its
-    hypotheses)."""
+    hypotheses).
+
+    ``--self-calibrate``: the recording is first read whole and self-calibrated
+    (:func:`~workbench.commands._selfcal.calibrate_first`); its fitted scene tracks it."""
+    if getattr(args, "self_calibrate", False):  # stage 1, then the track below is stage 2
+        recorded, refiner = _selfcal.calibrate_first(args, locator, frames)
+        frames = iter(recorded)
     tracker = Tracker(measurer_for(locator), TrackOptions(
         rate_hz=args.rate_hz, range_scale=bool(getattr(args, "range_scale", False))))
     rows = [] if rows is None else rows
