@@ -1,6 +1,6 @@
 """``locate --track --self-calibrate`` and ``workbench.track_calibrated``: calibrate, then track.
 
-Kept cheap: a short recorded walk (12 captures at 10 Hz from the emulator) in a room whose
+Kept cheap: a short recorded walk (14 captures at 10 Hz from the emulator) in a room whose
 floor reflects less than the scene states (0.6 against 1.0), and only the floor's
 reflection fitted. The frames carry the emulator's measured air, so the temperature is
 the frames' (calibrate does not fit it). The full figures (the foreign simulator's
@@ -22,6 +22,7 @@ from workbench.device import Emulator
 from workbench.scene import Room, load_scene
 
 STATED_FLOOR, WORLD_FLOOR = 1.0, 0.6
+N_CAPTURES = 14  # two or three are ambiguous to the locator: self mode needs 10 usable
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +38,7 @@ def recording(tmp_path_factory):
     emu = Emulator(world, path=csv, seed=4)
     rec = d / "walk.usig"
     with Recorder(rec) as recorder:
-        for _ in range(12):
+        for _ in range(N_CAPTURES):
             ann, cap = emu.next_frames()
             recorder.write_frame(ann)
             recorder.write_frame(cap)
@@ -57,12 +58,13 @@ def test_self_calibrate_writes_the_fitted_scene_and_rows_carry_its_revision(reco
     assert "self-calibrated from" in r.stderr and "scene_revision 1" in r.stderr
     rows = [json.loads(line) for line in r.stdout.splitlines()]
     caps, summ = rows[:-1], rows[-1]["summary"]
-    assert len(caps) == 12 and summ["frames"] == 12
+    assert len(caps) == N_CAPTURES and summ["frames"] == N_CAPTURES
     assert all(row["scene_revision"] == 1 for row in caps)
     assert all(row["status"] == "ok" and row["error_m"] < 0.05 for row in caps), caps
     fitted = load_scene(out)
     assert fitted.name == "dijk2003-office-calibrated"
-    assert "self mode" in out.read_text()
+    text = out.read_text()
+    assert "--self-calibrate` from" in text and "self mode" in text
     # the floor moved from the stated 1.0 towards the world's 0.6
     floor = fitted.room.reflection[4]
     assert abs(floor - WORLD_FLOOR) < abs(STATED_FLOOR - WORLD_FLOOR) - 0.1, floor
@@ -70,21 +72,21 @@ def test_self_calibrate_writes_the_fitted_scene_and_rows_carry_its_revision(reco
 
 
 def test_a_calibration_that_cannot_decide_tracks_with_the_stated_scene(recording, tmp_path):
-    # 8 captures: self mode needs 10 usable ones, so calibrate raises CalibrationError
+    # 6 captures: self mode needs 10 usable ones, so calibrate raises CalibrationError
     out = tmp_path / "fitted.toml"
-    r = _locate(recording, "--frames", "8", "--self-calibrate", "--self-calibrate-fit",
+    r = _locate(recording, "--frames", "6", "--self-calibrate", "--self-calibrate-fit",
                 "room.reflection.z0", "--self-calibrate-out", str(out))
     assert r.returncode == 0, r.stderr
-    assert "self-calibration failed (8 usable captures" in r.stderr
+    assert "self-calibration failed (" in r.stderr and "needs at least 10" in r.stderr
     assert "tracking with the stated scene" in r.stderr and "not written" in r.stderr
     rows = [json.loads(line) for line in r.stdout.splitlines()][:-1]
-    assert len(rows) == 8 and all(row["scene_revision"] == 0 for row in rows)
+    assert len(rows) == 6 and all(row["scene_revision"] == 0 for row in rows)
     assert all(row["status"] == "ok" and row["error_m"] < 0.05 for row in rows)
     assert not out.exists()
 
 
 def test_track_calibrated_falls_back_to_the_stated_scene(recording):
-    frames = [f for f in read_usig(recording)[0] if isinstance(f, CaptureFrame)][:8]
+    frames = [f for f in read_usig(recording)[0] if isinstance(f, CaptureFrame)][:6]
     office = load_scene("dijk2003-office")
     got = wb.track_calibrated(office, frames, fit=["room.reflection.z0"], smooth=True)
     assert got.calibration is None and got.revision == 0 and got.scene is office

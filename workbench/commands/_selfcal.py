@@ -123,7 +123,8 @@ def calibrate_first(args: argparse.Namespace, locator: Locator,
           f"{fitted_values or 'nothing determined'}; tracking with scene_revision 1",
           file=sys.stderr)
     if args.self_calibrate_out is not None:
-        _write(Path(args.self_calibrate_out), scene_to_toml(fitted, header=res.header()))
+        head = [f"Written by `workbench locate --track --self-calibrate` from {args.capture}."]
+        _write(Path(args.self_calibrate_out), scene_to_toml(fitted, header=head + res.header()))
     return recorded, SceneInForce(Locator(fitted, locator.options), 1)
 
 
