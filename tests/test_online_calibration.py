@@ -15,13 +15,21 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from workbench.errors import ParameterError
 from workbench.match import Locator
 from workbench.scene import load_scene
 from workbench.study.calibrate import CalibrationError
 from workbench.study.objective import CalCapture
-from workbench.study.online import OnlineCalibrator, OnlineOptions, fit_lines, keep_previous
+from workbench.study.online import (
+    OnlineCalibrator,
+    OnlineOptions,
+    fit_lines,
+    keep_previous,
+    leave_one_out_shifts,
+)
 from workbench.testing import World, mismatched_office, tilted, walk
 
 N_WALK = 36
@@ -115,17 +123,6 @@ def another_room(stated, stream):
     return fit(False), fit(True)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "a defect found at round 4's merge, not fixed (round 2, fifth session: measured, see "
-    "docs/calibration.md 'Online: the start screen'): with stage 6d the last 20 ok captures "
-    "take one earlier capture; the start screen (3x the median chi^2) rejects neither "
-    "forced-in capture (2.93 and 1.68 x the median; 900 alone it rejects, 3.2 x: 901 raises "
-    "the median) and they drag the fit: 20.15 against 20.92 C, Lx 3.7176 against 3.7312 m "
-    "(two good captures left out instead: 0.03 C, 0.1 mm). No per-capture statistic tried "
-    "separates them "
-    "from the walk's own captures (chi^2 at the start, at each capture's own best pose, "
-    "Cook's distance of a linearised leave-one-out, each capture's pull on the profile's "
-    "temperature)"))
 def test_captures_from_another_room_do_not_drag_the_fit(another_room):
     """Captures from a larger, colder room. The locator, told the office, does not call
     them ``ok`` (seen when this test was first run: both ``ambiguous``, chi^2 1.29 and
@@ -133,7 +130,16 @@ def test_captures_from_another_room_do_not_drag_the_fit(another_room):
     with chi^2 1 (a locator fooled), they do not drag the fit. (Development: a capture of
     seed 32 that the locator did call ok, chi^2 1.09, pulled the ceiling 1 cm down before
     the screen at the fit's start was added. First run of this test, seed 33: the screen
-    rejected one, 3.4 times the median; the other stayed in without moving the fit.)"""
+    rejected one, 3.4 times the median; the other stayed in without moving the fit.)
+
+    Round 4's merge broke it (an xfail until round 2's sixth session): with stage 6d the
+    window took one earlier capture, the start screen let both in (2.93 and 1.68 x the
+    median chi^2) and 900 dragged the room-size scan 9 mm short (x 3.7205 against
+    3.7302 m), the joint fit and the profile after it followed: 20.15 against 20.92 C.
+    The scan's leave-one-out screen (``online._scan_screened``) rejects 900 (leaving it
+    out moves the x scan by 9 mm; no good capture of the window moves it by more than
+    1 mm). 901 stays in (measured: 20.89 against 20.92 C, x 3.7310 against 3.7312, y
+    7.7000 against 7.6975 m)."""
     clean, dragged = another_room
     assert {900, 901} & set(dragged.rejected), dragged.rejected
     assert dragged.values["temperature_c"] == pytest.approx(clean.values["temperature_c"], abs=0.2)
@@ -304,3 +310,48 @@ def test_a_window_that_cannot_decide_keeps_the_previous_revisions_value():
     assert values["temperature_c"] == 21.1 and sigma["temperature_c"] == 0.3
     assert set(undetermined) == {"room.size_m.x", "a", "room.size_m.y"}
     assert keep_previous(variables, dict(undetermined), dict(values), dict(sigma), None) == {}
+
+
+def _shifts_by_refitting(costs, prior, weights, grid):
+    """The slow direct version: the scan rerun without each capture in turn."""
+    best = int(np.argmin(costs @ weights + prior))
+    out = np.zeros(weights.size)
+    for i in range(weights.size):
+        if weights[i] > 0:
+            w = weights.copy()
+            w[i] = 0.0
+            out[i] = abs(grid[int(np.argmin(costs @ w + prior))] - grid[best])
+    return best, out
+
+
+def test_a_capture_whose_own_minimum_outweighs_the_walk_is_found_by_leaving_it_out():
+    """What broke (walk 31's window with capture 900 from another room): with the positions
+    held, 900's cost over the room's x had a minimum of its own 9 mm short and was steep
+    enough to move the sum's minimum there. Hand-made: 5 captures agree on grid value 3
+    (cost (v - 3)^2 each), one has its minimum at 12 and is 10 times steeper; the sum's
+    minimum is at 9 and moves to 3 without it; without any other one it stays at 9."""
+    grid = np.arange(16) * 0.001
+    v = np.arange(16.0)
+    costs = np.stack([(v - 3) ** 2] * 5 + [10 * (v - 12) ** 2], axis=1)
+    prior = 0.01 * v**2
+    weights = np.ones(6)
+    best, moved = leave_one_out_shifts(costs, prior, weights, grid)
+    assert best == 9
+    np.testing.assert_allclose(moved, [0, 0, 0, 0, 0, 0.006], atol=1e-12)
+    weights[5] = 0.0  # rejected: the rest decide, and it is not counted
+    best, moved = leave_one_out_shifts(costs, prior, weights, grid)
+    assert best == 3 and not moved.any()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 9), st.integers(3, 30))
+def test_leave_one_out_shifts_match_the_scan_rerun_without_each_capture(seed, n_caps, n_grid):
+    rng = np.random.default_rng(seed)
+    costs = rng.gamma(2.0, size=(n_grid, n_caps))
+    prior = rng.uniform(0, 1, n_grid)
+    weights = rng.choice([0.0, 0.4, 1.0], n_caps)
+    grid = np.sort(rng.normal(size=n_grid))
+    best, moved = leave_one_out_shifts(costs, prior, weights, grid)
+    ref_best, ref = _shifts_by_refitting(costs, prior, weights, grid)
+    assert best == ref_best
+    np.testing.assert_allclose(moved, ref, atol=1e-12)

@@ -14,7 +14,9 @@ A refit is a self-mode calibration (:mod:`workbench.study.calibrate`) of the
 window, with its building blocks: the weighted residuals of
 :mod:`workbench.study.objective` over the room-wide parameters and every
 capture's position and tilt (bundle adjustment, sparse Jacobian), grid scans
-of the parameters whose objective ripples, robust weights (a capture whose
+of the parameters whose objective ripples (screened by leaving each capture out:
+one that alone moves a scan's minimum by more than :data:`LOO_STEPS` of its steps
+is rejected, :func:`_scan_screened`), robust weights (a capture whose
 chi^2 is more than 3 times the median is down-weighted, beyond 10 times
 rejected), and the uncertainty from the curvature at the solution. As self mode, it
 puts a Gaussian prior on every stated value but the temperature
@@ -52,7 +54,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -71,7 +73,6 @@ from .calibrate import (
     _profile_temperature,
     _pulse_width,
     _robust,
-    _scan,
     _temperature_of,
     _uncertainty,
     _variables,
@@ -407,8 +408,8 @@ class OnlineCalibrator:
         # capture's position and tilt fitted again at every grid temperature; the other
         # scanned parameters (room size) are scanned as calibrate does
         profiled = ["temperature_c"] in variables
-        x = _scan(prob, x, narrow=prev is not None, narrow_names=narrow,
-                  skip=("temperature_c",) if profiled else ())
+        x = _scan_screened(prob, x, screened, rejected, narrow=prev is not None,
+                           narrow_names=narrow, skip=("temperature_c",) if profiled else ())
         x = _fit(prob, x, max_nfev=self.options.max_nfev)
         edge_t: tuple[float, float, float] | None = None  # (centre, half, step) of the profile
         profile: list[tuple[float, float]] = []
@@ -634,3 +635,90 @@ class RefitThread:
                 if self.on_error is not None:
                     self.on_error(exc)
                 return
+
+
+def _scan_costs(prob: _Problem, x: np.ndarray, i: int, cand: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Each capture's unweighted cost (sum of squared residuals) and the priors' cost at
+    every grid value ``cand`` of variable ``i``: shapes (grid, captures) and (grid,)."""
+    x = x.copy()
+    data, prior = [], []
+    for v in cand:
+        x[i] = v
+        data.append([float(r @ r) for r in prob.per_capture(x)])
+        p = prob.prior(x)
+        prior.append(float(p @ p))
+    return np.array(data), np.array(prior)
+
+
+def leave_one_out_shifts(costs: np.ndarray, prior: np.ndarray, weights: np.ndarray,
+                         grid: np.ndarray) -> tuple[int, np.ndarray]:
+    """The scan's best grid index and, per capture, how far its best grid value moves
+    when that capture alone is left out (``grid``'s units; 0 for a weight-0 capture).
+
+    ``costs`` (grid, captures) and ``prior`` (grid,) as :func:`_scan_costs` returns; the
+    scan's cost is ``costs @ weights + prior``. Exact, not linearised: the scan's own
+    grid with one column less, at no further prediction.
+    """
+    total = costs @ weights + prior
+    best = int(np.argmin(total))
+    without = total[:, None] - costs * weights[None, :]  # (grid, captures)
+    moved = np.abs(grid[np.argmin(without, axis=0)] - grid[best])
+    return best, np.where(weights > 0, moved, 0.0)
+
+
+#: The scan's leave-one-out screen (:func:`_scan_screened`): a capture whose absence
+#: alone moves a scanned parameter's best grid value by more than this many of its
+#: coarse steps (:data:`~workbench.study.calibrate._SCANS`: 3 mm of room size, 0.3 degC)
+#: is rejected. That is more than one period of the objective's carrier ripple (2 mm of
+#: room size, 0.3 degC at 8 m, :func:`~workbench.study.calibrate._scan`): the capture
+#: alone puts the room on another ripple than the rest of the window agrees on.
+LOO_STEPS = 3.0
+
+#: At most this fraction of a window's captures is rejected by the scan's screen: it
+#: protects the fit from a minority; a window the majority of which moves is the room.
+LOO_MAX_FRACTION = 0.25
+
+
+def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
+                   rejected: dict[int, str], *, narrow: bool = False,
+                   narrow_names: Sequence[str] = (), skip: Sequence[str] = ()) -> np.ndarray:
+    """:func:`~workbench.study.calibrate._scan` with a non-linear leave-one-out screen.
+
+    The same grids, one parameter at a time, each kept at its best value; at every grid
+    the captures' costs are kept apart (:func:`_scan_costs`), so the scan without each
+    capture costs no further prediction (:func:`leave_one_out_shifts`). While one capture
+    alone moves the best value by more than :data:`LOO_STEPS` coarse steps, the one that
+    moves it most is rejected (weight 0; added to ``screened`` and ``rejected``), at most
+    :data:`LOO_MAX_FRACTION` of the window. Why here: a capture from another room,
+    located in this one, fits it at a wrong pose about as well as the walk's own captures
+    (so no chi^2 screen separates it), but with the positions held its cost over a wall's
+    position has its own minimum; the sum follows it, and the joint fit and the
+    temperature's profile start from there (measured: docs/calibration.md, "Online: the
+    scan's leave-one-out screen").
+    """
+    x = x.copy()
+    cap_n = int(LOO_MAX_FRACTION * len(prob.caps))
+    for i, names in enumerate(prob.variables):
+        if names[0] not in _SCANS or names[0] in skip:
+            continue
+        param = FIT_PARAMETERS[names[0]]
+        limit = LOO_STEPS * _SCANS[names[0]][0][1]  # natural units
+        lo, hi = prob.bounds()
+        grids = _SCANS[names[0]][1:] if narrow or names[0] in narrow_names else _SCANS[names[0]]
+        for half, step in grids:
+            offsets = np.arange(-half, half + step / 2, step) / param.scale
+            cand = np.clip(x[i] + offsets, lo[i] + 1e-9, hi[i] - 1e-9)
+            costs, prior = _scan_costs(prob, x, i, cand)
+            while True:
+                best, moved = leave_one_out_shifts(costs, prior, prob.weights,
+                                                   cand * param.scale)
+                k = int(np.argmax(moved))
+                if not moved[k] > limit + 1e-12 or len(screened) >= cap_n:
+                    break
+                prob.weights[k] = 0.0
+                screened[k] = rejected[prob.caps[k].seq] = (
+                    f"leaving it out moves the {names[0]} scan by {moved[k]:.4g} "
+                    f"{param.unit}: it alone decides where the others do not agree")
+            x[i] = cand[best]
+    return x
