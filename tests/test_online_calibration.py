@@ -29,6 +29,7 @@ from workbench.study.online import (
     fit_lines,
     keep_previous,
     leave_one_out_shifts,
+    rest_disagreement,
 )
 from workbench.testing import World, mismatched_office, tilted, walk
 
@@ -338,6 +339,9 @@ def test_a_capture_whose_own_minimum_outweighs_the_walk_is_found_by_leaving_it_o
     best, moved = leave_one_out_shifts(costs, prior, weights, grid)
     assert best == 9
     np.testing.assert_allclose(moved, [0, 0, 0, 0, 0, 0.006], atol=1e-12)
+    # the other five disagree: their cost at 9 less theirs at 3, plus the prior's change
+    assert rest_disagreement(costs, prior, weights, 5, 1.0) == pytest.approx(
+        5 * 36 + 0.01 * (81 - 9))
     weights[5] = 0.0  # rejected: the rest decide, and it is not counted
     best, moved = leave_one_out_shifts(costs, prior, weights, grid)
     assert best == 3 and not moved.any()
@@ -355,3 +359,18 @@ def test_leave_one_out_shifts_match_the_scan_rerun_without_each_capture(seed, n_
     ref_best, ref = _shifts_by_refitting(costs, prior, weights, grid)
     assert best == ref_best
     np.testing.assert_allclose(moved, ref, atol=1e-12)
+
+
+def test_a_tie_between_two_minima_is_not_a_capture_dragging_the_scan():
+    """What the first version of the screen got wrong (walk 1003's first window of 10:
+    the ceiling's scan had two near-equal minima 6 mm apart, and leaving out almost any
+    capture flipped it, so two good captures were rejected). Hand-made: the total is
+    1.5 at both ends; without capture 0 the scan moves to the other end, but the rest
+    dislike the chosen end by only 1.0, against 181 in the case of a capture that drags."""
+    grid = np.array([0.0, 0.003, 0.006])
+    costs = np.array([[0.0, 1.0, 0.5], [9.0, 9.0, 9.0], [1.0, 0.0, 0.5]])
+    weights = np.ones(3)
+    best, moved = leave_one_out_shifts(costs, np.zeros(3), weights, grid)
+    assert best == 0 and moved[0] == pytest.approx(0.006)
+    assert rest_disagreement(costs, np.zeros(3), weights, 0, 1.0) == pytest.approx(1.0)
+    assert rest_disagreement(costs, np.zeros(3), weights, 0, 0.1) == pytest.approx(10.0)

@@ -408,7 +408,8 @@ class OnlineCalibrator:
         # capture's position and tilt fitted again at every grid temperature; the other
         # scanned parameters (room size) are scanned as calibrate does
         profiled = ["temperature_c"] in variables
-        x = _scan_screened(prob, x, screened, rejected, narrow=prev is not None,
+        x = _scan_screened(prob, x, screened, rejected, width=self._width,
+                           narrow=prev is not None,
                            narrow_names=narrow, skip=("temperature_c",) if profiled else ())
         x = _fit(prob, x, max_nfev=self.options.max_nfev)
         edge_t: tuple[float, float, float] | None = None  # (centre, half, step) of the profile
@@ -667,6 +668,16 @@ def leave_one_out_shifts(costs: np.ndarray, prior: np.ndarray, weights: np.ndarr
     return best, np.where(weights > 0, moved, 0.0)
 
 
+def rest_disagreement(costs: np.ndarray, prior: np.ndarray, weights: np.ndarray, k: int,
+                      per_independent: float) -> float:
+    """How much the rest of the window (capture ``k`` left out) dislikes the scan's best
+    value: their cost there less their own minimum, over ``per_independent`` (the cost
+    of one independent sample's chi^2 of 1). 0 when they would choose the same value."""
+    total = costs @ weights + prior
+    rest = total - costs[:, k] * weights[k]
+    return float(rest[int(np.argmin(total))] - np.min(rest)) / per_independent
+
+
 #: The scan's leave-one-out screen (:func:`_scan_screened`): a capture whose absence
 #: alone moves a scanned parameter's best grid value by more than this many of its
 #: coarse steps (:data:`~workbench.study.calibrate._SCANS`: 3 mm of room size, 0.3 degC)
@@ -675,21 +686,32 @@ def leave_one_out_shifts(costs: np.ndarray, prior: np.ndarray, weights: np.ndarr
 #: alone puts the room on another ripple than the rest of the window agrees on.
 LOO_STEPS = 3.0
 
+#: ... and only when the rest of the window disagrees: without the capture, the rest's
+#: cost at the capture's value exceeds their own best by more than this chi^2 of
+#: independent samples (the cost over the pulse's width, :func:`_pulse_width`, in units
+#: of the window's chi^2 per sample when that is above 1): 9, three sigma of one
+#: parameter. A scan whose total has two near-equal minima a ripple apart flips when
+#: almost any capture is left out; that is a tie, not one capture dragging the rest
+#: (measured: walk 1003's first window of 10, its ceiling's scan 6 mm by each of three).
+LOO_DISAGREE = 9.0
+
 #: At most this fraction of a window's captures is rejected by the scan's screen: it
 #: protects the fit from a minority; a window the majority of which moves is the room.
 LOO_MAX_FRACTION = 0.25
 
 
 def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
-                   rejected: dict[int, str], *, narrow: bool = False,
+                   rejected: dict[int, str], *, width: float, narrow: bool = False,
                    narrow_names: Sequence[str] = (), skip: Sequence[str] = ()) -> np.ndarray:
     """:func:`~workbench.study.calibrate._scan` with a non-linear leave-one-out screen.
 
     The same grids, one parameter at a time, each kept at its best value; at every grid
     the captures' costs are kept apart (:func:`_scan_costs`), so the scan without each
     capture costs no further prediction (:func:`leave_one_out_shifts`). While one capture
-    alone moves the best value by more than :data:`LOO_STEPS` coarse steps, the one that
-    moves it most is rejected (weight 0; added to ``screened`` and ``rejected``), at most
+    alone moves the best value by more than :data:`LOO_STEPS` coarse steps, against the
+    rest's clear disagreement (:data:`LOO_DISAGREE`, :func:`rest_disagreement`), the one
+    that moves it most is rejected (weight 0; added to ``screened`` and ``rejected``),
+    at most
     :data:`LOO_MAX_FRACTION` of the window. Why here: a capture from another room,
     located in this one, fits it at a wrong pose about as well as the walk's own captures
     (so no chi^2 screen separates it), but with the positions held its cost over a wall's
@@ -699,6 +721,7 @@ def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
     """
     x = x.copy()
     cap_n = int(LOO_MAX_FRACTION * len(prob.caps))
+    n_samples = float(prob.rows[-1])
     for i, names in enumerate(prob.variables):
         if names[0] not in _SCANS or names[0] in skip:
             continue
@@ -710,11 +733,17 @@ def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
             offsets = np.arange(-half, half + step / 2, step) / param.scale
             cand = np.clip(x[i] + offsets, lo[i] + 1e-9, hi[i] - 1e-9)
             costs, prior = _scan_costs(prob, x, i, cand)
+            live = prob.weights > 0
+            per_sample = float(np.min(costs[:, live].sum(axis=1))) / max(n_samples, 1.0)
+            per_independent = width * max(per_sample, 1.0)
             while True:
                 best, moved = leave_one_out_shifts(costs, prior, prob.weights,
                                                    cand * param.scale)
                 k = int(np.argmax(moved))
                 if not moved[k] > limit + 1e-12 or len(screened) >= cap_n:
+                    break
+                if not rest_disagreement(costs, prior, prob.weights, k, per_independent
+                                         ) > LOO_DISAGREE:
                     break
                 prob.weights[k] = 0.0
                 screened[k] = rejected[prob.caps[k].seq] = (
