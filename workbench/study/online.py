@@ -695,6 +695,14 @@ LOO_STEPS = 3.0
 #: (measured: walk 1003's first window of 10, its ceiling's scan 6 mm by each of three).
 LOO_DISAGREE = 9.0
 
+#: The scans the screen judges: the walls the valley moves (x and y). Not the ceiling's
+#: (z): the ceiling is 2 cm above the base station, its first echo arrives with the line
+#: of sight in every capture, and its scan with the positions held has near-equal minima
+#: a ripple apart (measured, walk 1003's first window of 10: each of three good captures
+#: left out moved it 6 mm, and the rest's disagreement did not tell that tie from a drag;
+#: rejecting one put the ceiling at 2.9681 m against 2.9748 without it, truth 2.975).
+LOO_SCREENED: tuple[str, ...] = ("room.size_m.x", "room.size_m.y")
+
 #: At most this fraction of a window's captures is rejected by the scan's screen: it
 #: protects the fit from a minority; a window the majority of which moves is the room.
 LOO_MAX_FRACTION = 0.25
@@ -727,6 +735,7 @@ def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
             continue
         param = FIT_PARAMETERS[names[0]]
         limit = LOO_STEPS * _SCANS[names[0]][0][1]  # natural units
+        judged = names[0] in LOO_SCREENED
         lo, hi = prob.bounds()
         grids = _SCANS[names[0]][1:] if narrow or names[0] in narrow_names else _SCANS[names[0]]
         for half, step in grids:
@@ -740,7 +749,7 @@ def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
                 best, moved = leave_one_out_shifts(costs, prior, prob.weights,
                                                    cand * param.scale)
                 k = int(np.argmax(moved))
-                if not moved[k] > limit + 1e-12 or len(screened) >= cap_n:
+                if not judged or not moved[k] > limit + 1e-12 or len(screened) >= cap_n:
                     break
                 if not rest_disagreement(costs, prior, prob.weights, k, per_independent
                                          ) > LOO_DISAGREE:
