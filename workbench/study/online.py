@@ -692,7 +692,8 @@ LOO_STEPS = 3.0
 #: of the window's chi^2 per sample when that is above 1): 9, three sigma of one
 #: parameter. A scan whose total has two near-equal minima a ripple apart flips when
 #: almost any capture is left out; that is a tie, not one capture dragging the rest
-#: (measured: walk 1003's first window of 10, its ceiling's scan 6 mm by each of three).
+#: (walk 1003's first window of 10: the ceiling's scan, 6 mm by each of three; this rule
+#: alone still rejected one there, hence :data:`LOO_SCREENED`).
 LOO_DISAGREE = 9.0
 
 #: The scans the screen judges: the walls the valley moves (x and y). Not the ceiling's
