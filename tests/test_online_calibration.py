@@ -114,7 +114,8 @@ def another_room(stated, stream):
                                            speed_m_s=res.speed_m_s)))
 
     def fit(extra):
-        oc = OnlineCalibrator(stated, OnlineOptions(every=100, window=24, min_captures=10))
+        oc = OnlineCalibrator(stated, OnlineOptions(every=100, window=24, min_captures=10,
+                                                    leave_one_out=True))
         for cap, r in good[:8] + (wrong if extra else []) + good[8:]:
             assert oc.add(cap, r)
         f = oc.refit()

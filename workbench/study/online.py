@@ -73,6 +73,7 @@ from .calibrate import (
     _profile_temperature,
     _pulse_width,
     _robust,
+    _scan,
     _temperature_of,
     _uncertainty,
     _variables,
@@ -110,6 +111,9 @@ class OnlineOptions:
     min_captures: int = 10
     max_chi2: float = 3.0
     max_nfev: int = 8
+    #: the room-size scan's leave-one-out screen (:func:`_scan_screened`); off by default:
+    #: on the tracked-walk test (seed 61, 14 captures) it moved the room's x by 1 cm
+    leave_one_out: bool = False
 
     def validated(self) -> OnlineOptions:
         for name in ("every", "window", "min_captures", "max_nfev"):
@@ -408,9 +412,12 @@ class OnlineCalibrator:
         # capture's position and tilt fitted again at every grid temperature; the other
         # scanned parameters (room size) are scanned as calibrate does
         profiled = ["temperature_c"] in variables
-        x = _scan_screened(prob, x, screened, rejected, width=self._width,
-                           narrow=prev is not None,
-                           narrow_names=narrow, skip=("temperature_c",) if profiled else ())
+        skip = ("temperature_c",) if profiled else ()
+        if self.options.leave_one_out:
+            x = _scan_screened(prob, x, screened, rejected, width=self._width,
+                               narrow=prev is not None, narrow_names=narrow, skip=skip)
+        else:
+            x = _scan(prob, x, narrow=prev is not None, narrow_names=narrow, skip=skip)
         x = _fit(prob, x, max_nfev=self.options.max_nfev)
         edge_t: tuple[float, float, float] | None = None  # (centre, half, step) of the profile
         profile: list[tuple[float, float]] = []
