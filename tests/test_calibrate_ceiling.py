@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from calibration_walk import POSITIONS, walk_captures
 
-from workbench.physics.synth import synthesise_capture
 from workbench.scene import Room
 from workbench.study.calibrate import (
     CONSIDER_SIGMA,
@@ -28,22 +28,12 @@ from workbench.study.calibrate import (
     _radius_setter,
     _uncertainty,
 )
-from workbench.study.objective import CalCapture, stated_chain
-from workbench.study.params import tilted
-
-POSITIONS = np.array([[2.6, 1.7, 1.27], [1.0, 3.0, 1.1], [3.0, 5.5, 1.5], [0.6, 6.8, 1.3],
-                      [2.2, 4.2, 1.0], [1.6, 2.2, 1.45]])
+from workbench.study.objective import stated_chain
 
 
 def test_the_ceilings_uncertainty_holds_the_transmitters_beam_pattern(office):
     world = office.replace(room=Room(size_m=(3.73, 7.70, 2.975), reflection=office.room.reflection))
-    rng = np.random.default_rng(31)
-    caps = []
-    for i, x in enumerate(POSITIONS):
-        t0 = float(rng.uniform(0, 200e-6))
-        y = synthesise_capture(world, x, receiver_axis=tilted(np.asarray(world.receiver_axis), 4.0, rng),
-                               snr_db=30.0, t0_s=t0, rng=rng, headroom=float(rng.uniform(0.3, 0.9)))
-        caps.append(CalCapture(samples=y, t0_s=t0, seq=i))
+    caps = walk_captures(world, POSITIONS, 31)
     meas, predictor = _measured(office, caps, POSITIONS)
     prob = _Problem(office, caps, meas, POSITIONS, [["room.size_m.z"], ["room.reflection.z1"]], True,
                     predictor, None)

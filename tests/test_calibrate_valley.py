@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from calibration_walk import walk_captures
 
 from workbench.study.calibrate import _valley_design, surface_vertex
 
@@ -118,7 +119,6 @@ def test_the_joint_profile_finds_the_temperature_in_the_valley(office):
     # (20 C, 3.73 x 7.70 m) in a world at 21.5 C, 3.74 x 7.69 m (this project's
     # simulator, 10 captures, dev seed 5): one joint profile (calibrate's round 0) puts
     # the temperature within 0.3 C (measured 21.58 C; one at a time gave 21.24 C).
-    from workbench.physics.synth import synthesise_capture
     from workbench.scene import Room
     from workbench.study.calibrate import (
         _fit_nuisances,
@@ -127,18 +127,11 @@ def test_the_joint_profile_finds_the_temperature_in_the_valley(office):
         _profile_valley,
         _pulse_width,
     )
-    from workbench.study.objective import CalCapture, stated_chain
-    from workbench.study.params import tilted
+    from workbench.study.objective import stated_chain
 
     world = office.with_air(temperature_c=21.5).replace(
         room=Room(size_m=(3.74, 7.69, 2.97), reflection=office.room.reflection))
-    rng = np.random.default_rng(5)
-    caps = []
-    for i, x in enumerate(POSITIONS):
-        t0 = float(rng.uniform(0, 200e-6))
-        y = synthesise_capture(world, x, receiver_axis=tilted(np.asarray(world.receiver_axis), 4.0, rng),
-                               snr_db=30.0, t0_s=t0, rng=rng, headroom=float(rng.uniform(0.3, 0.9)))
-        caps.append(CalCapture(samples=y, t0_s=t0, seq=i))
+    caps = walk_captures(world, POSITIONS, 5)
     meas, predictor = _measured(office, caps, POSITIONS)
     variables = [["temperature_c"], ["room.size_m.x"], ["room.size_m.y"]]
     prob = _Problem(office, caps, meas, POSITIONS, variables, True, predictor, None)

@@ -8,9 +8,9 @@ import sys
 
 import numpy as np
 import pytest
+from calibration_walk import POSITIONS, walk_captures
 
 from workbench.errors import ParameterError
-from workbench.physics.synth import synthesise_capture
 from workbench.scene import Room
 from workbench.study.calibrate import (
     _fit_nuisances,
@@ -21,11 +21,6 @@ from workbench.study.calibrate import (
     along_valley,
 )
 from workbench.study.corepool import CorePool, chunks, default_workers
-from workbench.study.objective import CalCapture
-from workbench.study.params import tilted
-
-POSITIONS = np.array([[2.6, 1.7, 1.27], [1.0, 3.0, 1.1], [3.0, 5.5, 1.5], [0.6, 6.8, 1.3],
-                      [2.2, 4.2, 1.0], [1.6, 2.2, 1.45]])
 
 
 def _square(v: int) -> tuple[int, int]:
@@ -59,13 +54,7 @@ def test_corepool_rejects_a_bad_worker_count():
 def walk(office):
     world = office.with_air(temperature_c=21.5).replace(
         room=Room(size_m=(3.74, 7.69, 2.97), reflection=office.room.reflection))
-    rng = np.random.default_rng(21)
-    caps = []
-    for i, x in enumerate(POSITIONS):
-        t0 = float(rng.uniform(0, 200e-6))
-        y = synthesise_capture(world, x, receiver_axis=tilted(np.asarray(world.receiver_axis), 4.0, rng),
-                               snr_db=30.0, t0_s=t0, rng=rng, headroom=float(rng.uniform(0.3, 0.9)))
-        caps.append(CalCapture(samples=y, t0_s=t0, seq=i))
+    caps = walk_captures(world, POSITIONS, 21)
     return caps
 
 

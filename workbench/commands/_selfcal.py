@@ -20,7 +20,7 @@ from typing import Any
 from ..capture import AnnotationFrame, CaptureFrame
 from ..errors import ParameterError
 from ..match import Locator
-from ..scene_io import scene_to_toml
+from ..scene_io import write_scene
 from ..study.fitparams import expand_fit
 from ._common import UsageError
 
@@ -124,15 +124,8 @@ def calibrate_first(args: argparse.Namespace, locator: Locator,
           file=sys.stderr)
     if args.self_calibrate_out is not None:
         head = [f"Written by `workbench locate --track --self-calibrate` from {args.capture}."]
-        _write(Path(args.self_calibrate_out), scene_to_toml(fitted, header=head + res.header()))
+        try:  # whole, or not at all
+            write_scene(fitted, Path(args.self_calibrate_out), header=head + res.header())
+        except ParameterError as exc:
+            raise UsageError(str(exc)) from None
     return recorded, SceneInForce(Locator(fitted, locator.options), 1)
-
-
-def _write(out: Path, text: str) -> None:
-    tmp = out.with_name(out.name + ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UsageError(f"cannot write {str(out)!r}: {exc.strerror or exc}") from None

@@ -10,7 +10,7 @@ from typing import Any
 
 from ..capture import read_usig
 from ..errors import ParameterError
-from ..scene_io import scene_to_toml
+from ..scene_io import write_scene
 from ..study.calibrate import CalibrationError, calibrate, captures_from_frames
 from ..study.fitparams import DEFAULT_FIT, FIT_PARAMETERS, GROUPS, expand_fit
 from ._common import UsageError, add_scene_argument, scene_from
@@ -82,14 +82,10 @@ def run(args: argparse.Namespace) -> int:
                         progress=progress, workers=args.workers)
     finally:
         bar.close()
-    text = scene_to_toml(res.scene.replace(name=f"{scene.name}-calibrated"), header=res.header())
-    tmp = out.with_name(out.name + ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UsageError(f"cannot write {str(out)!r}: {exc.strerror or exc}") from None
+    try:  # whole, or not at all
+        write_scene(res.scene.replace(name=f"{scene.name}-calibrated"), out, header=res.header())
+    except ParameterError as exc:
+        raise UsageError(str(exc)) from None
     for w in res.warnings:
         print(f"workbench: warning: {w}", file=sys.stderr)
     if args.json:
