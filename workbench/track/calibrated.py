@@ -67,13 +67,19 @@ def cal_captures(captures: Sequence[Any], seqs: Sequence[int] | None = None) -> 
     with the frames' measured air; sequence numbers from ``seqs``, a frame's own, or the
     index. Truth annotations are not read (self mode ignores them)."""
     out = []
-    for k, c in enumerate(captures):
+    for c, seq in zip(captures, _seqs(captures, seqs), strict=True):
         y, t0, _, _ = _capture_fields(c)
-        seq = seqs[k] if seqs is not None else int(getattr(c, "seq", k))
-        out.append(CalCapture(samples=y, t0_s=t0, seq=int(seq),
+        out.append(CalCapture(samples=y, t0_s=t0, seq=seq,
                               temperature_c=getattr(c, "temperature_c", None),
                               humidity_pct=getattr(c, "humidity_pct", None)))
     return out
+
+
+def _seqs(captures: Sequence[Any], seqs: Sequence[int] | None) -> list[int]:
+    """The captures' sequence numbers: ``seqs``, else a frame's own, else the index."""
+    if seqs is not None:
+        return [int(q) for q in seqs]
+    return [int(getattr(c, "seq", k)) for k, c in enumerate(captures)]
 
 
 def self_calibrate(scene: Scene, captures: Sequence[Any], *, seqs: Sequence[int] | None = None,
@@ -132,11 +138,11 @@ def track_calibrated(scene: Scene, captures: Sequence[Any], *, seqs: Sequence[in
     >>> out.revision, out.scene.air.temperature_c, out.updates[-1].position_m  # doctest: +SKIP
     """
     caps = list(captures)
-    fitted, res, err = self_calibrate(scene, caps, seqs=seqs, fit=fit, max_captures=max_captures,
+    numbers = _seqs(caps, seqs)
+    fitted, res, err = self_calibrate(scene, caps, seqs=numbers, fit=fit, max_captures=max_captures,
                                       locate_options=locate_options, progress=progress)
     tracker = Tracker(LocatorMeasurer(Locator(fitted, locate_options)), options or TrackOptions())
-    for k, c in enumerate(caps):
-        seq = seqs[k] if seqs is not None else int(getattr(c, "seq", k))
-        tracker.update(c, seq=int(seq))
+    for c, seq in zip(caps, numbers, strict=True):
+        tracker.update(c, seq=seq)
     updates = _smooth(tracker) if smooth else list(tracker.updates)
     return CalibratedTrack(updates=updates, scene=fitted, stated=scene, calibration=res, error=err)
