@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from bench_track import cached_walk  # noqa: E402
+from bench_track import cached_walk, timed_update  # noqa: E402
 
 from workbench.match import Locator  # noqa: E402
 from workbench.scene_io import scene_to_toml  # noqa: E402
@@ -67,13 +67,9 @@ def stats(name: str, err: np.ndarray, status: list[str], cpu: np.ndarray | None 
 
 def track(scene, caps, path) -> tuple[Tracker, np.ndarray, list[str], np.ndarray]:
     tracker = Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(rate_hz=10.0))
-    err, st, cpu = [], [], []
+    err, st, cpu, ms = [], [], [], []  # bench_track's timed update (its wall ms unused here)
     for k, (c, x) in enumerate(zip(caps, path, strict=True)):
-        tc = time.process_time()
-        u = tracker.update(c, seq=k)
-        cpu.append((time.process_time() - tc) * 1e3)
-        st.append(u.status)
-        err.append(np.nan if u.position_m is None else np.linalg.norm(u.position_m - x))
+        timed_update(tracker, c, k, x, ms, cpu, st, err)
     return tracker, np.array(err), st, np.array(cpu)
 
 
