@@ -160,6 +160,28 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
                 f"{g:.4g}:{c - np.min(cost):.0f}" for g, c in zip(grid, cost, strict=True)))
 
 
+def print_survey_targets(res, world, base: dict) -> None:
+    """Issue 10's survey targets, each with its figure: the fitted temperature, room sizes and
+    floor against the world's, and the separate set located with the fitted scene against the
+    true parameters' (same captures, same run)."""
+    truth, fit_ = base["true parameters"], base["survey-fitted scene"]
+    checks = [("temperature within +-0.5 C", "temperature_c", 0.5)]
+    checks += [(f"room {a} within +-1 cm", f"room.size_m.{a}", 0.01) for a in "xyz"]
+    checks += [("floor reflection within +-0.1", "room.reflection.z0", 0.1)]
+    print("survey targets:")
+    for label, name, tol in checks:
+        err = res.values[name] - stated_value(world, name)
+        print(f"  {label:32s} error {err:+.4f}  {'met' if abs(err) <= tol else 'MISSED'}")
+    median_bound = max(1.5, truth["median_cm"] + 0.5)
+    rows = [(f"ok >= {truth['ok'] - 1} (true parameters' {truth['ok']} - 1)", fit_["ok"],
+             fit_["ok"] >= truth["ok"] - 1),
+            (f"median <= {median_bound:.2f} cm", fit_["median_cm"], fit_["median_cm"] <= median_bound),
+            ("no ok beyond 30 cm", fit_["ok_over_30cm"], fit_["ok_over_30cm"] == 0)]
+    for label, value, met in rows:
+        shown = f"{value:.2f}" if isinstance(value, float) else f"{value}"
+        print(f"  separate set: {label:40s} {shown}  {'met' if met else 'MISSED'}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--survey", type=int, default=40)
@@ -169,6 +191,8 @@ def main() -> int:
                     help="comma-separated seeds of the self-calibration walks")
     ap.add_argument("--simulator", default="own", choices=["own", "foreign"])
     ap.add_argument("--fit", nargs="*", default=None)
+    ap.add_argument("--survey-seed", type=int, default=1001,
+                    help="seed of the survey's positions (1001: the committed figures')")
     ap.add_argument("--eval-seed", type=int, default=1002,
                     help="seed of the separate set (1002: the committed figures')")
     ap.add_argument("--max-captures", type=int, default=80,
@@ -191,14 +215,17 @@ def main() -> int:
     base = {"true parameters": located(world.replace(receiver_axis=stated.receiver_axis), ev),
             "stated scene": located(stated, ev)}
     if args.survey:
-        caps = synth(args.simulator, world, positions(args.survey, np.random.default_rng(1001), size),
-                     1001 + 50, True)
+        caps = synth(args.simulator, world,
+                     positions(args.survey, np.random.default_rng(args.survey_seed), size),
+                     args.survey_seed + 50, True)
         t, cpu = time.perf_counter(), time.process_time()
-        res = calibrate(stated, caps, fit=args.fit, mode="survey")
-        print(f"survey of {len(caps)} captures ({time.perf_counter() - t:.0f} s wall, "
-              f"{time.process_time() - cpu:.0f} s CPU, one process):")
+        res = calibrate(stated, caps, fit=args.fit, mode="survey", workers=args.workers)
+        print(f"survey of {len(caps)} captures, seed {args.survey_seed} "
+              f"({time.perf_counter() - t:.0f} s wall, {time.process_time() - cpu:.0f} s CPU here + "
+              f"{res.worker_cpu_s:.0f} s in worker processes, {res.workers} worker processes):")
         show_fit(res, world)
         base["survey-fitted scene"] = located(res.scene, ev)
+        survey_fit = res
         sys.stdout.flush()
     summary = []
     zs: list[dict[str, float]] = []
@@ -227,6 +254,8 @@ def main() -> int:
     for k, v in base.items():
         print(f"  {k:26s} ok {v['ok']:2d}  ambiguous {v['ambiguous']:2d}  median {v['median_cm']:6.2f} cm"
               f"  ok > 30 cm {v['ok_over_30cm']}  max ok {v['max_ok_cm']:.1f} cm")
+    if args.survey:
+        print_survey_targets(survey_fit, world, base)
     if summary:
         true_ok = base["true parameters"]["ok"]
         print("self mode per walk (targets: temperature within +-1 C; on the separate set ok >= "
