@@ -120,33 +120,45 @@ def test_shadow_schedule_is_validated() -> None:
     assert LocateOptions().validated().shadow_schedule.enabled
 
 
+@pytest.mark.parametrize("pull", [0.0, 1000.0], ids=["real", "pulled-to-the-walls"])
 def test_no_searched_body_stands_closer_to_a_wall_than_half_its_width(
-        office: Scene, locator: Locator, monkeypatch: pytest.MonkeyPatch) -> None:
+        office: Scene, locator: Locator, monkeypatch: pytest.MonkeyPatch, pull: float) -> None:
     """Regression: ``shadow_search``'s room test for a body read ``half``, the body's
     half-width (0.225 m), and the lattice loop rebound that name to each lattice's
     half-width (0.16 m down to 2.5 mm). So from the first lattice on, and for every later
     mode from its start, the bodies fitted about a mode were tested against the lattice's
     half-width: a body's centre could stand 0.0025 m from a wall, its box through it.
+    Second regression (round 2, seventh session): the lattices move the receiver with its
+    body, and those moved bodies were not tested at all (0.16 m per axis towards a wall
+    while the first lattice is scored; the reported body up to 5.25 cm closer than allowed).
 
-    Every call of the scorer that places bodies (several distances: the coarse grid and
-    the body fits; the lattices move one fixed body with the receiver) is recorded through
-    the real scorer, on person set 2161's capture #8, where stage 8b runs."""
+    Every call of the scorer that places bodies (the coarse grid, the body fits and the
+    lattices' moved bodies) is recorded through the real scorer, on person set 2161's
+    capture #8, where stage 8b runs. Its winning bodies stand well inside the room, so the
+    moved ones never came near a wall there; ``pull`` adds a bonus to every score for a body
+    near a wall (``pull`` per metre closer), so that the search drives the bodies it fits
+    against the walls, and the lattices then try to move them further (the old code failed
+    this case with a body's centre 0.065 m from a wall). The property holds whatever the
+    scores are."""
     from workbench.match import shadow
 
     real = shadow.h1_scores
     centres: list[np.ndarray] = []
+    room = np.asarray(office.room.size_m)[:2]
 
     def recording(model, x, gaps, *args, direction=None, **kw):  # type: ignore[no-untyped-def]
-        if direction is not None and np.unique(gaps).size > 1:
-            centres.append(np.asarray(x)[:, :2] + np.asarray(gaps)[:, None] * direction)
-        return real(model, x, gaps, *args, direction=direction, **kw)
+        v = real(model, x, gaps, *args, direction=direction, **kw)
+        if direction is not None:  # every body scored, the lattices' moved ones too
+            c = np.asarray(x)[:, :2] + np.asarray(gaps)[:, None] * direction
+            centres.append(c)
+            v = v - pull * np.minimum(c, room - c).min(axis=1)
+        return v
 
     monkeypatch.setattr(shadow, "h1_scores", recording)
     cap = _person_2161(office, 8)
     r = locator.locate(cap.samples, t0_s=cap.t0_s)
     assert "shadow" in r.timings_s and len(centres) > 2  # the grid and several body fits
     c = np.vstack(centres)
-    room = np.asarray(office.room.size_m)[:2]
     half = 0.5 * max(ShadowSchedule().body_size_m[:2])
     margin = np.minimum(c, room - c).min()
     assert margin > half, f"a body's centre {margin:.4f} m from a wall (half-width {half} m)"

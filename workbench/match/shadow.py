@@ -182,6 +182,13 @@ def shadow_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
         for n, (lattice_half, step, full) in enumerate(sch.lattices):
             pts = _lattice(p, lattice_half, step)
             pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)]
+            # the body moves with the receiver: only points whose moved body stands inside
+            # the room (it once went up to 0.16 m per axis towards a wall while the first
+            # lattice was scored, and the reported body up to 5.25 cm). p's own body stands
+            # inside (the coarse grid's and fit_body's are tested), so p stays a candidate.
+            pts = pts[inside(pts, np.full(len(pts), g), np.repeat(d[None], len(pts), axis=0))]
+            if len(pts) == 0:
+                break
             v = h(pts, np.full(len(pts), g), np.repeat(d[None], len(pts), axis=0), full)
             p = pts[int(np.argmax(v))]
             if n == 0:
