@@ -124,6 +124,7 @@ from .axis_refine import AxisSchedule, axis_score, grid_with_axes, refine_modes_
 from .blocked import los_check
 from .candidates import SphereGrid, sphere_grid
 from .decide import Decision, Status, decide, doubted
+from .furniture import TableSchedule, judge_table, table_search
 from .grid import grid_match, region_model
 from .los import LosHypothesis, detect_los
 from .measure import (
@@ -223,6 +224,8 @@ class LocateOptions:
     off_sphere_schedule: OffSphereSchedule = OffSphereSchedule()
     #: Stage 8b (:mod:`~workbench.match.shadow`): an unknown body's shadow, the LoS clear.
     shadow_schedule: ShadowSchedule = ShadowSchedule()
+    #: Stage 9c (:mod:`~workbench.match.furniture`): an unknown table under the receiver.
+    table_schedule: TableSchedule = TableSchedule()
 
     def validated(self) -> LocateOptions:
         """Raise :class:`ParameterError` for options that make no sense."""
@@ -256,6 +259,7 @@ class LocateOptions:
             raise ParameterError(f"axis_spread_deg must be in [0, 180], got {self.axis_spread_deg}")
         self.schedule.validated()
         self.shadow_schedule.validated()
+        self.table_schedule.validated()
         return self
 
 
@@ -524,6 +528,11 @@ class Locator:
                 t = time.perf_counter()
                 dec = self._shadow(dec, grid, ctx_coarse, ctx, problem.axis, k_eff)
                 timings["shadow"] = timings.get("shadow", 0.0) + time.perf_counter() - t
+            if dec.status == "ok" and opt.table_schedule.enabled:
+                # stage 9c: an unknown table under the receiver (furniture.py)
+                t = time.perf_counter()
+                dec = self._table(dec, grid, ctx_coarse, ctx, problem.axis, k_eff)
+                timings["table"] = timings.get("table", 0.0) + time.perf_counter() - t
         if problem.metric == K.WLS and opt.off_sphere and opt.off_sphere_schedule.doubt:
             # stage 9's last step: an ok that cannot be trusted (offsphere.doubt)
             dec = doubted(dec, self._doubt(dec, k_eff))
@@ -544,6 +553,20 @@ class Locator:
                              sch=opt.shadow_schedule)
         return judge_shadow(dec, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
                             false_alarm=opt.false_alarm, separation_m=opt.separation_m)
+
+    def _table(self, dec: Decision, grid: SphereGrid, ctx_coarse: MatchContext,
+               ctx: MatchContext, axis: np.ndarray, k_eff: float) -> Decision:
+        """Stage 9c (:mod:`~workbench.match.furniture`): an unknown table under the receiver,
+        searched on the LoS sphere and judged against the ``ok`` answer."""
+        opt = self.options
+        fits = table_search(self.model, grid.positions, grid.index,
+                            base_m=np.asarray(self.scene.base_position_m, dtype=float),
+                            room_m=np.asarray(self.scene.room.size_m, dtype=float),
+                            speed_m_s=dec.best.speed_m_s, ctx_coarse=ctx_coarse, ctx=ctx,
+                            table_coarse=self.table_coarse, table=self.table, axis=axis,
+                            sch=opt.table_schedule)
+        return judge_table(dec, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
+                           separation_m=opt.separation_m)
 
     def _off_sphere_only(self, meas: Measurement, hyp: LosHypothesis,
                          window: tuple[float, float]) -> LocateResult | None:
