@@ -1,7 +1,7 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
-                                       [--no-doubt] [--side-moves]
+                                       [--no-doubt] [--side-moves] [--no-table]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs;
 reseeds 1300-1600 were run once in round 2's sixth session, benchmarks/results/foreign.txt).
@@ -11,6 +11,9 @@ default (``OffSphereSchedule.screen``, on by default since round 2's fifth sessi
 ``--no-doubt``: every set located again without the last check of an ``ok`` answer
 (``OffSphereSchedule(doubt=False)``, :func:`workbench.match.offsphere.doubt`: the locator as
 before it), a row ``doubt off`` after the default's, on the same captures.
+``--no-table``: every set located again without stage 9c, the unknown table under the
+receiver (``TableSchedule(enabled=False)``, :mod:`workbench.match.furniture`: the locator as
+before it), a row ``table off`` after the default's, on the same captures.
 ``--side-moves``: every set located again with stage 9's side fit moving the answer where it
 fits clearly better (``OffSphereSchedule(side_moves=True)``, off by default:
 :func:`workbench.match.offsphere.side_move`), a row ``side moves``.
@@ -65,6 +68,7 @@ import numpy as np
 
 from workbench.match import Locator
 from workbench.match.evaluate import Evaluation, summary
+from workbench.match.furniture import TableSchedule
 from workbench.scene import Scene, load_scene
 from workbench.testing import (
     ForeignCapture,
@@ -244,6 +248,12 @@ def main() -> None:
             ev_d, caps_d = run_set(trusting, seed, make, n)
             print(_row("  doubt off", seed, ev_d, caps_d), flush=True)
             _bad(ev_d, caps_d)
+        if "--no-table" in args:  # the same captures, without stage 9c (as before it)
+            base = Locator(other) if other is not None else loc
+            ev_t, caps_t = run_set(base.with_options(table_schedule=TableSchedule(enabled=False)),
+                                   seed, make, n)
+            print(_row("  table off", seed, ev_t, caps_t), flush=True)
+            _bad(ev_t, caps_t)
         if "--side-moves" in args:  # the same captures, the side fit moving the answer
             base = Locator(other) if other is not None else loc
             moving = base.with_options(off_sphere_schedule=dataclasses.replace(

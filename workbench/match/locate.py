@@ -66,6 +66,11 @@ module with small frozen dataclasses in and out:
    taking some echoes out of the model, searched on the LoS sphere with the body
    fitted; ``ok`` (or ``ambiguous``) where it fits clearly better than the rejected
    answer and passes the goodness-of-fit test at ``false_alarm``.
+9c. **An unknown table under the receiver** (:mod:`~workbench.match.furniture`), on an
+   ``ok`` answer the screen sent to stage 9 (before the last step above): a plate centred
+   under the receiver, its gap fitted, blocking the paths through it and adding its top's
+   echo, searched on the LoS sphere; a fit away from the answer that is clearly better
+   makes the answer ``ambiguous`` at that fit (unknown furniture; docs/blocked-los.md).
 
 Where later work plugs in: every scoring call takes the ray model and the
 receiver axis explicitly (:class:`~workbench.match.refine.Problem`), so a ray
