@@ -15,6 +15,7 @@ import pytest
 from workbench.match import Locator
 from workbench.match.blocked import fit_p_value
 from workbench.match.decide import Decision
+from workbench.match.furniture import TableSchedule
 from workbench.match.offsphere import (
     OffSphereFit,
     OffSphereSchedule,
@@ -351,11 +352,16 @@ def test_an_answer_that_unknown_furniture_drove_to_the_floor_is_not_ok(office: S
     of. The table blocks the floor echo; the answer on the LoS sphere went to the floor, where
     the floor echo arrives with the LoS, and was ``ok`` 1.4 m off. A capture of the same pose
     from the foreign simulator (seed 2) does the same without the check, and is not ``ok``
-    with it (the position kept)."""
+    with it (the position kept). Stage 9c (an unknown table under the receiver,
+    :mod:`workbench.match.furniture`) now locates this capture before the check sees it, so
+    it is turned off here to test the check alone; with it, the answer is not ``ok`` either."""
     world = furnished_office(office)
     truth = np.array([2.207, 3.55, 1.131])
     cap = world.capture(truth, seed=2, snr_db=27.0)
-    loc = Locator(office)
+    default = Locator(office)
+    with_table = default.locate(cap.samples, t0_s=cap.t0_s)
+    assert with_table.status != "ok", (with_table.status, with_table.message)
+    loc = default.with_options(table_schedule=TableSchedule(enabled=False))
     without = loc.with_options(off_sphere_schedule=OffSphereSchedule(doubt=False))
     r0 = without.locate(cap.samples, t0_s=cap.t0_s)
     assert r0.status == "ok" and r0.position_m is not None
