@@ -372,21 +372,21 @@ def test_a_side_fit_clearly_better_than_the_answer_is_the_answer(office: Scene) 
     answer (without a body) clearly, but was only listed as an alternative, so the answer
     stayed ``ambiguous`` 0.8-1 m off. The geometry of dev set bench_foreign e-h 2207 #12
     (``--reseed 1200``: ``ambiguous`` 84 cm off, the side fit 0.7 cm from the truth, chi^2
-    0.69 against 1.36), the noise drawn anew. The move is an option
-    (``OffSphereSchedule.side_moves``), off by default: on held-out e-h 2307 #12 it made a
-    far-off ``ok`` (docs/blocked-los.md)."""
+    0.69 against 1.36), the noise drawn anew. The move (``OffSphereSchedule.side_moves``)
+    is on by default since the seventh session (docs/blocked-los.md); without it, the
+    answer is the sphere's, far off."""
     x = np.array([0.957937063496082, 4.998646572186263, 1.5088158993059944])
     body = person(0.6655474881670292, 4.656581759264945, facing="y", name="holder")
     cap = World.from_scene(office).capture(x, snr_db=28.2, seed=2, extra_obstacles=(body,))
     assert not cap.los_blocked
     loc = Locator(office)
-    assert not loc.options.off_sphere_schedule.side_moves
-    before = loc.locate(cap.samples, t0_s=cap.t0_s)  # the default: only a rival
-    assert before.status == "ambiguous" and before.position_m is not None
+    assert loc.options.off_sphere_schedule.side_moves
+    before = loc.with_options(off_sphere_schedule=dataclasses.replace(
+        loc.options.off_sphere_schedule, side_moves=False)).locate(cap.samples, t0_s=cap.t0_s)
+    assert before.status == "ambiguous" and before.position_m is not None  # only a rival
     assert np.linalg.norm(before.position_m - x) > 0.5  # the sphere's answer, far off
     assert any(np.linalg.norm(a - x) < 0.05 for a in before.alternatives_m)
-    r = loc.with_options(off_sphere_schedule=dataclasses.replace(
-        loc.options.off_sphere_schedule, side_moves=True)).locate(cap.samples, t0_s=cap.t0_s)
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
     assert r.status == "ok", (r.status, r.message)
     assert r.position_m is not None and np.linalg.norm(r.position_m - x) < 0.05
     assert "beside the receiver" in r.message

@@ -50,8 +50,10 @@ module with small frozen dataclasses in and out:
    reflections (or without one), ``ambiguous`` where neither is clearly better;
    then a body *beside* the receiver (the LoS clear, a wall's echoes blocked) at
    the refined modes' mirror images, a rival that makes the answer ``ambiguous``,
-   or, with ``OffSphereSchedule.side_moves`` (off by default), where it fits clearly
-   better and passes the goodness-of-fit test at ``false_alarm``, the answer itself.
+   or, with ``OffSphereSchedule.side_moves`` (on by default), where it fits clearly
+   better (beyond the number of side hypotheses tried) where the answer fits worse
+   than its weights, and passes the goodness-of-fit test at ``false_alarm``, the answer
+   itself.
    A cheap screen first (on by default; ``OffSphereSchedule.screen``)
    (:func:`~workbench.match.offsphere.screen`): the stage runs where stage 8
    rejected the fit, the fit is worse than its weights explain (chi^2 > 1), two of

@@ -68,8 +68,9 @@ mirror images in the base station's vertical planes (:func:`side_starts`) and a 
 the LoS sphere, the body in eight directions; a far side fit not clearly worse than the
 answer makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
 ``false_alarm`` is the answer (:func:`side_move`: ``ok``, or ``ambiguous`` with the fits not
-clearly worse than it; ``OffSphereSchedule.side_moves``, off by default: it made a far-off
-``ok`` on held-out data).
+clearly worse than it; ``OffSphereSchedule.side_moves``, on by default since round 2's
+seventh session: only where the answer fits worse than its weights explain and the side
+fit's gain beats the number of side hypotheses tried).
 Where the LoS sphere holds no point of the room (the first arrival is longer than the
 room allows: status ``no_los`` before), H0 is impossible and H1 is judged on its own:
 located if its fit passes the test and is unambiguous, ``no_los`` as before otherwise.
@@ -157,14 +158,17 @@ class OffSphereSchedule:
     #: Where the side test's best fit beats the answer by more than the ambiguity test's
     #: likelihood ratio and passes the goodness-of-fit test at ``LocateOptions.false_alarm``,
     #: it *is* the answer (:func:`side_move`): the estimate moves there (``ok``, or
-    #: ``ambiguous`` with the fits not clearly worse than it). False (the default): it stays
-    #: a rival of the sphere's answer (``ambiguous``, the estimate the sphere's). Measured:
-    #: dev e-h 2207 #0 and #12 (the LoS clear), ``ambiguous`` 149 and 84 cm off with a side
-    #: fit 2.5 and 0.7 cm from the truth, chi^2 0.57 against 1.70 and 0.69 against 1.36
-    #: (likelihood ratios e^42, e^25), both ``ok`` within 3 cm with it; but on new held-out
-    #: seeds (bench_foreign --reseed 1300) it made e-h 2307 #12 ``ok`` 1.03 m off (it was
-    #: ``ambiguous``), so it is off: not sound yet (docs/blocked-los.md, sixth session).
-    side_moves: bool = False
+    #: ``ambiguous`` with the fits not clearly worse than it); False: it stays a rival of the
+    #: sphere's answer (``ambiguous``, the estimate the sphere's). Measured: dev e-h 2207 #0
+    #: and #12 (the LoS clear), ``ambiguous`` 149 and 84 cm off with a side fit 2.5 and 0.7 cm
+    #: from the truth, chi^2 0.57 against 1.70 and 0.69 against 1.36 (likelihood ratios e^42,
+    #: e^25), both ``ok`` within 3 cm with it. Its first form (without ``side_move_trials``)
+    #: made held-out e-h 2307 #12 ``ok`` 1.03 m off, so it was off in round 2's sixth
+    #: session; True since the seventh (branch ehside): with ``side_move_trials``, on every
+    #: set seen (e-h 1007, 5007, 1707, 2207-2607; regression sets in docs/blocked-los.md,
+    #: "Seventh session") each move lands within 7 cm of the truth: the moves it makes
+    #: gained e^17-e^43, the wrong moves the first form made e^6, below its bound (e^12-e^14).
+    side_moves: bool = True
     #: ... and only where the sphere's answer fits worse than its weights explain on the
     #: common window (chi^2 per sample above this; 1: the stated errors', the screen's
     #: level): the side model has more freedom (a body's gap and direction at every point
