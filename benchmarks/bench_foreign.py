@@ -11,9 +11,12 @@ default (``OffSphereSchedule.screen``, on by default since round 2's fifth sessi
 ``--no-doubt``: every set located again without the last check of an ``ok`` answer
 (``OffSphereSchedule(doubt=False)``, :func:`workbench.match.offsphere.doubt`: the locator as
 before it), a row ``doubt off`` after the default's, on the same captures.
-``--side-moves``: every set located again with stage 9's side fit moving the answer where it
-fits clearly better (``OffSphereSchedule(side_moves=True)``, off by default:
-:func:`workbench.match.offsphere.side_move`), a row ``side moves``.
+``--side-moves``: every set located again with stage 9's side move the other way from the
+default (``OffSphereSchedule.side_moves``, :func:`workbench.match.offsphere.side_move`: the
+side fit is the answer where it fits clearly better; on by default since round 2's seventh
+session, so a row ``side moves off``), with its LoS-clear row on e- sets. Reseeds 2000-2300
+were run once at the end of that session (held out; benchmarks/results/obstacles_foreign.txt,
+section ehside).
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -244,12 +247,13 @@ def main() -> None:
             ev_d, caps_d = run_set(trusting, seed, make, n)
             print(_row("  doubt off", seed, ev_d, caps_d), flush=True)
             _bad(ev_d, caps_d)
-        if "--side-moves" in args:  # the same captures, the side fit moving the answer
+        if "--side-moves" in args:  # the same captures, the side move the other way
             base = Locator(other) if other is not None else loc
+            flip_m = not base.options.off_sphere_schedule.side_moves
             moving = base.with_options(off_sphere_schedule=dataclasses.replace(
-                base.options.off_sphere_schedule, side_moves=True))
+                base.options.off_sphere_schedule, side_moves=flip_m))
             ev_m, caps_m = run_set(moving, seed, make, n)
-            print(_row("  side moves", seed, ev_m, caps_m), flush=True)
+            print(_row("  side moves" + ("" if flip_m else " off"), seed, ev_m, caps_m), flush=True)
             if name.startswith("e-"):
                 idx = [i for i, c in enumerate(caps_m) if not c.los_blocked]
                 if idx:

@@ -34,8 +34,8 @@ from workbench.match.offsphere import (
 )
 from workbench.match.refine import ModeFit
 from workbench.physics.rays import RayModel
-from workbench.scene import Scene, box_obstacle
-from workbench.testing import World, furnished_office, person
+from workbench.scene import Scene, box_obstacle, load_scene
+from workbench.testing import ForeignCapture, World, furnished_office, person, random_positions
 
 
 def test_body_mask_matches_the_physics_occlusion_of_the_same_box(office: Scene,
@@ -390,3 +390,47 @@ def test_a_side_fit_clearly_better_than_the_answer_is_the_answer(office: Scene) 
     assert r.status == "ok", (r.status, r.message)
     assert r.position_m is not None and np.linalg.norm(r.position_m - x) < 0.05
     assert "beside the receiver" in r.message
+
+
+def _holder_capture(seed: int, index: int) -> tuple[np.ndarray, ForeignCapture]:
+    """Capture ``index`` of bench_foreign's set e-h (the holder's body 0.45 m behind the
+    receiver, facing a random way; benchmarks/bench_foreign.py ``holder``) drawn from
+    ``seed``: the same draws in the same order, so the same capture, noise and all."""
+    world = World.from_scene(load_scene("dijk2003-office"))
+    size, base = np.asarray(world.room_m), np.asarray(world.base_position_m)
+    rng = np.random.default_rng(seed)
+    for _ in range(index + 1):
+        while True:
+            p = random_positions(world, 1, rng)[0]
+            phi = rng.uniform(0.0, 2 * np.pi)
+            f = np.array([np.cos(phi), np.sin(phi)])
+            c = p[:2] - 0.45 * f
+            facing = "y" if abs(f[1]) >= abs(f[0]) else "x"
+            body = person(float(c[0]), float(c[1]), facing=facing, name="holder")
+            if np.all(c > 0.3) and np.all(c < size[:2] - 0.3) and not body.contains(base):
+                break
+        cap = world.capture(p, snr_db=float(rng.uniform(24.0, 30.0)), seed=rng,
+                            extra_obstacles=(body,))
+    return p, cap
+
+
+def test_held_out_e_h_2307_12_is_not_ok_1_m_off_with_side_moves_on(office: Scene) -> None:
+    """Regression (round 2, sixth session): the side move's first form (the ambiguity
+    test's likelihood ratio alone) made held-out bench_foreign e-h 2307 #12 (``--reseed
+    1300``, the LoS clear) ``ok`` 1.03 m off: the side fit 3.5 m from the sphere's answer
+    gained only e^6 (chi^2 1.18 against 1.35), the best of about 2000 side hypotheses. With
+    the move on by default since the seventh session, the bound on those trials
+    (``side_move_trials``) refuses it: the answer is not ``ok`` far off. The exact capture."""
+    truth, cap = _holder_capture(2307, 12)
+    assert not cap.los_blocked
+    loc = Locator(office)
+    sch = loc.options.off_sphere_schedule
+    assert sch.side_moves and sch.side_move_trials
+    first = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, side_move_trials=False))
+    r0 = first.locate(cap.samples, t0_s=cap.t0_s)
+    assert r0.status == "ok" and r0.position_m is not None  # what broke
+    assert np.linalg.norm(r0.position_m - truth) > 0.9
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.position_m is not None
+    assert r.status != "ok" or np.linalg.norm(r.position_m - truth) < 0.30, (r.status, r.message)
+    assert r.status == "ambiguous"  # the side fit stays a rival (as with the move off)
