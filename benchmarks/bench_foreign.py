@@ -1,7 +1,7 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
-                                       [--no-doubt] [--side-moves]
+                                       [--no-doubt] [--side-moves] [--detail]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs;
 reseeds 1300-1600 were run once in round 2's sixth session, benchmarks/results/foreign.txt).
@@ -11,6 +11,8 @@ default (``OffSphereSchedule.screen``, on by default since round 2's fifth sessi
 ``--no-doubt``: every set located again without the last check of an ``ok`` answer
 (``OffSphereSchedule(doubt=False)``, :func:`workbench.match.offsphere.doubt`: the locator as
 before it), a row ``doubt off`` after the default's, on the same captures.
+``--detail``: one line per capture of each set's default row (LoS blocked or clear, status,
+error), for figures pooled over sets.
 ``--side-moves``: every set located again with stage 9's side move the other way from the
 default (``OffSphereSchedule.side_moves``, :func:`workbench.match.offsphere.side_move`: the
 side fit is the answer where it fits clearly better; on by default since round 2's seventh
@@ -240,6 +242,8 @@ def main() -> None:
                                      errors_m=ev.errors_m[idx], elapsed_s=ev.elapsed_s[idx])
                     print(_row(f"  {label} ({len(idx)})", seed, sub, [caps[i] for i in idx]), flush=True)
         _bad(ev, caps)
+        if "--detail" in args:
+            _detail(ev, caps)
         if "--no-doubt" in args:  # the same captures, without offsphere.doubt (as before it)
             base = Locator(other) if other is not None else loc
             trusting = base.with_options(off_sphere_schedule=dataclasses.replace(
@@ -272,6 +276,13 @@ def main() -> None:
             label = "  screen on" if flip else "  screen off"
             print(_row(label, seed, ev_s, caps_s) + f"   stage 9 ran on {sent}", flush=True)
             _bad(ev_s, caps_s)
+
+
+def _detail(ev: Evaluation, caps: list[ForeignCapture]) -> None:
+    for i, c in enumerate(caps):
+        e = ev.errors_m[i]
+        print(f"    #{i:<3} {'blocked' if c.los_blocked else 'clear':<8} {ev.statuses[i]:<12} "
+              + (f"{e * 100:8.2f} cm" if np.isfinite(e) else "     nan cm"), flush=True)
 
 
 def _bad(ev: Evaluation, caps: list[ForeignCapture]) -> None:
