@@ -1,7 +1,7 @@
 """The current locator on captures from the foreign simulator (workbench.testing), per issue scenario.
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
-                                       [--no-doubt] [--side-moves] [--no-table]
+                                       [--no-doubt] [--side-moves] [--no-table] [--detail]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs;
 reseeds 1300-1600 were run once in round 2's sixth session, benchmarks/results/foreign.txt).
@@ -14,9 +14,14 @@ before it), a row ``doubt off`` after the default's, on the same captures.
 ``--no-table``: every set located again without stage 9c, the unknown table under the
 receiver (``TableSchedule(enabled=False)``, :mod:`workbench.match.furniture`: the locator as
 before it), a row ``table off`` after the default's, on the same captures.
-``--side-moves``: every set located again with stage 9's side fit moving the answer where it
-fits clearly better (``OffSphereSchedule(side_moves=True)``, off by default:
-:func:`workbench.match.offsphere.side_move`), a row ``side moves``.
+``--detail``: one line per capture of each set's default row (LoS blocked or clear, status,
+error), for figures pooled over sets.
+``--side-moves``: every set located again with stage 9's side move the other way from the
+default (``OffSphereSchedule.side_moves``, :func:`workbench.match.offsphere.side_move`: the
+side fit is the answer where it fits clearly better; on by default since round 2's seventh
+session, so a row ``side moves off``), with its LoS-clear row on e- sets. Reseeds 2000-2300
+were run once at the end of that session (held out; benchmarks/results/obstacles_foreign.txt,
+section ehside).
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -241,6 +246,8 @@ def main() -> None:
                                      errors_m=ev.errors_m[idx], elapsed_s=ev.elapsed_s[idx])
                     print(_row(f"  {label} ({len(idx)})", seed, sub, [caps[i] for i in idx]), flush=True)
         _bad(ev, caps)
+        if "--detail" in args:
+            _detail(ev, caps)
         if "--no-doubt" in args:  # the same captures, without offsphere.doubt (as before it)
             base = Locator(other) if other is not None else loc
             trusting = base.with_options(off_sphere_schedule=dataclasses.replace(
@@ -254,12 +261,13 @@ def main() -> None:
                                    seed, make, n)
             print(_row("  table off", seed, ev_t, caps_t), flush=True)
             _bad(ev_t, caps_t)
-        if "--side-moves" in args:  # the same captures, the side fit moving the answer
+        if "--side-moves" in args:  # the same captures, the side move the other way
             base = Locator(other) if other is not None else loc
+            flip_m = not base.options.off_sphere_schedule.side_moves
             moving = base.with_options(off_sphere_schedule=dataclasses.replace(
-                base.options.off_sphere_schedule, side_moves=True))
+                base.options.off_sphere_schedule, side_moves=flip_m))
             ev_m, caps_m = run_set(moving, seed, make, n)
-            print(_row("  side moves", seed, ev_m, caps_m), flush=True)
+            print(_row("  side moves" + ("" if flip_m else " off"), seed, ev_m, caps_m), flush=True)
             if name.startswith("e-"):
                 idx = [i for i, c in enumerate(caps_m) if not c.los_blocked]
                 if idx:
@@ -278,6 +286,13 @@ def main() -> None:
             label = "  screen on" if flip else "  screen off"
             print(_row(label, seed, ev_s, caps_s) + f"   stage 9 ran on {sent}", flush=True)
             _bad(ev_s, caps_s)
+
+
+def _detail(ev: Evaluation, caps: list[ForeignCapture]) -> None:
+    for i, c in enumerate(caps):
+        e = ev.errors_m[i]
+        print(f"    #{i:<3} {'blocked' if c.los_blocked else 'clear':<8} {ev.statuses[i]:<12} "
+              + (f"{e * 100:8.2f} cm" if np.isfinite(e) else "     nan cm"), flush=True)
 
 
 def _bad(ev: Evaluation, caps: list[ForeignCapture]) -> None:
