@@ -34,7 +34,12 @@ in both modes: ``TrackOptions.split_sigma``, ``split_confirms``): ``--before`` a
 with round 5's rule (no split without the range scale; with it, any fix beyond 10 cm splits
 and the far twin is reported at once), plain and (with ``--range-scale``) range-scaled, on
 the same captures; dev walks 12, 1302, 1701, 1703 were looked at, 4201-4203 held out and run
-once.
+once. Round 7 (farok: a full search where the track's fits rose clearly two captures in a
+row, ``TrackOptions.drift_chi2_ratio``, on by default only with the range scale):
+``--no-drift`` also tracks plain with the trigger on (``drift_chi2_ratio=1.5``) and (with
+``--range-scale``) range-scaled with it off (the tracker before it), on the same
+captures; 4201-4203 had become dev walks (4202 printed capture by capture), 4205-4207 were
+held out and run once.
 """
 
 from __future__ import annotations
@@ -101,7 +106,8 @@ def timed_update(tracker, c, k, x, ms, cpu, st, err) -> None:
 
 
 def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
-        cache: str | None = None, no_split: bool = False, before_too: bool = False) -> None:
+        cache: str | None = None, no_split: bool = False, before_too: bool = False,
+        no_drift: bool = False) -> None:
     scene, path, caps = cached_walk(seed, n, cache)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
@@ -118,6 +124,13 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         rate_hz=10.0, range_scale=rs, split_m=None if rs else 0.0, **old)), [], [], [], [])
         for name, rs in (("before: tracked", False), ("before: range scale", True))
         if before_too and (rs is False or range_scale)]
+    # round 7's drift trigger (TrackOptions.drift_chi2_ratio; by default on only with the
+    # range scale): the plain tracker with it on, the range-scaled one with it off
+    before += [(name, Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(
+        rate_hz=10.0, range_scale=rs, drift_chi2_ratio=drift)), [], [], [], [])
+        for name, rs, drift in (("drift 1.5: tracked", False, 1.5),
+                                ("no drift: range scale", True, 0.0))
+        if no_drift and (rs is False or range_scale)]
     ns_err, ns_st, ns_ms, ns_cpu = [], [], [], []
     sc_err, sc_st, sc_ms, sc_cpu = [], [], [], []
     un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
@@ -188,6 +201,9 @@ def main() -> None:
     ap.add_argument("--before", action="store_true",
                     help="also track with round 5's split rule (TrackOptions(split_sigma=0, "
                          "split_confirms=False); no split without the range scale)")
+    ap.add_argument("--no-drift", action="store_true",
+                    help="also track plain with TrackOptions(drift_chi2_ratio=1.5) and, with "
+                         "--range-scale, range-scaled with drift_chi2_ratio=0 (before round 7)")
     ap.add_argument("--cache", help="a directory to keep the synthesised walks in")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
@@ -195,7 +211,7 @@ def main() -> None:
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
         run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale,
-            cache=a.cache, no_split=a.no_split, before_too=a.before)
+            cache=a.cache, no_split=a.no_split, before_too=a.before, no_drift=a.no_drift)
 
 
 if __name__ == "__main__":

@@ -222,7 +222,7 @@ def test_no_track_reports_the_captures_status():
 
 
 @pytest.mark.parametrize("kw", [{"rate_hz": 0}, {"max_hypotheses": 0}, {"radial_std_m": -1},
-                                {"lost_chi2_ratio": 1.0}])
+                                {"lost_chi2_ratio": 1.0}, {"drift_chi2_ratio": -1.0}])
 def test_bad_options_are_refused(kw):
     with pytest.raises(ParameterError):
         TrackOptions(**kw).validated()
@@ -435,3 +435,53 @@ def test_a_full_search_fix_far_from_the_prediction_splits_the_track_too():
     assert old[20].status == "ambiguous" and np.linalg.norm(old[20].position_m - truth[20]) > 0.1
     plain = run(Tracker(Scripted(), dataclasses.replace(opts, split_m=0.0)), caps)
     assert plain[20].status == "ok" and np.linalg.norm(plain[20].position_m - truth[20]) > 0.1
+
+
+def _turn_caps(n: int, turn: int, decoy_chi2: list[float]) -> tuple[np.ndarray, list[dict]]:
+    """A walk at 0.8 m/s along x that turns to y at capture ``turn`` (11 m/s^2 in one capture:
+    a walker turning at a wall); from the turn on each capture has a decoy on the old line
+    (where the constant-velocity prediction goes) fitting ``decoy_chi2[k - turn]`` (the
+    truth: 1), worse capture by capture but under ``lost_chi2_ratio`` (2)."""
+    v = np.array([0.8, 0.0, 0.0])
+    start = np.array([1.0, 2.0, 1.2])
+    truth, line = [], []
+    for k in range(n):
+        line.append(start + v * k / 10.0)
+        truth.append(line[-1] if k < turn else line[turn - 1] + np.array([0, 0.8, 0]) * (k - turn + 1) / 10)
+    caps = [{"truth": x} if k < turn else {"truth": x, "decoys": [(line[k], decoy_chi2[k - turn])]}
+            for k, x in enumerate(truth)]
+    return np.array(truth), caps
+
+
+def test_a_track_sliding_on_after_a_turn_the_prediction_missed_is_not_ok_far_off_walk_4202():
+    """Issue 12, walk 4202 captures 59-63 (every mode): the walker turned at a wall (y 0.40 m,
+    10.8 m/s^2); the local region about the constant-velocity prediction no longer held the
+    receiver, and its best fit followed the old line, fitting worse capture by capture (0.85,
+    0.91, 1.31, 1.09, 1.40 against a median of 0.7: under the lost-track ratio of 2, never on
+    the region's edge). One hypothesis, 2.4 cm accuracy radius, ``ok`` up to 52 cm off until
+    the periodic full search. Now a clear rise of the track's fits two captures in a row
+    (``drift_chi2_ratio``) runs the full search, which finds the receiver."""
+    decoy = [1.3, 1.6, 1.7, 1.8, 1.9] + [1.9] * 15
+    truth, caps = _turn_caps(40, 20, decoy)
+    opts = TrackOptions(full_every=0, drift_chi2_ratio=1.5)  # no periodic full search
+    ups = run(Tracker(Scripted(), opts), caps)
+    err = [np.linalg.norm(u.position_m - x) for u, x in zip(ups, truth, strict=True)]
+    assert all(u.status == "ok" for u in ups[:20])
+    assert not any(u.status == "ok" and e > 0.3 for u, e in zip(ups, err, strict=True)), \
+        [(k, u.status, round(e, 3)) for k, (u, e) in enumerate(zip(ups, err, strict=True))][18:30]
+    # the rise is clear at 21 (the fit 1.6 after 1.3): the full search finds the receiver 23 cm
+    # from the track, a birth outside its gate, confirmed like a jump: ok within 3 captures
+    assert ups[21].status != "ok" and ups[21].searched == "full"
+    assert all(u.status == "ok" and e < 0.03 for u, e in zip(ups[23:], err[23:], strict=True))
+    # what broke: the decoy's fits stay under the lost-track ratio, the track follows it, ok
+    old = run(Tracker(Scripted(), dataclasses.replace(opts, drift_chi2_ratio=0.0)), caps)
+    assert any(u.status == "ok" and np.linalg.norm(u.position_m - x) > 0.3
+               for u, x in zip(old, truth, strict=True))
+
+
+def test_the_drift_trigger_is_on_with_the_range_scale_only_by_default():
+    # round 7's dev walks: without the range scale it cost ok answers (1302, 1703)
+    assert TrackOptions().drift_ratio == 0.0
+    assert TrackOptions(range_scale=True).drift_ratio == 1.5
+    assert TrackOptions(drift_chi2_ratio=1.5).drift_ratio == 1.5
+    assert TrackOptions(range_scale=True, drift_chi2_ratio=0.0).drift_ratio == 0.0

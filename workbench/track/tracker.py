@@ -88,6 +88,31 @@ class TrackOptions:
         capture does not.
     lost_chi2_ratio : a local fit this many times worse (chi^2 per sample) than
         the hypothesis' recent median triggers a full search.
+    drift_chi2_ratio : a full search also runs where the reported track's local fit rose
+        clearly two captures in a row: this many times its recent median (chi^2 per
+        sample), after a fit ``clear_chi2_ratio`` times the median before it. A turn the
+        constant-velocity prediction missed (a walker turning at a wall, 10 m/s^2) leaves
+        the receiver outside the local region; the posterior's best fit inside follows the
+        old line, each capture fitting worse by 1.2-1.9 times, under ``lost_chi2_ratio``
+        (walk 4202, captures 59-63: the track slid to 52 cm off, every answer ``ok`` with a
+        2.4 cm accuracy radius, until the periodic full search at 64). A single capture's
+        rise is the landscape's ripple, not a slide. 0: off. None (the default): 1.5 with
+        ``range_scale``, off without (round 7's dev walks: without the range scale the
+        trigger and the two rules below cost ``ok`` answers, 1302 -5, 1703 -9 of 200).
+    jump_rival_needs_win : (with the drift trigger on) a jump not yet confirmed makes the
+        report ``ambiguous`` only at a capture it fitted clearly better (or by
+        ``_jump_contests``); False: also wherever
+        the reported track's own fit worsened (round 4's rule). With ``drift_chi2_ratio`` the
+        full search runs exactly where the track's fits rose, so every far mirror it finds
+        would be a rival there (dev walk 12, 135-137: a mode 68 cm off, fitting 1.07 against
+        the track's 1.25, three answers lost, the track 3 cm from the truth).
+    confirm_births : (with the drift trigger on) a birth outside the reported track's gate
+        (``gate_sigma``) waits for confirmation as a jump does (``confirm_captures`` clear
+        wins in a row), also where the track could have reached it; False: only a birth
+        beyond ``_reach``. A far place found by a full search can fit clearly better two
+        captures in a row and then worse
+        (dev walk 1703, 187-189: 36 cm off, within reach, reported ``ok`` up to 57 cm once
+        the full search ran at 187).
     max_coast : captures in a row without a measurement before a track is lost.
     associate_full_fixes : a locally measured hypothesis takes a full search's fix
         inside its gate instead of its local fix where that fix's posterior (fit and
@@ -161,6 +186,9 @@ class TrackOptions:
     merge_m: float = 0.05
     full_every: int = 5
     lost_chi2_ratio: float = 2.0
+    drift_chi2_ratio: float | None = None
+    jump_rival_needs_win: bool = True
+    confirm_births: bool = True
     max_coast: int = 20
     associate_full_fixes: bool = True
     confirm_captures: int = 3
@@ -172,6 +200,13 @@ class TrackOptions:
     split_confirms: bool = True
     range_scale: bool = False
     range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
+
+    @property
+    def drift_ratio(self) -> float:
+        """``drift_chi2_ratio`` in force (0: off): None is 1.5 with ``range_scale``, off without."""
+        if self.drift_chi2_ratio is None:
+            return 1.5 if self.range_scale else 0.0
+        return float(self.drift_chi2_ratio)
 
     @property
     def split_distance_m(self) -> float:
@@ -200,6 +235,9 @@ class TrackOptions:
             raise ParameterError(f"split_sigma must be >= 0, got {self.split_sigma}")
         if not (np.isfinite(self.clear_chi2_ratio) and self.clear_chi2_ratio >= 1):
             raise ParameterError(f"clear_chi2_ratio must be >= 1, got {self.clear_chi2_ratio}")
+        if self.drift_chi2_ratio is not None and not (
+                np.isfinite(self.drift_chi2_ratio) and self.drift_chi2_ratio >= 0):
+            raise ParameterError(f"drift_chi2_ratio must be >= 0, got {self.drift_chi2_ratio}")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
             raise ParameterError("birth_evidence and ambiguity_evidence must be >= 1, "
                                  "lost_chi2_ratio > 1")
@@ -395,6 +433,19 @@ class Tracker:
                 # had drifted 9-15 cm, its fits 0.97-1.07 against 0.7-0.8 before)
                 h.confirmed = True
 
+    def _drifting(self, h: Hypothesis, f: Fix) -> bool:
+        """Whether ``h``'s local fix ``f`` continues a clear rise of its fits: ``f`` fits
+        ``drift_chi2_ratio`` times ``h``'s recent median or worse, and ``h``'s previous fit was
+        ``clear_chi2_ratio`` times the median before it (a slide after a missed turn; one
+        capture's rise is the landscape's ripple)."""
+        o = self.options
+        if o.drift_ratio <= 0 or not h.confirmed or len(h.chi2_recent) < 3:
+            return False
+        ref = max(float(np.median(h.chi2_recent)), 0.5)
+        before = max(float(np.median(h.chi2_recent[:-1])), 0.5)
+        return f.chi2 > o.drift_ratio * ref \
+            and h.chi2_recent[-1] > o.clear_chi2_ratio * before
+
     def _clearly_better(self, chi2: float, chi2_leader: float | None) -> bool:
         """A jump's fit counts as better than the reported track's: the track's chi^2 is at
         least ``clear_chi2_ratio`` times the jump's (no track fit this capture: any fit)."""
@@ -415,6 +466,8 @@ class Tracker:
         not an ambiguity the data show."""
         if h.confirmed or h.wins > 0:
             return True
+        if self.options.jump_rival_needs_win and self.options.drift_ratio > 0:
+            return False
         return self._track_worsened(best, seq)
 
     def _track_worsened(self, best: Hypothesis, seq: int) -> bool:
@@ -464,8 +517,11 @@ class Tracker:
             h = Hypothesis.born(f.position_m, self._fix_cov(f.position_m), motion=o.motion, seq=seq,
                                 log_w=log_w)
             h.chi2_recent.append(f.chi2)
-            if leader is not None and o.confirm_captures > 1 \
-                    and np.linalg.norm(f.position_m - leader.position_m) > self._reach(leader, dt):
+            if leader is not None and o.confirm_captures > 1 and (
+                    np.linalg.norm(f.position_m - leader.position_m) > self._reach(leader, dt)
+                    or (o.confirm_births and o.drift_ratio > 0 and leader.confirmed
+                        and leader.innovation(
+                        f.position_m, self._fix_cov(f.position_m))[0] > o.gate_sigma**2 * 3.0)):
                 h.confirmed = False
                 h.wins = int(f.chi2 <= chi2_min
                              and self._clearly_better(f.chi2, self._leader_chi2(leader, seq)))
@@ -711,7 +767,8 @@ class Tracker:
             if fixes:
                 h0, f0 = max(fixes, key=lambda t: (t[0].confirmed, t[0].log_w))
                 ref = float(np.median(h0.chi2_recent)) if h0.chi2_recent else f0.chi2
-                if f0.chi2 > o.lost_chi2_ratio * max(ref, 0.5) or f0.edge:
+                if f0.chi2 > o.lost_chi2_ratio * max(ref, 0.5) or f0.edge \
+                        or self._drifting(h0, f0):
                     need_full = True
             full_fixes: list[Fix] = []
             if need_full:  # 3. full search
