@@ -453,7 +453,9 @@ def _turn_caps(n: int, turn: int, decoy_chi2: list[float]) -> tuple[np.ndarray, 
     return np.array(truth), caps
 
 
-def test_a_track_sliding_on_after_a_turn_the_prediction_missed_is_not_ok_far_off_walk_4202():
+@pytest.mark.parametrize("confirm_births", [False, True])
+def test_a_track_sliding_on_after_a_turn_the_prediction_missed_is_not_ok_far_off_walk_4202(
+        confirm_births):
     """Issue 12, walk 4202 captures 59-63 (every mode): the walker turned at a wall (y 0.40 m,
     10.8 m/s^2); the local region about the constant-velocity prediction no longer held the
     receiver, and its best fit followed the old line, fitting worse capture by capture (0.85,
@@ -463,16 +465,21 @@ def test_a_track_sliding_on_after_a_turn_the_prediction_missed_is_not_ok_far_off
     (``drift_chi2_ratio``) runs the full search, which finds the receiver."""
     decoy = [1.3, 1.6, 1.7, 1.8, 1.9] + [1.9] * 15
     truth, caps = _turn_caps(40, 20, decoy)
-    opts = TrackOptions(full_every=0, drift_chi2_ratio=1.5)  # no periodic full search
+    opts = TrackOptions(full_every=0, drift_chi2_ratio=1.5,  # no periodic full search
+                        confirm_births=confirm_births)
     ups = run(Tracker(Scripted(), opts), caps)
     err = [np.linalg.norm(u.position_m - x) for u, x in zip(ups, truth, strict=True)]
     assert all(u.status == "ok" for u in ups[:20])
     assert not any(u.status == "ok" and e > 0.3 for u, e in zip(ups, err, strict=True)), \
         [(k, u.status, round(e, 3)) for k, (u, e) in enumerate(zip(ups, err, strict=True))][18:30]
     # the rise is clear at 21 (the fit 1.6 after 1.3): the full search finds the receiver 23 cm
-    # from the track, a birth outside its gate, confirmed like a jump: ok within 3 captures
-    assert ups[21].status != "ok" and ups[21].searched == "full"
-    assert all(u.status == "ok" and e < 0.03 for u, e in zip(ups[23:], err[23:], strict=True))
+    # from the track, a birth outside its gate; it takes over at the next capture, or (with
+    # confirm_births) is confirmed like a jump first: ok within 3 captures
+    assert ups[21].searched == "full"
+    if confirm_births:
+        assert ups[21].status != "ok"
+    done = 23 if confirm_births else 22
+    assert all(u.status == "ok" and e < 0.03 for u, e in zip(ups[done:], err[done:], strict=True))
     # what broke: the decoy's fits stay under the lost-track ratio, the track follows it, ok
     old = run(Tracker(Scripted(), dataclasses.replace(opts, drift_chi2_ratio=0.0)), caps)
     assert any(u.status == "ok" and np.linalg.norm(u.position_m - x) > 0.3

@@ -98,7 +98,8 @@ class TrackOptions:
         2.4 cm accuracy radius, until the periodic full search at 64). A single capture's
         rise is the landscape's ripple, not a slide. 0: off. None (the default): 1.5 with
         ``range_scale``, off without (round 7's dev walks: without the range scale the
-        trigger and the two rules below cost ``ok`` answers, 1302 -5, 1703 -9 of 200).
+        trigger made dev walk 1703's answers 189-193 ``ok`` up to 67 cm off and cost 5 of
+        its 200 ``ok`` answers; ``confirm_births`` removes those at a cost of 9).
     jump_rival_needs_win : (with the drift trigger on) a jump not yet confirmed makes the
         report ``ambiguous`` only at a capture it fitted clearly better (or by
         ``_jump_contests``); False: also wherever
@@ -111,8 +112,10 @@ class TrackOptions:
         wins in a row), also where the track could have reached it; False: only a birth
         beyond ``_reach``. A far place found by a full search can fit clearly better two
         captures in a row and then worse
-        (dev walk 1703, 187-189: 36 cm off, within reach, reported ``ok`` up to 57 cm once
-        the full search ran at 187).
+        (dev walk 1703 without the range scale, 187-189: 36 cm off, within reach, reported
+        ``ok`` up to 57 cm once the full search ran at 187). Off by default: with the range
+        scale it cost ``ok`` answers on the dev walks (1302: 188 against 193 of 200; 1703
+        196 against 198) and the range-scaled walks had no far ``ok`` without it.
     max_coast : captures in a row without a measurement before a track is lost.
     associate_full_fixes : a locally measured hypothesis takes a full search's fix
         inside its gate instead of its local fix where that fix's posterior (fit and
@@ -188,7 +191,7 @@ class TrackOptions:
     lost_chi2_ratio: float = 2.0
     drift_chi2_ratio: float | None = None
     jump_rival_needs_win: bool = True
-    confirm_births: bool = True
+    confirm_births: bool = False
     max_coast: int = 20
     associate_full_fixes: bool = True
     confirm_captures: int = 3
