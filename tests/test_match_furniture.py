@@ -130,3 +130,100 @@ def test_table_schedule_is_validated() -> None:
                 dict(coarse_stride=0), dict(lattices=((0.1, 0.0, False),))):
         with pytest.raises(ParameterError):
             TableSchedule(**bad).validated()  # type: ignore[arg-type]
+
+
+def test_plate_blocking_kernel_gives_stage_9s_answer(office: Scene) -> None:
+    """Stage 9c's own blocking kernel (the copies listed per image, the z slab once per z cell,
+    early exits) zeroes exactly the rays stage 9's kernel zeroes, and both agree with the
+    numpy slab test written separately (offsphere.blocked_by_body); receivers up to the walls,
+    so plates that stick out of the room are in the cases."""
+    from workbench.match.furniture import _copy_lists, _remove_blocked_early
+    from workbench.match.offsphere import _copies, _remove_blocked, blocked_by_body
+
+    model = RayModel.build(office)
+    room = np.asarray(office.room.size_m, dtype=float)
+    src = np.ascontiguousarray(model.source_positions(), dtype=float)
+    cell = np.floor(src / room[None, :]).astype(np.int64)
+    copies = _copies(2).astype(np.int64)
+    gptr, gkz, cptr, which = _copy_lists(cell, copies)
+    rng = np.random.default_rng(11)
+    x = np.column_stack([rng.uniform(0.01, room[0] - 0.01, 300), rng.uniform(0.01, room[1] - 0.01, 300),
+                         rng.uniform(0.5, 2.0, 300)])
+    top = x[:, 2] - rng.uniform(0.08, 0.5, 300)
+    lo = np.column_stack([x[:, :2] - 0.5, top - 0.04])
+    hi = np.column_stack([x[:, :2] + 0.5, top])
+    amp = np.ascontiguousarray(model.rays(x).amplitude)
+    a_ref, a_new = amp.copy(), amp.copy()
+    _remove_blocked(x, src, cell, lo, hi, room, copies, a_ref)
+    _remove_blocked_early(x, src, gptr, gkz, cptr, which, lo, hi, room, copies, a_new)
+    assert np.array_equal(a_ref, a_new)
+    cut = (amp != 0) & (a_new == 0)
+    assert 0.05 < cut.mean() < 0.95  # the plates block many paths, not all
+    slow = blocked_by_body(x[:40], src, lo[:40], hi[:40], room, copy_order=2)
+    assert np.array_equal(cut[:40], slow[:40] & (amp[:40] != 0))
+
+
+def test_grid_scores_and_floor_ray_give_table_scores_values(office: Scene,
+                                                            e1605_8: ForeignCapture) -> None:
+    """grid_scores (each receiver's rays once for all gaps) gives table_scores' values row by
+    row (-inf where the plate's top is below min_top_m), and _floor_ray the ray model's floor
+    column."""
+    from workbench.match.furniture import _FLOOR, _floor_ray, grid_scores
+
+    loc = Locator(office)
+    r = loc.locate(e1605_8.samples, t0_s=e1605_8.t0_s)
+    assert r.context is not None
+    sch = TableSchedule()
+    kw = dict(axis=loc.receiver_axis, base_m=np.asarray(office.base_position_m, dtype=float),
+              room_m=np.asarray(office.room.size_m, dtype=float), sch=sch, interp=True)
+    rng = np.random.default_rng(5)
+    x = np.column_stack([rng.uniform(0.2, 3.0, 30), rng.uniform(0.2, 4.0, 30), rng.uniform(0.35, 1.5, 30)])
+    gaps = np.array([0.1, 0.25, 0.6])
+    got = grid_scores(loc.model, x, gaps, loc.model.speed_m_s, r.context, loc.table, **kw)  # type: ignore[arg-type]
+    for k, g in enumerate(gaps):
+        ok = x[:, 2] - g >= sch.min_top_m
+        want = table_scores(loc.model, x[ok], np.full(int(ok.sum()), g), loc.model.speed_m_s,
+                            r.context, loc.table, **kw)  # type: ignore[arg-type]
+        assert np.array_equal(got[ok, k], want) and np.all(got[~ok, k] == -np.inf)
+    assert np.isfinite(got).sum() > 30 and np.isinf(got).sum() > 0
+    floor = int(np.flatnonzero(np.all(loc.model.images.wall_counts == _FLOOR, axis=1))[0])
+    d, a = _floor_ray(loc.model, x, loc.receiver_axis, floor)
+    full = loc.model.rays(x, receiver_axis=loc.receiver_axis)
+    assert np.allclose(d, full.distance[:, floor], rtol=1e-6, atol=0)
+    assert np.allclose(a, full.amplitude[:, floor], rtol=1e-5, atol=0)
+
+
+def test_table_search_skips_only_modes_that_cannot_end_far(office: Scene,
+                                                           e1605_8: ForeignCapture) -> None:
+    """With the answer given, table_search drops modes that cannot end more than far_m from it:
+    the fits farther than far_m, and so judge_table's verdict, are those of the full search."""
+    from workbench.match.furniture import table_search
+
+    loc = Locator(office)
+    seen: list[tuple] = []
+    orig = loc._table
+
+    def hook(dec, grid, ctx_coarse, ctx, axis, k_eff):  # type: ignore[no-untyped-def]
+        seen.append((dec, grid.positions, grid.index, ctx_coarse, ctx, axis, k_eff))
+        return orig(dec, grid, ctx_coarse, ctx, axis, k_eff)
+
+    loc._table = hook  # type: ignore[method-assign]
+    loc.locate(e1605_8.samples, t0_s=e1605_8.t0_s)
+    assert len(seen) == 1
+    dec, pos, index, ctx_coarse, ctx, axis, k_eff = seen[0]
+    kw = dict(base_m=np.asarray(office.base_position_m, dtype=float),
+              room_m=np.asarray(office.room.size_m, dtype=float), speed_m_s=dec.best.speed_m_s,
+              ctx_coarse=ctx_coarse, ctx=ctx, table_coarse=loc.table_coarse, table=loc.table,
+              axis=axis, sch=TableSchedule())
+    sep = loc.options.separation_m
+    full = table_search(loc.model, pos, index, **kw)  # type: ignore[arg-type]
+    cut = table_search(loc.model, pos, index, answer_m=dec.best.position_m, far_m=sep, **kw)  # type: ignore[arg-type]
+
+    def far(fits: list[TableFit]) -> list[tuple[list[float], float, float]]:
+        return [(f.position_m.tolist(), f.gap_m, f.chi2) for f in fits
+                if np.linalg.norm(f.position_m - dec.best.position_m) > sep]
+
+    assert far(full) and far(cut) == far(full) and len(cut) <= len(full)
+    jk = dict(k_eff=k_eff, evidence=loc.options.ambiguity_evidence, separation_m=sep)
+    a, b = judge_table(dec, full, **jk), judge_table(dec, cut, **jk)  # type: ignore[arg-type]
+    assert a.status == b.status == "ambiguous" and a.message == b.message

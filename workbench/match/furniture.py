@@ -35,18 +35,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
+from .._jit import kernel
 from ..errors import ParameterError
+from ..physics._kernels import N_BEAM, rays_kernel
 from ..physics.rays import RayModel
 from . import _kernels as K
 from .decide import Decision
 from .measure import MatchContext
-from .offsphere import _copies, _lattice, _remove_blocked, quasi_delta
+from .offsphere import _copies, _lattice, quasi_delta
 from .pulse import PulseTable
 from .refine import ModeFit
 
-__all__ = ["TableFit", "TableSchedule", "judge_table", "table_scores", "table_search"]
+__all__ = ["TableFit", "TableSchedule", "grid_scores", "judge_table", "table_scores", "table_search"]
 
 #: Wall counts (x0, x1, y0, y1, z0, z1) of the first-order floor image.
 _FLOOR = np.array([0, 0, 0, 0, 1, 0])
@@ -119,48 +122,224 @@ def table_scores(model: RayModel, x: np.ndarray, gaps: np.ndarray, speed_m_s: fl
     (``sch.half_m``, ``sch.reflection``) ``gaps`` (N,) below it: the scene's rays minus those
     the plate blocks, plus the plate's echo where its reflection point lies on the plate."""
     out = np.empty(x.shape[0])
+    st = _setup(model, room_m, sch)
+    for i in range(0, x.shape[0], chunk):
+        xs = np.ascontiguousarray(x[i:i + chunk], dtype=float)
+        rays = model.rays(xs, receiver_axis=axis)
+        out[i:i + chunk] = _plate_rows(model, st, xs, np.asarray(gaps[i:i + chunk], dtype=float),
+                                       rays.distance, rays.amplitude, speed_m_s, ctx, table,
+                                       axis=axis, base_m=base_m, sch=sch, interp=interp)
+    return out
+
+
+def grid_scores(model: RayModel, x: np.ndarray, gaps: np.ndarray, speed_m_s: float,
+                ctx: MatchContext, table: PulseTable, *, axis: np.ndarray, base_m: np.ndarray,
+                room_m: np.ndarray, sch: TableSchedule, interp: bool, chunk: int = 512
+                ) -> np.ndarray:
+    """(N, G) :func:`table_scores` of every receiver x (N, 3) with every gap ``gaps`` (G,), -inf
+    where the plate's top would be below ``sch.min_top_m``; each receiver's rays computed once
+    for all its gaps (the same values as table_scores row by row)."""
+    gs = np.asarray(gaps, dtype=float)
+    out = np.full((x.shape[0], gs.size), -np.inf)
+    st = _setup(model, room_m, sch)
+    for i in range(0, x.shape[0], chunk):
+        xs = np.ascontiguousarray(x[i:i + chunk], dtype=float)
+        rays = model.rays(xs, receiver_axis=axis)
+        for k, g in enumerate(gs):
+            ok = xs[:, 2] - g >= sch.min_top_m
+            if not ok.any():
+                continue
+            out[i + np.flatnonzero(ok), k] = _plate_rows(
+                model, st, np.ascontiguousarray(xs[ok]), np.full(int(ok.sum()), g),
+                rays.distance[ok], rays.amplitude[ok], speed_m_s, ctx, table, axis=axis,
+                base_m=base_m, sch=sch, interp=interp)
+    return out
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What :func:`_plate_rows` needs of the model and the room, worked out once per call."""
+
+    src: np.ndarray
+    room: np.ndarray
+    copies: np.ndarray
+    gptr: np.ndarray
+    gkz: np.ndarray
+    cptr: np.ndarray
+    which: np.ndarray
+    floor: int
+    g_floor: float
+
+
+def _setup(model: RayModel, room_m: np.ndarray, sch: TableSchedule) -> _Setup:
     src = np.ascontiguousarray(model.source_positions(), dtype=float)
     room = np.ascontiguousarray(room_m, dtype=float)
     cell = np.floor(src / room[None, :]).astype(np.int64)
     copies = _copies(sch.copy_order).astype(np.int64)
+    gptr, gkz, cptr, which = _copy_lists(cell, copies)
     floor = int(np.flatnonzero(np.all(model.images.wall_counts == _FLOOR, axis=1))[0])
-    g_floor = float(model.gamma[floor])
+    return _Setup(src, room, copies, gptr, gkz, cptr, which, floor, float(model.gamma[floor]))
+
+
+def _plate_rows(model: RayModel, st: _Setup, xs: np.ndarray, g: np.ndarray,
+                distance: np.ndarray, amplitude: np.ndarray, speed_m_s: float,
+                ctx: MatchContext, table: PulseTable, *, axis: np.ndarray, base_m: np.ndarray,
+                sch: TableSchedule, interp: bool) -> np.ndarray:
+    """(P,) match values of receivers xs (P, 3) with plates g (P,) below them, given the
+    scene's rays at xs (``distance``, ``amplitude`` (P, M) float32)."""
     base = np.asarray(base_m, dtype=float)
-    for i in range(0, x.shape[0], chunk):
-        xs = np.ascontiguousarray(x[i:i + chunk], dtype=float)
-        g = np.asarray(gaps[i:i + chunk], dtype=float)
-        top = xs[:, 2] - g
-        rays = model.rays(xs, receiver_axis=axis)
-        lo = np.column_stack([xs[:, :2] - sch.half_m, top - sch.thickness_m])
-        hi = np.column_stack([xs[:, :2] + sch.half_m, top])
-        amp = np.ascontiguousarray(rays.amplitude.copy())
-        _remove_blocked(xs, src, cell, lo, hi, room, copies, amp)
-        # the echo off the plate's top: the floor image's ray at x moved down by 2 top
-        low = xs.copy()
-        low[:, 2] -= 2.0 * top
-        echo = model.rays(low, receiver_axis=axis)
-        t = g / (g + base[2] - top)  # where the path from x to the image meets the plane
-        on = np.all(np.abs(t[:, None] * (base[None, :2] - xs[:, :2])) <= sch.half_m, axis=1)
-        a_echo = echo.amplitude[:, floor] * (sch.reflection / g_floor) * on
-        dist = np.ascontiguousarray(np.column_stack([rays.distance, echo.distance[:, floor]]),
-                                    dtype=np.float32)
-        amp2 = np.ascontiguousarray(np.column_stack([amp, a_echo]), dtype=np.float32)
-        K.scores(dist, amp2, np.full(xs.shape[0], 1.0 / speed_m_s), ctx.t_origin_s,
-                 ctx.sample_period_s, table.re, table.im, table.center, table.phases,
-                 table.carrier_hz, table.cis_re, table.cis_im, ctx.comp, ctx.s, ctx.w, K.WLS,
-                 ctx.lag, interp, out[i:i + chunk])
+    top = xs[:, 2] - g
+    lo = np.column_stack([xs[:, :2] - sch.half_m, top - sch.thickness_m])
+    hi = np.column_stack([xs[:, :2] + sch.half_m, top])
+    amp = np.ascontiguousarray(amplitude, dtype=np.float32).copy()
+    _remove_blocked_early(xs, st.src, st.gptr, st.gkz, st.cptr, st.which, lo, hi, st.room,
+                          st.copies, amp)
+    # the echo off the plate's top: the floor image's ray at x moved down by 2 top
+    low = xs.copy()
+    low[:, 2] -= 2.0 * top
+    e_dist, e_amp = _floor_ray(model, low, axis, st.floor)
+    t = g / (g + base[2] - top)  # where the path from x to the image meets the plane
+    on = np.all(np.abs(t[:, None] * (base[None, :2] - xs[:, :2])) <= sch.half_m, axis=1)
+    a_echo = e_amp * (sch.reflection / st.g_floor) * on
+    dist = np.ascontiguousarray(np.column_stack([distance, e_dist]), dtype=np.float32)
+    amp2 = np.ascontiguousarray(np.column_stack([amp, a_echo]), dtype=np.float32)
+    out = np.empty(xs.shape[0])
+    K.scores(dist, amp2, np.full(xs.shape[0], 1.0 / speed_m_s), ctx.t_origin_s,
+             ctx.sample_period_s, table.re, table.im, table.center, table.phases,
+             table.carrier_hz, table.cis_re, table.cis_im, ctx.comp, ctx.s, ctx.w, K.WLS,
+             ctx.lag, interp, out)
     return out
+
+
+def _floor_ray(model: RayModel, x: np.ndarray, axis: np.ndarray, floor: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) float32 distance and amplitude of image ``floor``'s ray at receivers x (P, 3): column
+    ``floor`` of ``model.rays(x)``, computed alone (the ray kernel over that one image) where the
+    scene has no obstacles; the whole ray model's otherwise (its fused obstacle pass)."""
+    if model.obstacles is not None and model.copies is not None:
+        r = model.rays(x, receiver_axis=axis)
+        return r.distance[:, floor], r.amplitude[:, floor]
+    xf = np.ascontiguousarray(np.atleast_2d(np.asarray(x, dtype=np.float32)))
+    v = np.ascontiguousarray(np.broadcast_to(np.asarray(axis, float), xf.shape), dtype=np.float32)
+    d = np.empty((xf.shape[0], 1), dtype=np.float32)
+    a = np.empty_like(d)
+    beta = model.alpha_db_per_m * np.log(10.0) / 20.0
+    rays_kernel(xf, v, np.ascontiguousarray(model.source_m[:, floor:floor + 1]),
+                np.ascontiguousarray(model.source_axes[:, floor:floor + 1]),
+                np.ascontiguousarray(model.source_gamma[floor:floor + 1]),
+                model.tx_beam.padded(N_BEAM), model.rx_beam.padded(N_BEAM), np.float32(beta),
+                np.float32(model.max_distance), d, a)
+    return d[:, 0], a[:, 0]
+
+
+def _copy_lists(cell: np.ndarray, copies: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The copies each image's path is tested against (those between the room, cell 0, and the
+    image's cell ``cell[m]`` on every axis: the test
+    :func:`~workbench.match.offsphere._remove_blocked` makes for each receiver; it depends on
+    the image only), grouped by their cell's z index: ``gptr`` (M + 1,) image m's groups,
+    ``gkz`` (G,) each group's z index, ``cptr`` (G + 1,) its entries in ``which``, the copies'
+    indices."""
+    lo = np.minimum(cell, 0)[:, None, :]
+    hi = np.maximum(cell, 0)[:, None, :]
+    within = np.all((copies[None] >= lo) & (copies[None] <= hi), axis=2)  # (M, C)
+    perm = np.argsort(copies[:, 2], kind="stable")
+    ws = within[:, perm]  # copies ordered by z index
+    kzs = np.unique(copies[:, 2])
+    counts = np.stack([ws[:, copies[perm, 2] == kz].sum(axis=1) for kz in kzs], axis=1)  # (M, K)
+    m_idx, k_idx = np.nonzero(counts)  # row-major: image by image, z ascending
+    gptr = np.concatenate([[0], np.cumsum(np.count_nonzero(counts, axis=1))]).astype(np.int64)
+    cptr = np.concatenate([[0], np.cumsum(counts[m_idx, k_idx])]).astype(np.int64)
+    which = perm[np.nonzero(ws)[1]].astype(np.int64)
+    return gptr, kzs[k_idx].astype(np.int64), cptr, which
+
+
+@kernel(parallel=True, error_model="numpy")
+def _remove_blocked_early(x: np.ndarray, src: np.ndarray, gptr: np.ndarray, gkz: np.ndarray,
+                          cptr: np.ndarray, which: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                          room: np.ndarray, copies: np.ndarray, amp: np.ndarray) -> None:
+    """:func:`~workbench.match.offsphere._remove_blocked` (zero amp[n, m] where the path from
+    src[m] to x[n] crosses a copy of box lo[n]..hi[n]), the same answer sooner: each image's
+    copies listed once (:func:`_copy_lists`), not sought among all for every receiver; the
+    slab test's z axis first, once for all copies in the same z cell (the plate is 0.04 m
+    thick: most paths miss its z slab); and a copy's test stops at the first axis that rules
+    the crossing out (t_in only grows and t_out only shrinks from axis to axis, so the verdict
+    cannot come back)."""
+    n_x, n_m = amp.shape
+    for n in numba.prange(n_x):
+        for m in range(n_m):
+            if amp[n, m] == 0.0:
+                continue
+            hit = False
+            vz = src[m, 2] - x[n, 2]
+            for gi in range(gptr[m], gptr[m + 1]):
+                k = gkz[gi]
+                if k % 2 == 0:
+                    b0 = k * room[2] + lo[n, 2]
+                    b1 = k * room[2] + hi[n, 2]
+                else:
+                    b0 = (k + 1) * room[2] - hi[n, 2]
+                    b1 = (k + 1) * room[2] - lo[n, 2]
+                if abs(vz) < 1e-12:
+                    if x[n, 2] < b0 or x[n, 2] > b1:
+                        continue
+                    tz_in, tz_out = -np.inf, np.inf
+                else:
+                    t1 = (b0 - x[n, 2]) / vz
+                    t2 = (b1 - x[n, 2]) / vz
+                    tz_in = max(-np.inf, min(t1, t2))
+                    tz_out = min(np.inf, max(t1, t2))
+                if not (tz_in < tz_out and tz_out > 0.0 and tz_in < 1.0):
+                    continue
+                for q in range(cptr[gi], cptr[gi + 1]):
+                    c = which[q]
+                    t_in, t_out = tz_in, tz_out
+                    for j in range(2):
+                        a = 1 - j
+                        k = copies[c, a]
+                        if k % 2 == 0:
+                            b0 = k * room[a] + lo[n, a]
+                            b1 = k * room[a] + hi[n, a]
+                        else:
+                            b0 = (k + 1) * room[a] - hi[n, a]
+                            b1 = (k + 1) * room[a] - lo[n, a]
+                        v = src[m, a] - x[n, a]
+                        if abs(v) < 1e-12:
+                            if x[n, a] < b0 or x[n, a] > b1:
+                                t_in, t_out = np.inf, -np.inf
+                                break
+                            continue
+                        t1 = (b0 - x[n, a]) / v
+                        t2 = (b1 - x[n, a]) / v
+                        t_in = max(t_in, min(t1, t2))
+                        t_out = min(t_out, max(t1, t2))
+                        if not (t_in < t_out and t_out > 0.0 and t_in < 1.0):
+                            break
+                    if t_in < t_out and t_out > 0.0 and t_in < 1.0:
+                        hit = True
+                        break
+                if hit:
+                    break
+            if hit:
+                amp[n, m] = 0.0
 
 
 def table_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
                  base_m: np.ndarray, room_m: np.ndarray, speed_m_s: float,
                  ctx_coarse: MatchContext, ctx: MatchContext, table_coarse: PulseTable,
-                 table: PulseTable, axis: np.ndarray, sch: TableSchedule) -> list[TableFit]:
+                 table: PulseTable, axis: np.ndarray, sch: TableSchedule,
+                 answer_m: np.ndarray | None = None, far_m: float = 0.0) -> list[TableFit]:
     """H3's modes, best first: the LoS sphere's candidates (N, 3) (``index`` (N, 2) their
     grid indices; every ``coarse_stride``-th in each) x the coarse gaps (coarse signature),
     the best ``n_modes`` receivers ``separation_m`` apart, each refined: the gap fitted
     (``gaps_m``), the lattices with that gap, the gap again after the first; chi^2 on
-    ``ctx`` at full rate. Plates whose top is below ``min_top_m`` are not tried."""
+    ``ctx`` at full rate. Plates whose top is below ``min_top_m`` are not tried.
+
+    With ``answer_m`` (3,), a mode whose refined fit cannot end more than ``far_m`` from it (its
+    coarse receiver, or its fit after a lattice, nearer than ``far_m`` less the reach of the
+    lattices left, :func:`_reach`) is refined no further and not returned: :func:`judge_table`
+    (with ``separation_m = far_m``) looks only at fits farther than that, so its verdict is the
+    same without them."""
     keep = np.all(np.asarray(index) % sch.coarse_stride == 0, axis=1)
     x = np.asarray(candidates, dtype=float)[keep]
     if len(x) == 0:
@@ -172,12 +351,8 @@ def table_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
                             room_m=room_m, sch=sch, interp=full)
 
     cg = np.asarray(sch.coarse_gaps_m, dtype=float)
-    xs, gs = np.repeat(x, cg.size, axis=0), np.tile(cg, len(x))
-    ok = xs[:, 2] - gs >= sch.min_top_m
-    val = np.full(xs.shape[0], -np.inf)
-    if ok.any():
-        val[ok] = h(xs[ok], gs[ok], False)
-    per = val.reshape(len(x), cg.size)
+    per = grid_scores(model, x, cg, speed_m_s, ctx_coarse, table_coarse, axis=axis,
+                      base_m=base_m, room_m=room_m, sch=sch, interp=False)
     best = per.max(axis=1)
     modes: list[int] = []
     for j in np.argsort(-best):
@@ -192,17 +367,29 @@ def table_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
 
     def fit_gap(p: np.ndarray, g: float) -> float:
         """The best gap under receiver p (g where no plate stands high enough)."""
-        ok = p[2] - fg >= sch.min_top_m
-        if not ok.any():
+        v = grid_scores(model, p[None], fg, speed_m_s, ctx_coarse, table_coarse, axis=axis,
+                        base_m=base_m, room_m=room_m, sch=sch, interp=False)[0]
+        if not np.isfinite(v).any():
             return g
-        v = h(np.repeat(p[None], int(ok.sum()), axis=0), fg[ok], False)
-        return float(fg[ok][int(np.argmax(v))])
+        return float(fg[int(np.argmax(v))])
 
     fits = []
+    reach = [_reach(sch, n) for n in range(len(sch.lattices) + 1)]
+
+    def stays_near(q: np.ndarray, n: int) -> bool:
+        """Whether a fit from q, lattices n on, ends within far_m of the answer."""
+        return answer_m is not None and float(np.linalg.norm(q - answer_m)) + reach[n] <= far_m
+
     for j in modes:
+        if stays_near(x[j], 0):
+            continue  # its fit stays within far_m of the answer: the verdict ignores it
         p, g = x[j], float(cg[int(np.argmax(per[j]))])
         g = fit_gap(p, g)
+        dropped = False
         for n, (half, step, full) in enumerate(sch.lattices):
+            if n > 0 and stays_near(p, n):
+                dropped = True  # as above, from the lattice reached
+                break
             pts = _lattice(p, half, step)
             # the plate moves with the receiver: its top stays at min_top_m or above
             pts = pts[np.all((pts > lo_room) & (pts < hi_room), axis=1)
@@ -213,10 +400,20 @@ def table_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
             p = pts[int(np.argmax(v))]
             if n == 0:
                 g = fit_gap(p, g)
+        if dropped:
+            continue
         chi2 = -float(h(p[None], np.array([g]), True)[0])
         fits.append(TableFit(position_m=p, gap_m=g, chi2=chi2))
     fits.sort(key=lambda f: f.chi2)
     return fits
+
+
+def _reach(sch: TableSchedule, start: int = 0) -> float:
+    """The farthest (m) :func:`table_search`'s lattices ``start`` on can move a mode: each
+    lattice's points lie within its half-width of the last best per axis (``_lattice``'s
+    arange, its rounding allowed for), so the sum of half-widths per axis, sqrt(3) times that."""
+    per_axis = sum(half for half, _, _ in sch.lattices[start:])
+    return float(np.sqrt(3.0) * per_axis * (1.0 + 1e-9) + 1e-9)
 
 
 def judge_table(dec: Decision, fits: list[TableFit], *, k_eff: float, evidence: float,

@@ -569,7 +569,8 @@ class Locator:
                             room_m=np.asarray(self.scene.room.size_m, dtype=float),
                             speed_m_s=dec.best.speed_m_s, ctx_coarse=ctx_coarse, ctx=ctx,
                             table_coarse=self.table_coarse, table=self.table, axis=axis,
-                            sch=opt.table_schedule)
+                            sch=opt.table_schedule, answer_m=dec.best.position_m,
+                            far_m=opt.separation_m)
         return judge_table(dec, fits, k_eff=k_eff, evidence=opt.ambiguity_evidence,
                            separation_m=opt.separation_m)
 
