@@ -42,7 +42,7 @@ def _dev_list() -> dict[tuple[str, int], list[int]]:
     txt = RESULTS.read_text().split("DEVELOPMENT, per capture")[1]
     want: dict[tuple[str, int], list[int]] = {}
     cur = None
-    for line in txt.splitlines():
+    for line in txt.splitlines()[1:]:  # the header line's rest first
         m = re.match(r"# (.+) seed (\d+)$", line)
         if m:
             cur = (m.group(1).strip(), int(m.group(2)))
