@@ -149,7 +149,9 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
         print("    warning:", w)
     for k, vp in enumerate(getattr(res, "valley_profiles", [])):
         sd = np.sqrt(np.diag(vp.cov))
-        print(f"    joint profile round {k} ({'a bowl' if vp.bowl else 'NO BOWL'}): vertex "
+        kind = ("a bowl" if vp.bowl else "NO BOWL" + (", held " + ", ".join(getattr(vp, "held", []))
+                                                      if getattr(vp, "held", []) else ""))
+        print(f"    joint profile round {k} ({kind}): vertex "
               + ", ".join(f"{n} {v:.4f} +- {s_:.4f}" for n, v, s_ in zip(vp.names, vp.vertex, sd,
                                                                           strict=True)))
         print("      " + "  ".join("/".join(f"{v:.4g}" for v in p) + f":{c - vp.costs.min():.0f}"

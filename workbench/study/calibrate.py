@@ -50,6 +50,7 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from itertools import combinations
 from typing import Any
 
 import numpy as np
@@ -654,52 +655,146 @@ def _quadratic_terms(u: np.ndarray) -> np.ndarray:
     return np.column_stack(cols)
 
 
+def _gradient_hessian(b: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """A quadratic's coefficients (those of :func:`_quadratic_terms`) -> its gradient at
+    the origin and its Hessian."""
+    g = b[1:1 + d]
+    h = np.zeros((d, d))
+    k = 1 + d
+    for i in range(d):
+        for j in range(i, d):
+            h[i, j] += b[k] if i != j else 2 * b[k]
+            h[j, i] = h[i, j]
+            k += 1
+    return g, h
+
+
+def _quadratic_fit(u: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares quadratic's coefficients through ``costs`` at ``u`` (n, d) and their
+    covariance (from the points' scatter about the surface)."""
+    a = _quadratic_terms(u)
+    if len(u) <= a.shape[1]:
+        raise ParameterError("a quadratic surface needs more points than coefficients")
+    beta, *_ = np.linalg.lstsq(a, costs, rcond=None)
+    resid = costs - a @ beta
+    s2 = float(resid @ resid) / (len(u) - a.shape[1])
+    return beta, s2 * np.linalg.pinv(a.T @ a)
+
+
+def _delta_cov(f: Callable[[np.ndarray], np.ndarray], beta: np.ndarray,
+               cov_beta: np.ndarray) -> np.ndarray:
+    """The covariance of ``f(beta)`` by the delta method (central differences)."""
+    cols = []
+    for k in range(beta.size):
+        e = np.zeros(beta.size)
+        e[k] = 1e-6 * max(1.0, abs(beta[k]))
+        cols.append((f(beta + e) - f(beta - e)) / (2 * e[k]))
+    jac = np.column_stack(cols)
+    return jac @ cov_beta @ jac.T
+
+
+#: A surface curves along a set of coordinates: the smallest eigenvalue of its Hessian above
+#: this fraction of the whole Hessian's largest (in the design's half-width units, over
+#: which a direction with eigenvalue e rises e/2 from the centre to the box's edge).
+_CURVE_TOL = 1e-3
+
+
 def surface_vertex(u: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     """The minimum of the least-squares quadratic through costs at points ``u`` (n, d), its
     covariance (the coefficients' covariance from the points' scatter about the surface,
     propagated by the delta method) and whether the surface is a bowl (positive definite
-    Hessian). Not a bowl: the best point, an infinite covariance and False."""
+    Hessian, its smallest eigenvalue above :data:`_CURVE_TOL` times its largest: a bowl
+    flat along one direction is none). Not a bowl: the best point, an infinite covariance
+    and False (:func:`partial_vertex` then keeps the directions that curve)."""
     u, costs = np.asarray(u, dtype=float), np.asarray(costs, dtype=float)
-    n, d = u.shape
-    a = _quadratic_terms(u)
-    if n <= a.shape[1]:
-        raise ParameterError("a quadratic surface needs more points than coefficients")
-    beta, *_ = np.linalg.lstsq(a, costs, rcond=None)
-    resid = costs - a @ beta
-    s2 = float(resid @ resid) / (n - a.shape[1])
-    cov_beta = s2 * np.linalg.pinv(a.T @ a)
+    d = u.shape[1]
+    beta, cov_beta = _quadratic_fit(u, costs)
 
-    def vertex(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g = b[1:1 + d]
-        h = np.zeros((d, d))
-        k = 1 + d
-        for i in range(d):
-            for j in range(i, d):
-                h[i, j] += b[k] if i != j else 2 * b[k]
-                h[j, i] = h[i, j]
-                k += 1
-        return -np.linalg.solve(h, g), h
+    def vertex(b: np.ndarray) -> np.ndarray:
+        g, h = _gradient_hessian(b, d)
+        return -np.linalg.solve(h, g)
 
     best = u[int(np.argmin(costs))].copy()
     try:
-        v, h = vertex(beta)
+        v = vertex(beta)
     except np.linalg.LinAlgError:
         return best, np.full((d, d), np.inf), False
-    if np.any(np.linalg.eigvalsh(h) <= 0):
+    eig = np.linalg.eigvalsh(_gradient_hessian(beta, d)[1])
+    if eig[0] <= _CURVE_TOL * max(float(eig[-1]), 0.0):
         return best, np.full((d, d), np.inf), False
-    jac = np.zeros((d, beta.size))
-    for k in range(beta.size):
-        e = np.zeros(beta.size)
-        e[k] = 1e-6 * max(1.0, abs(beta[k]))
-        jac[:, k] = (vertex(beta + e)[0] - vertex(beta - e)[0]) / (2 * e[k])
-    return v, jac @ cov_beta @ jac.T, True
+    return v, _delta_cov(vertex, beta, cov_beta), True
+
+
+@dataclass
+class PartialVertex:
+    """:func:`partial_vertex`'s answer, in the coordinates ``w`` it was asked about: the
+    minimum (the held coordinates at their hold values), its covariance (infinite in the
+    held rows and columns), which coordinates are held, and the Hessian's eigenvalues."""
+
+    vertex: np.ndarray
+    cov: np.ndarray
+    held: np.ndarray
+    eigenvalues: np.ndarray
+
+
+def partial_vertex(w: np.ndarray, costs: np.ndarray, hold: np.ndarray, *, prefer: int = 0,
+                   tol: float = _CURVE_TOL) -> PartialVertex:
+    """The minimum of the least-squares quadratic through ``costs`` at points ``w`` (n, d)
+    over the coordinates along which it curves, the others held at ``hold`` (d,).
+
+    The kept set is the largest set of coordinates whose Hessian block is positive
+    definite (its smallest eigenvalue above ``tol`` times the largest of the whole
+    Hessian); among sets of one size, those with coordinate ``prefer`` first, then the
+    one that curves most. A bowl keeps every coordinate (the vertex of
+    :func:`surface_vertex`); a bowl flat along one axis or a saddle holds that axis and
+    keeps the others at their minimum given it (the conditional vertex
+    ``H_kk w_k = -(g_k + H_kh w_h)``); nothing curving holds all. The kept coordinates'
+    covariance is the delta method's on the coefficients, as in :func:`surface_vertex`.
+    Coordinates are axes: hold the ones the caller can leave as they were.
+    """
+    w, costs = np.asarray(w, dtype=float), np.asarray(costs, dtype=float)
+    hold = np.asarray(hold, dtype=float)
+    d = w.shape[1]
+    beta, cov_beta = _quadratic_fit(w, costs)
+    _, h = _gradient_hessian(beta, d)
+    eig = np.linalg.eigvalsh(h)
+    floor = tol * max(float(np.max(np.abs(eig))), 1e-300)
+    best: tuple[int, bool, float, tuple[int, ...]] | None = None
+    for size in range(d, 0, -1):
+        for keep in combinations(range(d), size):
+            low = float(np.linalg.eigvalsh(h[np.ix_(keep, keep)])[0])
+            if low > floor:
+                cand = (size, prefer in keep, low, keep)
+                if best is None or cand[:3] > best[:3]:
+                    best = cand
+        if best is not None:
+            break
+    held = np.ones(d, dtype=bool)
+    out = hold.copy()
+    cov = np.full((d, d), np.inf)
+    if best is None:
+        return PartialVertex(out, cov, held, eig)
+    k = list(best[3])
+    o = [i for i in range(d) if i not in k]
+    held[k] = False
+
+    def vertex(b: np.ndarray) -> np.ndarray:
+        g_, h_ = _gradient_hessian(b, d)
+        return -np.linalg.solve(h_[np.ix_(k, k)], g_[k] + h_[np.ix_(k, o)] @ hold[o])
+
+    out[k] = vertex(beta)
+    cov[np.ix_(k, k)] = _delta_cov(vertex, beta, cov_beta)
+    return PartialVertex(out, cov, held, eig)
 
 
 @dataclass
 class ValleyProfile:
     """One joint profile: the design (temperature in degC, sizes in m, absolute values), the
     costs, the names of its coordinates, the vertex (absolute) and its covariance (in the
-    design's units: degC and m), and whether the costs made a bowl."""
+    design's units: degC and m), and whether the costs made a bowl. Not a bowl: ``held``
+    names the coordinates along which the surface does not curve, held at their stated
+    values (infinite in ``cov``); the others are at their minimum given them
+    (:func:`partial_vertex`)."""
 
     names: list[str]
     points: np.ndarray
@@ -707,6 +802,7 @@ class ValleyProfile:
     vertex: np.ndarray
     cov: np.ndarray
     bowl: bool
+    held: list[str] = field(default_factory=list)
 
 
 def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: float,
@@ -723,8 +819,10 @@ def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: flo
     coordinates are the temperature *along* the valley (the sizes moving with it) and
     each far wall's offset *off* it; a quadratic surface through a 3-level factorial
     design (:func:`_valley_design`) gives their joint minimum (:func:`surface_vertex`).
-    Returns x at the vertex (clipped to the design box; the best design point when the
-    costs make no bowl), and the profile.
+    Returns x at the vertex (clipped to the design box), and the profile. When the costs
+    make no bowl, the absolute temperature and sizes that curve are kept at their minimum
+    with the others held at their stated values (:func:`partial_vertex`; the profile's
+    ``held``), and the best design point when none curves.
     """
     names = ["temperature_c"] + [n for n in _SIZE_PROFILED if [n] in prob.variables]
     idx = [next(k for k, vs in enumerate(prob.variables) if vs == [n]) for n in names]
@@ -748,21 +846,36 @@ def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: flo
         starts.append(y)
     c = _refit_costs(sub, starts, _SIZE_NFEV, pool)
     v, cov_u, bowl = surface_vertex(design, c)
-    v = np.clip(v, -1.0, 1.0)
-    xg = point(v)
-    vals = prob.values(xg)
-    absolute = np.array([vals[n] for n in names])
-    pts = np.array([[prob.values(point(u))[n] for n in names] for u in design])
     # the design's coordinates (along the valley, off it) to the absolute ones: the sizes
     # move with the temperature along the valley
     per_t = (along_valley(prob, x[:ng], t_now + 1.0) - x[:ng])
     m = np.diag(half)
     for k, i in enumerate(idx[1:], start=1):
         m[k, 0] = per_t[i] * FIT_PARAMETERS[names[k]].scale * half_t
-    cov = m @ cov_u @ m.T if bowl else np.full_like(cov_u, np.inf)
+    held: list[str] = []
+    if bowl:
+        v = np.clip(v, -1.0, 1.0)
+        cov = m @ cov_u @ m.T
+    else:
+        # no bowl (held-out walk 3501: flat along Ly, eigenvalue -2.9 against 1205 and
+        # 1891): keep the absolute coordinates that curve, the others held at their stated
+        # values, in the design's half-widths (w) about its centre, within its box
+        to_w = np.diag(1.0 / half) @ m
+        centre = np.array([prob.values(point(np.zeros(len(names))))[n] for n in names])
+        stated = np.array([prob.values(np.zeros(ng))[n] for n in names])
+        pv = partial_vertex(design @ to_w.T, c, np.clip((stated - centre) / half, -1.0, 1.0))
+        v = np.linalg.solve(to_w, np.clip(pv.vertex, -1.0, 1.0))
+        cov = pv.cov * np.outer(half, half)
+        held = [n for n, hd in zip(names, pv.held, strict=True) if hd]
+        if len(held) == len(names):
+            v = design[int(np.argmin(c))]  # nothing curves: the best design point
+    xg = point(v)
+    vals = prob.values(xg)
+    absolute = np.array([vals[n] for n in names])
+    pts = np.array([[prob.values(point(u))[n] for n in names] for u in design])
     out = x.copy()
     out[:ng] = xg
-    return out, ValleyProfile(names, pts, c, absolute, cov, bowl)
+    return out, ValleyProfile(names, pts, c, absolute, cov, bowl, held)
 
 
 def profile_vertex(grid: np.ndarray, costs: np.ndarray) -> tuple[float, float]:
@@ -1261,7 +1374,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
             elif valley_profiles and n in valley_profiles[-1].names:
                 vp = valley_profiles[-1]
                 k = vp.names.index(n)
-                vertex_sd = float(np.sqrt(vp.cov[k, k])) if vp.bowl else float("inf")
+                vertex_sd = float(np.sqrt(vp.cov[k, k]))  # infinite when held
             else:
                 vertex_sd = None
             if vertex_sd is not None:
@@ -1279,11 +1392,16 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
                                  f"{FIT_PARAMETERS[n].resolution:g}")
     if valley_profiles and not valley_profiles[-1].bowl:
         # the data and the priors together make no bowl along the valley: the temperature
-        # and the walls that move with it are not decided by this recording
-        for n in valley_profiles[-1].names:
+        # and the walls along which it does not curve are not decided by this recording
+        # (held at their stated values); the others are kept (held-out walk 3501)
+        vp = valley_profiles[-1]
+        for n in vp.held:
             undetermined[n] = ("not determined by this recording: the joint profile of the "
                                "temperature and the far walls (the sound speed's valley) has "
-                               "no minimum")
+                               "no minimum" + (" along it (held at the stated value; "
+                                               + ", ".join(k for k in vp.names if k not in vp.held)
+                                               + " kept at their minimum given it)"
+                                               if len(vp.held) < len(vp.names) else ""))
             uncertain[:] = [u for u in uncertain if not u.startswith(n + ":")]
     fitted_values = {n: v for n, v in values.items() if n not in undetermined}
     out_scene = apply_offsets(scene, fitted_values)
