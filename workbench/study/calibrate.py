@@ -857,18 +857,11 @@ def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: flo
         v = np.clip(v, -1.0, 1.0)
         cov = m @ cov_u @ m.T
     else:
-        # no bowl (held-out walk 3501: flat along Ly, eigenvalue -2.9 against 1205 and
-        # 1891): keep the absolute coordinates that curve, the others held at their stated
-        # values, in the design's half-widths (w) about its centre, within its box
-        to_w = np.diag(1.0 / half) @ m
+        # no bowl (held-out walk 3501: flat along Ly): keep what curves
         centre = np.array([prob.values(point(np.zeros(len(names))))[n] for n in names])
         stated = np.array([prob.values(np.zeros(ng))[n] for n in names])
-        pv = partial_vertex(design @ to_w.T, c, np.clip((stated - centre) / half, -1.0, 1.0))
-        v = np.linalg.solve(to_w, np.clip(pv.vertex, -1.0, 1.0))
-        cov = pv.cov * np.outer(half, half)
-        held = [n for n, hd in zip(names, pv.held, strict=True) if hd]
-        if len(held) == len(names):
-            v = design[int(np.argmin(c))]  # nothing curves: the best design point
+        v, cov, keep = valley_partial(design, c, m, half, centre, stated)
+        held = [n for n, k in zip(names, keep, strict=True) if not k]
     xg = point(v)
     vals = prob.values(xg)
     absolute = np.array([vals[n] for n in names])
@@ -876,6 +869,46 @@ def _profile_valley(prob: _Problem, x: np.ndarray, *, half_t: float, half_s: flo
     out = x.copy()
     out[:ng] = xg
     return out, ValleyProfile(names, pts, c, absolute, cov, bowl, held)
+
+
+def valley_partial(design: np.ndarray, costs: np.ndarray, m: np.ndarray, half: np.ndarray,
+                   centre: np.ndarray, stated: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A joint profile that makes no bowl (:func:`surface_vertex`), kept where it curves.
+
+    ``design`` (n, d) are the profile's points in its own coordinates (the temperature
+    along the valley, each size off it, in half-widths), ``m`` (d, d) maps them to the
+    absolute offsets from ``centre`` (degC, m; the sizes move with the temperature along
+    the valley), ``half`` (d,) are the half-widths and ``stated`` (d,) the stated values.
+    The quadratic is taken in the *absolute* coordinates (in half-widths about the
+    centre), so a held coordinate is one the scene can leave as stated: those along which
+    it does not curve are held at their stated values (within the design's box) and the
+    others go to their minimum given them (:func:`partial_vertex`, the temperature kept
+    first). Held-out walk 3501: flat along Ly (eigenvalue -2.9 against 1205 and 1891).
+
+    Returns the point in the design's coordinates (the kept ones within the box; the best
+    design point when nothing curves), its covariance in absolute units (infinite in the
+    held rows and columns) and which coordinates are kept.
+    """
+    to_w = np.diag(1.0 / half) @ m
+    pv = partial_vertex(design @ to_w.T, costs, np.clip((stated - centre) / half, -1.0, 1.0))
+    if pv.held.all():  # nothing curves: the best design point
+        return design[int(np.argmin(costs))].copy(), pv.cov, ~pv.held
+    v = np.linalg.solve(to_w, np.clip(pv.vertex, -1.0, 1.0))
+    return v, pv.cov * np.outer(half, half), ~pv.held
+
+
+def valley_undetermined(vp: ValleyProfile) -> dict[str, str]:
+    """The names a last joint profile leaves undetermined, with the reason: none for a
+    bowl, the held ones otherwise (:func:`valley_partial`)."""
+    if vp.bowl:
+        return {}
+    kept = [k for k in vp.names if k not in vp.held]
+    why = ("not determined by this recording: the joint profile of the temperature and the "
+           "far walls (the sound speed's valley) has no minimum")
+    if kept:
+        why += f" along it (held at the stated value; {', '.join(kept)} kept at their minimum given it)"
+    return {n: why for n in vp.held}
 
 
 def profile_vertex(grid: np.ndarray, costs: np.ndarray) -> tuple[float, float]:
@@ -1390,18 +1423,12 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
                                  f"{FIT_PARAMETERS[n].unit} (the captures' spread, the fixed "
                                  f"parameters, in self mode the valley) exceeds its resolution "
                                  f"{FIT_PARAMETERS[n].resolution:g}")
-    if valley_profiles and not valley_profiles[-1].bowl:
+    if valley_profiles:
         # the data and the priors together make no bowl along the valley: the temperature
         # and the walls along which it does not curve are not decided by this recording
         # (held at their stated values); the others are kept (held-out walk 3501)
-        vp = valley_profiles[-1]
-        for n in vp.held:
-            undetermined[n] = ("not determined by this recording: the joint profile of the "
-                               "temperature and the far walls (the sound speed's valley) has "
-                               "no minimum" + (" along it (held at the stated value; "
-                                               + ", ".join(k for k in vp.names if k not in vp.held)
-                                               + " kept at their minimum given it)"
-                                               if len(vp.held) < len(vp.names) else ""))
+        for n, why_ in valley_undetermined(valley_profiles[-1]).items():
+            undetermined[n] = why_
             uncertain[:] = [u for u in uncertain if not u.startswith(n + ":")]
     fitted_values = {n: v for n, v in values.items() if n not in undetermined}
     out_scene = apply_offsets(scene, fitted_values)
