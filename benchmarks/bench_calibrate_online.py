@@ -18,6 +18,11 @@ spread evenly over the walk; each refit reports which of them its start screen
 (:func:`workbench.study.online._screen`) or its robust weights rejected, and which it
 used. Run the same seed with and without to see whether they drag the fit.
 
+``--screen on|off|both``: the refit's leave-one-out screen
+(:attr:`~workbench.study.online.OnlineOptions.leave_one_out`); ``both`` streams the same
+synthesised captures twice in one run, screen on then off, each with its own locator
+and calibrator (each block headed ``=== screen on`` / ``=== screen off``).
+
 Seed 1003 (the calibration benchmark's walk seed; this benchmark's stream differs).
 Run with NUMBA_NUM_THREADS=1 on a shared machine.
 """
@@ -63,6 +68,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1003)
     ap.add_argument("--inject", type=int, default=0,
                     help="captures from another room forced in as ok (default 0)")
+    ap.add_argument("--screen", choices=("on", "off", "both"), default="on",
+                    help="the refit's leave-one-out screen (default on, as OnlineOptions)")
     args = ap.parse_args()
     stated = load_scene("dijk2003-office")
     world = mismatched_office(stated)
@@ -94,7 +101,17 @@ def main() -> int:
             wrong_at[int(at)] = (CalCapture(samples=c.samples, t0_s=c.t0_s, seq=INJECTED + k),
                                  forced)
     print("synthesised", flush=True)
-    cal = OnlineCalibrator(stated, OnlineOptions(every=args.every, window=args.window))
+    for screen in {"on": (True,), "off": (False,), "both": (True, False)}[args.screen]:
+        if args.screen == "both":
+            print(f"=== screen {'on' if screen else 'off'}", flush=True)
+        stream(args, stated, truth, caps, wrong_at, screen)
+    return 0
+
+
+def stream(args, stated, truth, caps, wrong_at, screen: bool) -> None:
+    """Stream the walk through a calibrator (the screen on or off) and print its refits."""
+    cal = OnlineCalibrator(stated, OnlineOptions(every=args.every, window=args.window,
+                                                 leave_one_out=screen))
     loc = Locator(stated)
     loc.locate(caps[0][0].samples, t0_s=caps[0][0].t0_s)  # compile and warm
     t_loc, t_add, refits = [], [], []
@@ -127,6 +144,10 @@ def main() -> int:
                 rej = {s: why for s, why in f.rejected.items() if s >= INJECTED}
                 print(f"    injected: used {sorted(inj)}, rejected "
                       f"{ {s: why[:60] for s, why in sorted(rej.items())} }", flush=True)
+            good = {s: why for s, why in f.rejected.items() if s < INJECTED}
+            if good:
+                print(f"    walk's own captures rejected: "
+                      f"{ {s: why[:70] for s, why in sorted(good.items())} }", flush=True)
             for line in parameter_lines(f, truth):
                 print(line, flush=True)
     loc_med = float(np.median(t_loc))
@@ -141,7 +162,6 @@ def main() -> int:
               f"{per / loc_med:.2f} x locate")
     for rev, e in sorted(errs.items()):
         print(f"located with revision {rev}: {len(e)} ok, median error {np.median(e) * 100:.2f} cm")
-    return 0
 
 
 if __name__ == "__main__":

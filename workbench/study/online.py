@@ -716,6 +716,37 @@ LOO_SCREENED: tuple[str, ...] = ("room.size_m.x", "room.size_m.y")
 LOO_MAX_FRACTION = 0.25
 
 
+def dragging_capture(costs: np.ndarray, prior: np.ndarray, weights: np.ndarray,
+                     grid: np.ndarray, *, limit: float, per_independent: float
+                     ) -> tuple[int | None, float]:
+    """The capture the scan's screen rejects next, and how far its absence moves the best
+    value (``grid``'s units); ``(None, 0.0)`` for none. Pure: ``costs`` (grid, captures),
+    ``prior`` (grid,) and ``weights`` as :func:`leave_one_out_shifts` takes them.
+
+    A capture drags the scan when three things hold:
+
+    * leaving it out moves the best grid value by more than ``limit``
+      (:func:`leave_one_out_shifts`);
+    * it is the only capture that does: when two or more captures each alone move it
+      that far, the scan's total has near-equal minima that any of several captures'
+      carrier ripples tips, a tie, not one capture against a window that agrees
+      (measured: tracked walk 61's window of 14, a room exactly as stated at 20 C
+      where the air was 21.5 C: the x scan's total had minima at 3.730 and 3.720 m,
+      140 apart, and leaving out capture 2, 4 or 6 alone moved it 9-10 mm; the first
+      version of this screen rejected capture 2, a good one);
+    * the rest clearly disagree with the value it chose (:func:`rest_disagreement` over
+      ``per_independent`` above :data:`LOO_DISAGREE`).
+    """
+    best, moved = leave_one_out_shifts(costs, prior, weights, grid)
+    movers = np.flatnonzero(moved > limit + 1e-12)
+    if movers.size != 1:
+        return None, 0.0
+    k = int(movers[0])
+    if not rest_disagreement(costs, prior, weights, k, per_independent) > LOO_DISAGREE:
+        return None, 0.0
+    return k, float(moved[k])
+
+
 def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
                    rejected: dict[int, str], *, width: float, narrow: bool = False,
                    narrow_names: Sequence[str] = (), skip: Sequence[str] = ()) -> np.ndarray:
@@ -723,11 +754,11 @@ def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
 
     The same grids, one parameter at a time, each kept at its best value; at every grid
     the captures' costs are kept apart (:func:`_scan_costs`), so the scan without each
-    capture costs no further prediction (:func:`leave_one_out_shifts`). While one capture
-    alone moves the best value by more than :data:`LOO_STEPS` coarse steps, against the
-    rest's clear disagreement (:data:`LOO_DISAGREE`, :func:`rest_disagreement`), the one
-    that moves it most is rejected (weight 0; added to ``screened`` and ``rejected``),
-    at most
+    capture costs no further prediction (:func:`leave_one_out_shifts`). While exactly one
+    capture alone moves the best value by more than :data:`LOO_STEPS` coarse steps (two or
+    more that each do: a tie), against the rest's clear disagreement
+    (:data:`LOO_DISAGREE`, :func:`rest_disagreement`), it is rejected
+    (:func:`dragging_capture`; weight 0, added to ``screened`` and ``rejected``), at most
     :data:`LOO_MAX_FRACTION` of the window. Why here: a capture from another room,
     located in this one, fits it at a wrong pose about as well as the walk's own captures
     (so no chi^2 screen separates it), but with the positions held its cost over a wall's
@@ -753,18 +784,14 @@ def _scan_screened(prob: _Problem, x: np.ndarray, screened: dict[int, str],
             live = prob.weights > 0
             per_sample = float(np.min(costs[:, live].sum(axis=1))) / max(n_samples, 1.0)
             per_independent = width * max(per_sample, 1.0)
-            while True:
-                best, moved = leave_one_out_shifts(costs, prior, prob.weights,
-                                                   cand * param.scale)
-                k = int(np.argmax(moved))
-                if not judged or not moved[k] > limit + 1e-12 or len(screened) >= cap_n:
-                    break
-                if not rest_disagreement(costs, prior, prob.weights, k, per_independent
-                                         ) > LOO_DISAGREE:
+            while judged and len(screened) < cap_n:
+                k, moved_k = dragging_capture(costs, prior, prob.weights, cand * param.scale,
+                                              limit=limit, per_independent=per_independent)
+                if k is None:
                     break
                 prob.weights[k] = 0.0
                 screened[k] = rejected[prob.caps[k].seq] = (
-                    f"leaving it out moves the {names[0]} scan by {moved[k]:.4g} "
+                    f"leaving it out moves the {names[0]} scan by {moved_k:.4g} "
                     f"{param.unit}: it alone decides where the others do not agree")
-            x[i] = cand[best]
+            x[i] = cand[int(np.argmin(costs @ prob.weights + prior))]
     return x
