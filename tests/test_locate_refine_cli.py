@@ -142,6 +142,7 @@ def test_refine_room_out_without_a_fit_is_an_error_after_the_results(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--refine-room-out", "x.toml"], "--refine-room-out needs --refine-room"),
     (["--refine-every", "3"], "--refine-every needs --refine-room"),
+    (["--refine-no-leave-one-out"], "--refine-no-leave-one-out needs --refine-room"),
     (["--refine-room", "--refine-window", "5"], "--refine-window must be at least 10"),
     (["--refine-room", "--refine-fit", "room.colour"], "unknown parameter 'room.colour'"),
 ])
@@ -149,6 +150,22 @@ def test_refine_options_are_checked(tmp_path, args, message):
     r = wb("locate", "dijk2003-office", str(tmp_path / "none.usig"), *args)
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("viewer", [False, True], ids=["locate", "view"])
+def test_the_leave_one_out_screen_is_on_unless_turned_off(viewer):
+    """``locate`` and ``view`` share the refinement's options: the refit's leave-one-out
+    screen of the room-size scan is on by default, --refine-no-leave-one-out turns it off."""
+    import argparse
+
+    from workbench.commands import _refine
+
+    p = argparse.ArgumentParser()
+    _refine.add_arguments(p, viewer=viewer)
+    assert _refine.options_from(p.parse_args(["--refine-room"])).leave_one_out is True
+    off = p.parse_args(["--refine-room", "--refine-no-leave-one-out"])
+    _refine.check_arguments(off)
+    assert _refine.options_from(off).leave_one_out is False
 
 
 @pytest.mark.parametrize("track", [[], ["--track"]], ids=["untracked", "tracked"])

@@ -257,14 +257,11 @@ def test_a_window_of_unmeasurable_captures_is_not_a_fit(stated):
     assert len(f.rejected) == 10 and "zero over its window" in f.rejected[0]
 
 
-def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_within_its_prior(
-        stated):
-    """Self mode's priors and valley profile in the refit (docs/calibration.md, "Online
-    refinement with tracking"). A room exactly as stated but 1.5 C warmer (the foreign
-    simulator; seed 61, first run when written), tracked as ``locate --track`` does: the
-    refit profiles the temperature along the sound speed's valley, moves it toward the
-    truth, and the room's sizes, which a walk's window cannot tell from the sound speed,
-    stay within their prior (1 cm about the stated sizes, here the truth)."""
+@pytest.fixture(scope="module")
+def tracked_walk(stated):
+    """A room exactly as stated but 1.5 C warmer (the foreign simulator; seed 61), tracked
+    as ``locate --track`` does, its window of 14 refitted with the scan's leave-one-out
+    screen on (explicitly, whatever the default)."""
     from workbench.commands._tracking import measurer_for
     from workbench.track import Tracker, TrackOptions
 
@@ -272,13 +269,25 @@ def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_with
     rng = np.random.default_rng(61)
     tracker = Tracker(measurer_for(Locator(stated)), TrackOptions(rate_hz=10.0))
     cal = OnlineCalibrator(stated, OnlineOptions(every=100, window=14, min_captures=10,
-                                                 fit=("temperature_c", "room.size_m")))
+                                                 fit=("temperature_c", "room.size_m"),
+                                                 leave_one_out=True))
     for i, p in enumerate(walk(world, 16, 10.0, 0.8, rng)):
         c = world.capture(p, axis=tilted(stated.receiver_axis, 4.0, rng), snr_db=24.0, seed=rng,
                           t0_s=(0.0, 200e-6))
         cal.add(CalCapture(samples=c.samples, t0_s=c.t0_s, seq=i), tracker.update(c, seq=i))
     assert len(cal) >= 10, cal.added
-    f = cal.refit()
+    return cal.refit()
+
+
+def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_within_its_prior(
+        stated, tracked_walk):
+    """Self mode's priors and valley profile in the refit (docs/calibration.md, "Online
+    refinement with tracking"). A room exactly as stated but 1.5 C warmer (the foreign
+    simulator; seed 61, first run when written), tracked as ``locate --track`` does: the
+    refit profiles the temperature along the sound speed's valley, moves it toward the
+    truth, and the room's sizes, which a walk's window cannot tell from the sound speed,
+    stay within their prior (1 cm about the stated sizes, here the truth)."""
+    f = tracked_walk
     assert f is not None and f.accepted, f.reason
     # the profile: a grid about the start, its cost lowest away from its edges
     temps = np.array([t for t, _ in f.profile])
@@ -292,6 +301,51 @@ def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_with
         n = f"room.size_m.{a}"
         assert abs(f.values[n] - stated.room.size_m[k]) <= 0.02, (n, f.values[n])
         assert f.sigma[n] <= 0.02  # the prior (1 cm) and the fixed parameters bound it
+
+
+def test_the_scan_screen_rejects_no_capture_of_a_tracked_walk_in_the_stated_room(tracked_walk):
+    """What broke (round 2, sixth session): with the screen on, the window above lost
+    capture 2, a good capture, and the refit ended at 20.44 C and x 3.720 m (room 3.73).
+    At the scan's 20 C the x scan's total had near-equal minima at 3.730 and 3.720 m, and
+    leaving out capture 2, 4 or 6 alone each moved it 9-10 mm: a tie several captures'
+    carrier ripples tip, not one capture dragging a window that agrees. Now none is
+    rejected (and the refit is the screen-off one: measured 20.55 C, x 3.7302)."""
+    f = tracked_walk
+    assert f is not None and f.rejected == {}, f.rejected
+    assert len(f.used) == 14
+
+
+def test_a_near_tie_that_several_good_captures_each_tip_is_not_a_drag():
+    """Hand-made, the shape of tracked walk 61's x scan: the total's minima at 10 mm (280)
+    and 0 mm (300). Captures 0-2 each prefer 10 mm by 100, the seven others 0 mm by 40:
+    leaving out any one of 0-2 moves the scan 10 mm, and the rest then dislike 10 mm by
+    80 (so the rest's-disagreement rule alone, 9, would reject capture 0). Three captures
+    that each tip it: a tie, none rejected. The single drag of the hand-made case above
+    (capture 5, the only one that moves it) is still found."""
+    from workbench.study.online import LOO_DISAGREE, dragging_capture
+
+    grid = np.array([0.0, 0.005, 0.010])
+    costs = np.array([[100.0, 200.0, 0.0]] * 3 + [[0.0, 200.0, 40.0]] * 7).T
+    weights = np.ones(10)
+    best, moved = leave_one_out_shifts(costs, np.zeros(3), weights, grid)
+    assert best == 2
+    np.testing.assert_allclose(moved, [0.01] * 3 + [0.0] * 7)
+    assert rest_disagreement(costs, np.zeros(3), weights, 0, 1.0) == pytest.approx(80.0)
+    assert 80.0 > LOO_DISAGREE
+    assert dragging_capture(costs, np.zeros(3), weights, grid, limit=0.003,
+                            per_independent=1.0) == (None, 0.0)
+    # one tipper left (1 and 2 out): it decides alone against a rest that disagrees
+    costs1 = costs.copy()
+    costs1[:, 1:3] = costs[:, 3:5]  # captures 1 and 2 now prefer 0 mm like the rest
+    costs1[:, 0] = [400.0, 200.0, 0.0]  # and capture 0 prefers 10 mm by 400 against 360
+    k, moved_k = dragging_capture(costs1, np.zeros(3), weights, grid, limit=0.003,
+                                  per_independent=1.0)
+    assert (k, moved_k) == (0, pytest.approx(0.01))
+    g = np.arange(16) * 0.001
+    v = np.arange(16.0)
+    drag = np.stack([(v - 3) ** 2] * 5 + [10 * (v - 12) ** 2], axis=1)
+    assert dragging_capture(drag, 0.01 * v**2, np.ones(6), g, limit=0.003,
+                            per_independent=1.0) == (5, pytest.approx(0.006))
 
 
 def test_a_window_that_cannot_decide_keeps_the_previous_revisions_value():

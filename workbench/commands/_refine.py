@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser, *, viewer: bool = False) -> None:
                    help="refit after every N good captures (default 10)")
     g.add_argument("--refine-window", type=int, default=24, metavar="N",
                    help="fit the last N good captures (default 24; at least 10 are needed)")
+    g.add_argument("--refine-no-leave-one-out", action="store_true",
+                   help="with --refine-room: turn off the refit's leave-one-out screen of the "
+                        "room-size scan (a capture that alone moves the room's x or y scan "
+                        "is rejected; on by default)")
     if viewer:
         return
     g.add_argument("--refine-room-out", metavar="FITTED.toml", default=None,
@@ -57,7 +61,9 @@ def check_arguments(args: argparse.Namespace) -> None:
                                 ("--refine-room-out", getattr(args, "refine_room_out", None),
                                  None),
                                 ("--refine-every", args.refine_every, 10),
-                                ("--refine-window", args.refine_window, 24)):
+                                ("--refine-window", args.refine_window, 24),
+                                ("--refine-no-leave-one-out",
+                                 getattr(args, "refine_no_leave_one_out", False), False)):
             if v != default:
                 raise UsageError(f"{opt} needs --refine-room")
         return
@@ -73,11 +79,13 @@ def check_arguments(args: argparse.Namespace) -> None:
 
 
 def options_from(args: argparse.Namespace) -> OnlineOptions:
-    """The online calibrator's options of --refine-fit, --refine-every, --refine-window."""
+    """The online calibrator's options of --refine-fit, --refine-every, --refine-window
+    and --refine-no-leave-one-out."""
     fit = tuple(args.refine_fit) if args.refine_fit else DEFAULT_ONLINE_FIT
     try:
         return OnlineOptions(fit=fit, every=args.refine_every, window=args.refine_window,
-                             min_captures=10).validated()
+                             min_captures=10, leave_one_out=not getattr(
+                                 args, "refine_no_leave_one_out", False)).validated()
     except ParameterError as exc:
         raise UsageError(str(exc).replace("--fit", "--refine-fit")) from None
 

@@ -15,8 +15,8 @@ window, with its building blocks: the weighted residuals of
 :mod:`workbench.study.objective` over the room-wide parameters and every
 capture's position and tilt (bundle adjustment, sparse Jacobian), grid scans
 of the parameters whose objective ripples (screened by leaving each capture out:
-one that alone moves a scan's minimum by more than :data:`LOO_STEPS` of its steps
-is rejected, :func:`_scan_screened`), robust weights (a capture whose
+the only one that alone moves the x or y scan's minimum by more than :data:`LOO_STEPS`
+of its steps is rejected, :func:`_scan_screened`; on by default), robust weights (a capture whose
 chi^2 is more than 3 times the median is down-weighted, beyond 10 times
 rejected), and the uncertainty from the curvature at the solution. As self mode, it
 puts a Gaussian prior on every stated value but the temperature
@@ -103,6 +103,10 @@ class OnlineOptions:
     max_chi2 : a located capture enters only with status ``ok`` and a chi^2 per sample
         (``LocateResult.chi2``) at most this.
     max_nfev : least-squares evaluations per fit (each one predicts every capture).
+    leave_one_out : the room-size scan's leave-one-out screen (:func:`_scan_screened`,
+        :func:`dragging_capture`): a capture that alone moves the x or y scan's minimum,
+        against a window that agrees, is rejected. On by default
+        (``--refine-no-leave-one-out`` turns it off).
     """
 
     fit: tuple[str, ...] = DEFAULT_ONLINE_FIT
@@ -111,9 +115,10 @@ class OnlineOptions:
     min_captures: int = 10
     max_chi2: float = 3.0
     max_nfev: int = 8
-    #: the room-size scan's leave-one-out screen (:func:`_scan_screened`); off by default:
-    #: on the tracked-walk test (seed 61, 14 captures) it moved the room's x by 1 cm
-    leave_one_out: bool = False
+    #: the room-size scan's leave-one-out screen; on by default since it tells a tie (two
+    #: or more captures that each alone move the scan) from a drag (tracked walk 61: its
+    #: first version rejected a good capture there, and the room's x moved by 1 cm)
+    leave_one_out: bool = True
 
     def validated(self) -> OnlineOptions:
         for name in ("every", "window", "min_captures", "max_nfev"):
