@@ -45,7 +45,7 @@ from ..physics.rays import RayModel
 from . import _kernels as K
 from .decide import Decision
 from .measure import MatchContext
-from .offsphere import _copies, _lattice, quasi_delta
+from .offsphere import _copies, _lattice, _mirror_bounds, quasi_delta
 from .pulse import PulseTable
 from .refine import ModeFit
 
@@ -273,13 +273,7 @@ def _remove_blocked_early(x: np.ndarray, src: np.ndarray, gptr: np.ndarray, gkz:
             hit = False
             vz = src[m, 2] - x[n, 2]
             for gi in range(gptr[m], gptr[m + 1]):
-                k = gkz[gi]
-                if k % 2 == 0:
-                    b0 = k * room[2] + lo[n, 2]
-                    b1 = k * room[2] + hi[n, 2]
-                else:
-                    b0 = (k + 1) * room[2] - hi[n, 2]
-                    b1 = (k + 1) * room[2] - lo[n, 2]
+                b0, b1 = _mirror_bounds(gkz[gi], room[2], lo[n, 2], hi[n, 2])
                 if abs(vz) < 1e-12:
                     if x[n, 2] < b0 or x[n, 2] > b1:
                         continue
@@ -296,13 +290,7 @@ def _remove_blocked_early(x: np.ndarray, src: np.ndarray, gptr: np.ndarray, gkz:
                     t_in, t_out = tz_in, tz_out
                     for j in range(2):
                         a = 1 - j
-                        k = copies[c, a]
-                        if k % 2 == 0:
-                            b0 = k * room[a] + lo[n, a]
-                            b1 = k * room[a] + hi[n, a]
-                        else:
-                            b0 = (k + 1) * room[a] - hi[n, a]
-                            b1 = (k + 1) * room[a] - lo[n, a]
+                        b0, b1 = _mirror_bounds(copies[c, a], room[a], lo[n, a], hi[n, a])
                         v = src[m, a] - x[n, a]
                         if abs(v) < 1e-12:
                             if x[n, a] < b0 or x[n, a] > b1:

@@ -481,6 +481,16 @@ def blocked_by_body(x: np.ndarray, sources: np.ndarray, lo: np.ndarray, hi: np.n
     return out
 
 
+@numba.njit(inline="always")
+def _mirror_bounds(k: int, size: float, lo: float, hi: float) -> tuple[float, float]:
+    """The box lo..hi (one axis) in mirror cell k of a room of that size: shifted by
+    k * size when k is even, reflected into (k + 1) * size - hi .. (k + 1) * size - lo when
+    odd (the image method's unfolding). Inlined into the blocking kernels."""
+    if k % 2 == 0:
+        return k * size + lo, k * size + hi
+    return (k + 1) * size - hi, (k + 1) * size - lo
+
+
 @kernel(parallel=True, error_model="numpy")
 def _remove_blocked(x: np.ndarray, src: np.ndarray, cell: np.ndarray, lo: np.ndarray,
                     hi: np.ndarray, room: np.ndarray, copies: np.ndarray,
@@ -502,13 +512,7 @@ def _remove_blocked(x: np.ndarray, src: np.ndarray, cell: np.ndarray, lo: np.nda
                     continue
                 t_in, t_out = -np.inf, np.inf
                 for a in range(3):
-                    k = copies[c, a]
-                    if k % 2 == 0:
-                        b0 = k * room[a] + lo[n, a]
-                        b1 = k * room[a] + hi[n, a]
-                    else:
-                        b0 = (k + 1) * room[a] - hi[n, a]
-                        b1 = (k + 1) * room[a] - lo[n, a]
+                    b0, b1 = _mirror_bounds(copies[c, a], room[a], lo[n, a], hi[n, a])
                     v = src[m, a] - x[n, a]
                     if abs(v) < 1e-12:
                         if x[n, a] < b0 or x[n, a] > b1:
