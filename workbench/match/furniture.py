@@ -40,7 +40,6 @@ import numpy as np
 
 from .._jit import kernel
 from ..errors import ParameterError
-from ..physics._kernels import N_BEAM, rays_kernel
 from ..physics.rays import RayModel
 from . import _kernels as K
 from .decide import Decision
@@ -219,17 +218,7 @@ def _floor_ray(model: RayModel, x: np.ndarray, axis: np.ndarray, floor: int
     if model.obstacles is not None and model.copies is not None:
         r = model.rays(x, receiver_axis=axis)
         return r.distance[:, floor], r.amplitude[:, floor]
-    xf = np.ascontiguousarray(np.atleast_2d(np.asarray(x, dtype=np.float32)))
-    v = np.ascontiguousarray(np.broadcast_to(np.asarray(axis, float), xf.shape), dtype=np.float32)
-    d = np.empty((xf.shape[0], 1), dtype=np.float32)
-    a = np.empty_like(d)
-    beta = model.alpha_db_per_m * np.log(10.0) / 20.0
-    rays_kernel(xf, v, np.ascontiguousarray(model.source_m[:, floor:floor + 1]),
-                np.ascontiguousarray(model.source_axes[:, floor:floor + 1]),
-                np.ascontiguousarray(model.source_gamma[floor:floor + 1]),
-                model.tx_beam.padded(N_BEAM), model.rx_beam.padded(N_BEAM), np.float32(beta),
-                np.float32(model.max_distance), d, a)
-    return d[:, 0], a[:, 0]
+    return model.image_rays(x, floor, receiver_axis=axis)
 
 
 def _copy_lists(cell: np.ndarray, copies: np.ndarray

@@ -43,6 +43,11 @@ from .obstacles import ImageCopies, ObstacleTables, image_copies, obstacle_table
 
 __all__ = ["RayModel", "RayBatch", "Arrivals", "arrivals", "direct_rays"]
 
+# the ray kernel's arguments (RayModel._kernel_args): receivers, axes, the sources' positions,
+# axes and gains, the two beam tables, attenuation, range limit, distance and amplitude out
+_KernelArgs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                    np.ndarray, np.float32, np.float32, np.ndarray, np.ndarray]
+
 
 @dataclass(frozen=True)
 class RayBatch:
@@ -215,6 +220,38 @@ class RayModel:
                                 self.n_images, t.normal, t.offset, t.face_ptr, t.face_tri, t.lo,
                                 t.hi, t.tri_ptr, t.tri, amplitude)
 
+    def _kernel_args(self, receivers: ArrayLike, receiver_axis: ArrayLike | None,
+                     images: slice) -> _KernelArgs:
+        """The ray kernel's arguments for receivers (P, 3) and the sources ``images`` (a slice of
+        the M): float32 receivers and axes, the sources' positions, axes and gains, the beam
+        tables, the air's attenuation, and the (P, M') distance and amplitude to fill."""
+        from ._kernels import N_BEAM
+
+        x = np.ascontiguousarray(np.atleast_2d(np.asarray(receivers, dtype=np.float32)))
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ParameterError(f"receivers must have shape (P, 3), got {x.shape}")
+        v = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
+        v = np.ascontiguousarray(np.broadcast_to(v, x.shape), dtype=np.float32)
+        src = np.ascontiguousarray(self.source_m[:, images])
+        d = np.empty((x.shape[0], src.shape[1]), dtype=np.float32)
+        amp = np.empty_like(d)
+        beta = self.alpha_db_per_m * np.log(10.0) / 20.0
+        return (x, v, src, np.ascontiguousarray(self.source_axes[:, images]),
+                np.ascontiguousarray(self.source_gamma[images]),
+                self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
+                np.float32(self.max_distance), d, amp)
+
+    def image_rays(self, receivers: ArrayLike, image: int, *,
+                   receiver_axis: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(P,) float32 distance and amplitude of one source's (image's) ray at receivers
+        (P, 3): column ``image`` of :meth:`rays` in a scene without obstacles, computed alone
+        (the ray kernel over that one source; obstacles are not applied)."""
+        from ._kernels import rays_kernel
+
+        args = self._kernel_args(receivers, receiver_axis, slice(image, image + 1))
+        rays_kernel(*args)
+        return args[-2][:, 0], args[-1][:, 0]
+
     def rays(self, receivers: ArrayLike, *, receiver_axis: ArrayLike | None = None) -> RayBatch:
         """Rays at many receiver positions in one array operation.
 
@@ -229,20 +266,10 @@ class RayModel:
         -------
         RayBatch with (P, M) float32 arrays.
         """
-        from ._kernels import N_BEAM, rays_kernel
+        from ._kernels import rays_kernel
 
-        x = np.ascontiguousarray(np.atleast_2d(np.asarray(receivers, dtype=np.float32)))
-        if x.ndim != 2 or x.shape[1] != 3:
-            raise ParameterError(f"receivers must have shape (P, 3), got {x.shape}")
-        v = self.receiver_axis if receiver_axis is None else np.asarray(receiver_axis, float)
-        v = np.ascontiguousarray(np.broadcast_to(v, x.shape), dtype=np.float32)
-        n_m = self.n_sources
-        d = np.empty((x.shape[0], n_m), dtype=np.float32)
-        amp = np.empty_like(d)
-        beta = self.alpha_db_per_m * np.log(10.0) / 20.0
-        args = (x, v, self.source_m, self.source_axes, self.source_gamma,
-                self.tx_beam.padded(N_BEAM), self.rx_beam.padded(N_BEAM), np.float32(beta),
-                np.float32(self.max_distance), d, amp)
+        args = self._kernel_args(receivers, receiver_axis, slice(None))
+        d, amp = args[-2], args[-1]
         if self.obstacles is None or self.copies is None:
             rays_kernel(*args)
         else:  # one fused pass: rays, occlusion, obstacle reflections
