@@ -186,10 +186,12 @@ def shadow_search(model: RayModel, candidates: np.ndarray, index: np.ndarray, *,
             # the room (it once went up to 0.16 m per axis towards a wall while the first
             # lattice was scored, and the reported body up to 5.25 cm). p's own body stands
             # inside (the coarse grid's and fit_body's are tested), so p stays a candidate.
-            pts = pts[inside(pts, np.full(len(pts), g), np.repeat(d[None], len(pts), axis=0))]
+            gs, ds = np.full(len(pts), g), np.repeat(d[None], len(pts), axis=0)
+            keep = inside(pts, gs, ds)
+            pts, gs, ds = pts[keep], gs[keep], ds[keep]
             if len(pts) == 0:
                 break
-            v = h(pts, np.full(len(pts), g), np.repeat(d[None], len(pts), axis=0), full)
+            v = h(pts, gs, ds, full)
             p = pts[int(np.argmax(v))]
             if n == 0:
                 d, g = fit_body(p, d, g)
