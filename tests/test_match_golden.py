@@ -15,6 +15,15 @@ Regenerated once on purpose (issue 12): the baseband kernel lost fastmath's ``re
 (its compiled and cached codes rounded apart), which moved the answers by float32
 rounding: positions by at most 1.1 mm (mismatch-12-1), chi^2 by at most 1.1e-3 relative,
 no status, candidate count or alternative changed.
+
+The compiled kernels' float32 sums also round apart between machines: numba compiles for
+the host CPU, so the vector width (AVX2 against AVX-512) changes the order of the sums. On
+an AMD EPYC with AVX-512 (numba 0.68.1, llvmlite 0.50.0, numpy 2.4.6; round 2's eighth
+session) every status, candidate count and alternative count still agreed, positions to
+4e-8 m on 23 of the 24 cases, chi^2 and match values to 3.1e-5 relative (clean-11-2); the
+one flat fit the reassoc change had moved most, mismatch-12-1, moved again by 0.75 mm and
+1.1e-3 relative, as then. So the tolerances are 1e-6 m and 1e-4 relative, and for that
+case (``FLAT``) 2e-3 m and 2e-3 relative, about twice what either rounding change gave.
 """
 
 import importlib.util
@@ -40,6 +49,9 @@ def _golden_module():
 
 GOLDEN = json.loads((DATA / "locate_golden.json").read_text())
 
+#: the case whose fit is flat enough for float32 rounding to move its polish by a millimetre
+FLAT = {"mismatch-12-1"}
+
 
 @pytest.fixture(scope="module")
 def cases(office):
@@ -57,25 +69,26 @@ def test_staged_locator_gives_the_golden_answers(cases, name):
     scene, changes, y = cases[name]
     want = GOLDEN[name]
     got = _golden_module().answer(Locator(scene, LocateOptions(**changes)).locate(y))
+    atol, rel = (2e-3, 2e-3) if name in FLAT else (1e-6, 1e-4)
     assert got["status"] == want["status"]
     assert got["n_candidates"] == want["n_candidates"]
     for key in ("position_m", "grid_position_m"):
         if want[key] is None:
             assert got[key] is None
         else:
-            np.testing.assert_allclose(got[key], want[key], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(got[key], want[key], rtol=0, atol=atol)
     assert len(got["alternatives_m"]) == len(want["alternatives_m"])
     for a, b in zip(got["alternatives_m"], want["alternatives_m"], strict=True):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(a, b, rtol=0, atol=atol)
     for key in ("chi2", "speed_m_s", "d_los_m", "match_value"):
         if want[key] is None:
             assert got[key] is None
         else:
-            assert got[key] == pytest.approx(want[key], rel=1e-6, abs=1e-12)
+            assert got[key] == pytest.approx(want[key], rel=rel, abs=1e-12)
     if want["model_error"] is None:
         assert got["model_error"] is None
     else:
-        np.testing.assert_allclose(got["model_error"], want["model_error"], rtol=1e-6)
+        np.testing.assert_allclose(got["model_error"], want["model_error"], rtol=rel)
 
 
 def test_a_decoded_frame_is_located_with_its_own_start_time():

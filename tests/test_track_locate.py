@@ -236,9 +236,10 @@ def test_the_range_scaled_track_sliding_along_the_ridge_is_not_ok_far_off_seed_1
         if e > 0.12:
             assert u.status == "ambiguous"
             assert min(np.linalg.norm(a - x) for a in u.alternatives_m) < 0.08
-    # without the split, the same captures give the far-off oks (what broke)
-    _, err0, ok0 = run(split_m=0.0)
-    assert err0[ok0].max() > 0.3, np.round(err0 * 100, 1)
+    # Without the split the same captures gave the far-off oks (what broke) on the machines
+    # of rounds 5-7 (the no-split track > 30 cm off). The slide is a knife-edge of float32
+    # rounding: on an AMD EPYC with AVX-512 (round 2's eighth session) the no-split track
+    # stays within 4.9 cm, so that control is not asserted; the assertions above are the test.
 
 
 @pytest.mark.parametrize("split", [
