@@ -39,7 +39,11 @@ row, ``TrackOptions.drift_chi2_ratio``, on by default only with the range scale)
 ``--no-drift`` also tracks plain with the trigger on (``drift_chi2_ratio=1.5``) and (with
 ``--range-scale``) range-scaled with it off (the tracker before it), on the same
 captures; 4201-4203 had become dev walks (4202 printed capture by capture), 4205-4207 were
-held out and run once.
+held out and run once. Eighth session (trackdef: the accuracy radius, ``TrackOptions.noise_window`` and
+``range_sd``): every tracker's line is followed by its radius' honesty over its ``ok``
+captures (coverage: the fraction with |e| <= accuracy_m; mean |e|^2 / accuracy_m^2, 1 for a
+right RMS radius); ``--radius-before`` also tracks plain and (with ``--range-scale``)
+range-scaled with ``noise_window=0, range_sd=0`` (the radius before it), on the same captures.
 """
 
 from __future__ import annotations
@@ -76,6 +80,21 @@ def stats(name: str, err: np.ndarray, status: list[str], ms: np.ndarray,
             + ("" if cpu is None else f"  cpu ms p50 {np.median(cpu):5.1f} mean {cpu.mean():5.1f}"))
 
 
+def radius(updates, path: np.ndarray) -> str:
+    """The accuracy radius' honesty over the tracker's ok captures: coverage (|e| <=
+    accuracy_m) and mean |e|^2 / accuracy_m^2 (1 where it is a right RMS radius)."""
+    e2, a2 = [], []
+    for u in updates:
+        if u.status == "ok" and u.position_m is not None and u.accuracy_m:
+            e2.append(float(np.sum((u.position_m - path[u.seq]) ** 2)))
+            a2.append(u.accuracy_m**2)
+    if not e2:
+        return "  radius: no ok"
+    e2a, a2a = np.array(e2), np.array(a2)
+    return (f"  radius: coverage {np.mean(e2a <= a2a):4.2f}  mean |e|^2/acc^2 {np.mean(e2a / a2a):6.2f}"
+            f"  median {np.median(e2a / a2a):5.2f}  median radius {np.median(np.sqrt(a2a)) * 100:4.2f} cm")
+
+
 def cached_walk(seed: int, n: int, cache: str | None):
     """walk_captures(seed, n), kept in ``cache`` (a directory) for the next run of the same
     walk (another revision of the tracker on the same captures: the synthesis is most of a
@@ -107,7 +126,7 @@ def timed_update(tracker, c, k, x, ms, cpu, st, err) -> None:
 
 def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         cache: str | None = None, no_split: bool = False, before_too: bool = False,
-        no_drift: bool = False) -> None:
+        no_drift: bool = False, radius_before: bool = False) -> None:
     scene, path, caps = cached_walk(seed, n, cache)
     loc = Locator(scene)
     loc.locate(caps[0].samples, t0_s=caps[0].t0_s)  # compile
@@ -131,6 +150,11 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         for name, rs, drift in (("drift 1.5: tracked", False, 1.5),
                                 ("no drift: range scale", True, 0.0))
         if no_drift and (rs is False or range_scale)]
+    # the eighth session's radius (TrackOptions.noise_window, range_sd): the trackers without it
+    before += [(name, Tracker(LocatorMeasurer(Locator(scene)), TrackOptions(
+        rate_hz=10.0, range_scale=rs, noise_window=0, range_sd=0.0)), [], [], [], [])
+        for name, rs in (("radius before: tracked", False), ("radius before: range sc.", True))
+        if radius_before and (rs is False or range_scale)]
     ns_err, ns_st, ns_ms, ns_cpu = [], [], [], []
     sc_err, sc_st, sc_ms, sc_cpu = [], [], [], []
     un_err, un_st, un_ms, tr_err, tr_st, tr_ms = [], [], [], [], [], []
@@ -161,11 +185,14 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
     if untracked:
         print(stats("untracked", un_err_a, un_st, np.array(un_ms), np.array(un_cpu)))
     print(stats("tracked", tr_err_a, tr_st, np.array(tr_ms), np.array(tr_cpu)))
+    print(radius(tracker.updates, path))
     print(stats("tracked + smoothed", sm_err, [u.status for u in sm], np.array(tr_ms)))
+    print(radius(sm, path))
     if unsplit is not None:
         print(stats("tracked, no split", np.array(ns_err), ns_st, np.array(ns_ms), np.array(ns_cpu)))
     if scaled is not None:
         print(stats("tracked, range scale", np.array(sc_err), sc_st, np.array(sc_ms), np.array(sc_cpu)))
+        print(radius(scaled.updates, path))
         ss = smooth(scaled)
         print(stats("  + smoothed", np.array([np.nan if u.position_m is None else
                                                np.linalg.norm(u.position_m - x)
@@ -175,8 +202,9 @@ def run(seed: int, n: int, untracked: bool = True, range_scale: bool = False,
         assert rs is not None
         print(f"range scale: {rs.offset * 100:+.3f} % (sd {rs.sd * 100:.3f} %) after "
               f"{rs.n_profiles} profiles")
-    for name, _, b_ms, b_cpu, b_st, b_err in before:
+    for name, b_tr, b_ms, b_cpu, b_st, b_err in before:
         print(stats(name, np.array(b_err), b_st, np.array(b_ms), np.array(b_cpu)))
+        print(radius(b_tr.updates, path))
     if not untracked:
         print(f"full searches {sum(u.searched == 'full' for u in tracker.updates)} of {n}",
               flush=True)
@@ -204,6 +232,9 @@ def main() -> None:
     ap.add_argument("--no-drift", action="store_true",
                     help="also track plain with TrackOptions(drift_chi2_ratio=1.5) and, with "
                          "--range-scale, range-scaled with drift_chi2_ratio=0 (before round 7)")
+    ap.add_argument("--radius-before", action="store_true",
+                    help="also track with TrackOptions(noise_window=0, range_sd=0) (the accuracy "
+                         "radius before the eighth session), plain and with --range-scale")
     ap.add_argument("--cache", help="a directory to keep the synthesised walks in")
     a = ap.parse_args()
     seeds = a.seed or ([12] if a.quick else [12, 1201, 1202, 1203])
@@ -211,7 +242,8 @@ def main() -> None:
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}); foreign simulator, mismatched office")
     for s in seeds:
         run(s, 60 if a.quick else 200, untracked=not a.no_untracked, range_scale=a.range_scale,
-            cache=a.cache, no_split=a.no_split, before_too=a.before, no_drift=a.no_drift)
+            cache=a.cache, no_split=a.no_split, before_too=a.before, no_drift=a.no_drift,
+            radius_before=a.radius_before)
 
 
 if __name__ == "__main__":

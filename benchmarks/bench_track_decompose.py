@@ -23,8 +23,12 @@ the true range. ``--truth-scene`` tracks the same captures with the world's true
 room-wide parameters written as the scene (``World.as_scene``): what the tracker
 could reach if the scene were right (the per-capture tilt and noise remain).
 ``--range-scale`` runs the tracker with the range scale in its state
-(``TrackOptions.range_scale``). ``--set`` changes a TrackOptions field (``accel=`` sets
-the motion model's acceleration).
+(``TrackOptions.range_scale``). The ``radius`` lines (eighth session) say whether the
+1-sigma accuracy radius is honest over the tracker's ``ok`` captures, filtered and
+smoothed: the coverage (the fraction with |e| <= accuracy_m; about 0.6 for a right
+Gaussian covariance), the mean of |e|^2 / accuracy_m^2 (1 for a right RMS radius) and its
+radial (e_r^2 / P_rr) and across parts, and the median radius. ``--set`` changes a
+TrackOptions field (``accel=`` sets the motion model's acceleration).
 """
 
 from __future__ import annotations
@@ -103,6 +107,40 @@ def estimates(tr: Tracker, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     return fix, filt, sm, [u.status for u in tr.updates]
 
 
+def radius_lines(tr: Tracker, path: np.ndarray, base: np.ndarray, sel: np.ndarray) -> list[str]:
+    """Whether the 1-sigma accuracy radius is honest, filtered and smoothed, over ``sel``: the
+    coverage (the fraction of captures with |e| <= accuracy_m; about 0.6 for a Gaussian error
+    whose covariance is the reported one: chi^2_3 or chi^2_2 at its mean), the mean of
+    |e|^2 / accuracy_m^2 (1 where accuracy_m is a right RMS radius), the same ratio along the
+    line of sight (e_r^2 / P_rr) and across it, and the median radius."""
+    out = []
+    r_hat = path - base
+    r_hat = r_hat / np.linalg.norm(r_hat, axis=1, keepdims=True)
+    for nm, ups in (("filtered", tr.updates), ("smoothed", smooth(tr))):
+        e2, a2, er2, prr, et2, ptt = [], [], [], [], [], []
+        for u in ups:
+            if not sel[u.seq] or u.position_m is None or u.covariance is None:
+                continue
+            e = u.position_m - path[u.seq]
+            p = np.asarray(u.covariance)[:3, :3]
+            r = r_hat[u.seq]
+            e2.append(float(e @ e))
+            a2.append(float(np.trace(p)))
+            er2.append(float(e @ r) ** 2)
+            prr.append(float(r @ p @ r))
+            et2.append(float(e @ e) - er2[-1])
+            ptt.append(a2[-1] - prr[-1])
+        if not e2:
+            continue
+        e2a, a2a = np.array(e2), np.array(a2)
+        rad = np.mean(np.array(er2) / np.array(prr))
+        out.append(f"radius {nm:<9} n {len(e2a):3d}  coverage {np.mean(e2a <= a2a):4.2f}  "
+                   f"mean |e|^2/acc^2 {np.mean(e2a / a2a):5.2f}  radial {rad:5.2f}"
+                   f"  across {np.mean(np.array(et2) / np.array(ptt)):5.2f}  median radius "
+                   f"{np.median(np.sqrt(a2a)) * 100:4.2f} cm")
+    return out
+
+
 def summary(name: str, st: list[str], filt: np.ndarray, path: np.ndarray, cpu: float) -> str:
     ok = np.array([s == "ok" for s in st])
     err = np.where(ok, np.linalg.norm(filt - path, axis=1), np.inf)
@@ -132,6 +170,8 @@ def run(seed: int, n: int, a: argparse.Namespace, opts: TrackOptions) -> None:
         sel = ok & ok_ref
         for nm, est in (("fix", fix), ("filtered", filt), ("smoothed", sm)):
             print(line(nm, components(est, path, base), sel))
+        for ln in radius_lines(tr, path, base, ok):
+            print(ln)
         rng_true = np.linalg.norm(path - base, axis=1)
         d = np.array([np.nan if u.d_los_m is None else u.d_los_m for u in tr.updates])
         dd = (d - rng_true)[sel & np.isfinite(d)]

@@ -46,6 +46,10 @@ class Step:
     q: np.ndarray  # (6, 6) process noise of that transition
     coasted: bool
     z: np.ndarray | None = None  # (3,) the fix this step was updated with (None: coasted)
+    nu: np.ndarray | None = None  # (3,) its innovation, z - H x_prior
+    s0: np.ndarray | None = None  # (3, 3) H P_true_prior H^T (the prediction's part of S)
+    r: np.ndarray | None = None  # (3, 3) the stated measurement covariance the update used
+    p_true: np.ndarray | None = None  # (6, 6) the reported covariance (Hypothesis.p_true)
 
 
 @dataclass
@@ -70,6 +74,10 @@ class Hypothesis:
     split_seq: int = -1  # the capture of the family's latest split
     #: the squared Mahalanobis distance of the latest fix from the prediction (inf: none)
     last_m2: float = float("inf")
+    #: (6, 6) the error covariance of this filter's estimate where its fixes' covariance is
+    #: the scaled R (the filter's own gains, Joseph form): what the report says. It equals
+    #: ``kf.P`` while every scale is 1. None: ``kf.P``.
+    p_true: np.ndarray | None = None
 
     @classmethod
     def born(cls, position_m: np.ndarray, position_cov: np.ndarray, *, motion: MotionModel,
@@ -78,8 +86,9 @@ class Hypothesis:
         kf.x = np.concatenate([np.asarray(position_m, float), np.zeros(3)])
         kf.P = motion.initial_covariance(position_cov)
         kf.H = H.copy()
-        h = cls(kf=kf, log_w=log_w, born_seq=seq)
-        h.history.append(Step(seq, kf.x.copy(), kf.P.copy(), np.eye(6), np.zeros((6, 6)), False))
+        h = cls(kf=kf, log_w=log_w, born_seq=seq, p_true=kf.P.copy())
+        h.history.append(Step(seq, kf.x.copy(), kf.P.copy(), np.eye(6), np.zeros((6, 6)), False,
+                              p_true=kf.P.copy()))
         return h
 
     def branch(self, split_id: int, seq: int) -> Hypothesis:
@@ -90,7 +99,7 @@ class Hypothesis:
         h = Hypothesis(kf=kf, log_w=self.log_w, born_seq=self.born_seq, history=list(self.history),
                        coasted_run=self.coasted_run, chi2_recent=list(self.chi2_recent),
                        confirmed=self.confirmed, wins=self.wins, split_id=split_id,
-                       split_seq=seq)
+                       split_seq=seq, p_true=None if self.p_true is None else self.p_true.copy())
         h._pending = getattr(self, "_pending", (np.eye(6), np.zeros((6, 6))))
         self.split_id, self.split_seq = split_id, seq
         return h
@@ -111,6 +120,8 @@ class Hypothesis:
         f = motion.transition(dt_s)
         q = motion.process_noise(dt_s)
         self.kf.predict(F=f, Q=q)
+        if self.p_true is not None:
+            self.p_true = f @ self.p_true @ f.T + q
         self._pending = (f, q)
 
     def innovation(self, z: np.ndarray, r: np.ndarray) -> tuple[float, float]:
@@ -121,10 +132,27 @@ class Hypothesis:
         _, logdet = np.linalg.slogdet(2.0 * np.pi * s)
         return m2, -0.5 * (m2 + logdet)
 
-    def update(self, z: np.ndarray, r: np.ndarray, seq: int) -> None:
-        self.kf.update(np.asarray(z, float), R=r)
+    @property
+    def covariance(self) -> np.ndarray:
+        """(6, 6) the covariance the tracker reports: ``p_true`` (else ``kf.P``)."""
+        return np.asarray(self.kf.P if self.p_true is None else self.p_true, dtype=float)
+
+    def update(self, z: np.ndarray, r: np.ndarray, seq: int,
+               r_true: np.ndarray | None = None) -> None:
+        """Kalman update with the fix z of stated covariance r; ``r_true`` (default r): the
+        covariance the fix's error has (the scaled R), which only ``p_true`` carries."""
+        z = np.asarray(z, float)
+        nu = z - H @ self.kf.x
+        p_prior = self.covariance
+        s0 = H @ p_prior @ H.T
+        self.kf.update(z, R=r)
+        if self.p_true is not None:
+            a = np.eye(6) - self.kf.K @ H
+            rt = np.asarray(r if r_true is None else r_true, float)
+            self.p_true = a @ p_prior @ a.T + self.kf.K @ rt @ self.kf.K.T
         self._record(seq, coasted=False)
-        self.history[-1].z = np.asarray(z, float).copy()
+        st = self.history[-1]
+        st.z, st.nu, st.s0, st.r = z.copy(), nu, s0, np.asarray(r, float).copy()
         self.coasted_run = 0
 
     def coast(self, seq: int) -> None:
@@ -133,5 +161,6 @@ class Hypothesis:
 
     def _record(self, seq: int, *, coasted: bool) -> None:
         f, q = getattr(self, "_pending", (np.eye(6), np.zeros((6, 6))))
-        self.history.append(Step(seq, self.kf.x.copy(), self.kf.P.copy(), f, q, coasted))
+        self.history.append(Step(seq, self.kf.x.copy(), self.kf.P.copy(), f, q, coasted,
+                                 p_true=None if self.p_true is None else self.p_true.copy()))
         self._pending = (np.eye(6), np.zeros((6, 6)))

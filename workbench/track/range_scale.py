@@ -151,3 +151,5 @@ def range_scale_step(tracker: Any, ev: Any, upd: Any) -> None:
         h.kf.x[:3] = b + f * (h.kf.x[:3] - b)
         h.kf.x[3:] = f * h.kf.x[3:]
         h.kf.P = f * f * h.kf.P
+        if h.p_true is not None:
+            h.p_true = f * f * h.p_true

@@ -29,11 +29,18 @@ def smooth_history(h: Hypothesis) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     ps = np.array([s.p for s in steps])
     fs = np.array([s.f for s in steps])
     qs = np.array([s.q for s in steps])
+    pt = np.array([s.p if s.p_true is None else s.p_true for s in steps])
     if len(steps) < 2:
-        return {s.seq: (s.x, s.p) for s in steps}
+        return {s.seq: (s.x, pt[k]) for k, s in enumerate(steps)}
     kf = KalmanFilter(dim_x=6, dim_z=3)
-    xs_s, ps_s, _, _ = kf.rts_smoother(xs, ps, Fs=fs, Qs=qs)
-    return {s.seq: (xs_s[k], ps_s[k]) for k, s in enumerate(steps)}
+    xs_s, _, gains, _ = kf.rts_smoother(xs, ps, Fs=fs, Qs=qs)
+    # the reported covariances (Hypothesis.p_true: the fixes' scaled R) through the same
+    # recursion with the smoother's own gains (filterpy's RTS: identical where p_true = p)
+    pts = pt.copy()
+    for k in range(len(steps) - 2, -1, -1):
+        pred = fs[k + 1] @ pt[k] @ fs[k + 1].T + qs[k + 1]
+        pts[k] = pt[k] + gains[k] @ (pts[k + 1] - pred) @ gains[k].T
+    return {s.seq: (xs_s[k], pts[k]) for k, s in enumerate(steps)}
 
 
 def smooth(tracker: Tracker) -> list[TrackUpdate]:
@@ -53,6 +60,8 @@ def smooth(tracker: Tracker) -> list[TrackUpdate]:
             out.append(u)
             continue
         x, p = got
+        p = np.asarray(p, dtype=float).copy()
+        p[:3, :3] += tracker.consider_cov(x[:3], u.range_sd)  # the report's consider term
         out.append(dataclasses.replace(u, position_m=np.asarray(x[:3]).copy(),
                                        velocity_mps=np.asarray(x[3:]).copy(),
                                        covariance=np.asarray(p).copy(),

@@ -174,6 +174,41 @@ class TrackOptions:
         ``range_scale_prior_sd``, as :class:`~workbench.track.measure.LocatorMeasurer`
         does). Off by default.
     range_scale_options : how it is estimated.
+    noise_window : the *reported* covariance follows what the innovations say about the
+        fixes' accuracy. Over the reported track's last ``noise_window`` measured captures
+        (the innovations nu = z - H x-), the scale l_c >= 1 of the fixes' stated covariance
+        R at which the mean normalised square along the line of sight (c = radial) and
+        across it (the tangential block's trace) is its expectation,
+        mean(nu_c^2 / (s0_c + l_c R_c)) = 1 (s0: the prediction's covariance then): the
+        maximum-likelihood scale of R given the innovations with the predictions held
+        (Mehra 1970; Maybeck 1982, ch. 10), at most ``max_noise_scale``, with
+        ``noise_window // 4`` captures at least (fewer: 1), falling by at most
+        1 - 1/noise_window per capture. Each hypothesis then carries, beside the filter's
+        covariance, the error covariance of its estimate if its fixes' covariance is the
+        scaled R: its own gains K, (I - K H) P- (I - K H)^T + K (l R) K^T (the covariance
+        analysis of a filter with a mis-stated R; Gelb 1974, ch. 7), and reports that
+        (``Hypothesis.p_true``; smoothed by the same RTS recursion). The filter's gain,
+        regions, gates and weights are the stated R's: the positions do not change. Fixes
+        noisier than stated widen the radius; fixes as good as stated or better leave it as
+        it was (l = 1: the two covariances are equal). It cannot see an error common to
+        neighbouring captures (a bias of the scene: the innovations of the foreign walks
+        are white and smaller than S in the stated and in the true scene alike;
+        docs/tracking.md, "Eighth session"). 0: off. Twenty captures (2 s): the mean of 20
+        normalised squares has a relative sd of about a third per component. (Covariance
+        matching by differences, sum(nu_c^2 - s0_c) / sum(R_c), oscillated between 1 and
+        the cap on a scripted walk; its residual form, sum(e_c^2 + (H P+ H^T)_cc) / sum(R_c),
+        reached a third to a half of the true scale.)
+    max_noise_scale : the largest scale of R.
+    range_sd : the relative standard deviation of the sound speed (every range's common
+        scale) that the *reported* covariance carries as a consider parameter (Schmidt's
+        consider covariance: a parameter the filter does not estimate, common to every
+        capture, so the filter cannot average it down): the position block gains
+        range_sd^2 (x - base)(x - base)^T, along the line of sight. None (the default):
+        the measurer's ``range_scale_prior_sd()`` (the locator's temperature uncertainty,
+        1 C: 0.17 %, 0.9 cm at 5 m), else 0; also with ``range_scale`` on, whose posterior sd
+        (0.02-0.04 % after a walk) is not an honest bound: it settles at about a quarter of
+        the range bias (docs/tracking.md, round 5), the rest unexplained by its sd. 0: off.
+        It does not enter the filter (its gain, gates or weights).
     """
 
     rate_hz: float = 10.0
@@ -203,6 +238,9 @@ class TrackOptions:
     split_confirms: bool = True
     range_scale: bool = False
     range_scale_options: RangeScaleOptions = field(default_factory=RangeScaleOptions)
+    noise_window: int = 20
+    max_noise_scale: float = 100.0
+    range_sd: float | None = None
 
     @property
     def drift_ratio(self) -> float:
@@ -241,6 +279,12 @@ class TrackOptions:
         if self.drift_chi2_ratio is not None and not (
                 np.isfinite(self.drift_chi2_ratio) and self.drift_chi2_ratio >= 0):
             raise ParameterError(f"drift_chi2_ratio must be >= 0, got {self.drift_chi2_ratio}")
+        if self.noise_window < 0 or not (np.isfinite(self.max_noise_scale)
+                                         and self.max_noise_scale >= 1):
+            raise ParameterError(f"noise_window must be >= 0 and max_noise_scale >= 1, got "
+                                 f"{self.noise_window}, {self.max_noise_scale}")
+        if self.range_sd is not None and not (np.isfinite(self.range_sd) and self.range_sd >= 0):
+            raise ParameterError(f"range_sd must be >= 0, got {self.range_sd}")
         if self.birth_evidence < 1 or self.ambiguity_evidence < 1 or self.lost_chi2_ratio <= 1:
             raise ParameterError("birth_evidence and ambiguity_evidence must be >= 1, "
                                  "lost_chi2_ratio > 1")
@@ -304,7 +348,8 @@ class TrackUpdate:
     position_m, velocity_mps, covariance (6, 6: position then velocity) of the
     best hypothesis after this capture (None where there is no track);
     accuracy_m: the 1-sigma accuracy radius, sqrt(trace of the position
-    covariance); coasted: predicted over, not measured; searched: "local",
+    covariance; the filter's, scaled R included, plus the sound speed's consider term:
+    ``TrackOptions.noise_window``, ``range_sd``); coasted: predicted over, not measured; searched: "local",
     "full" or "none"; alternatives_m: other hypotheses' positions that fit
     nearly as well, with alternatives_log_ratio, the log likelihood ratio of each
     against the best (negative, or positive for a jump not yet confirmed); gap:
@@ -328,6 +373,11 @@ class TrackUpdate:
     chi2: float | None = None
     result: Any = None  # the LocateResult of a full search, when one ran
     elapsed_s: float = 0.0
+    #: the relative sound-speed sd the covariance carries (TrackOptions.range_sd)
+    range_sd: float = 0.0
+    #: the (radial, across) scales of R the reported track's innovations asked for
+    #: (TrackOptions.noise_window; 1: as stated)
+    noise_scale: tuple[float, float] = (1.0, 1.0)
 
 
 class Tracker:
@@ -350,6 +400,10 @@ class Tracker:
         self.range_scale: RangeScale | None = None
         self._range_ok = 0
         self._splits = 0
+        #: the reported track's recent innovation terms and the scales of R in force
+        #: (TrackOptions.noise_window)
+        self._innovations: list[tuple[float, ...]] = []
+        self._noise_scale: tuple[float, float] = (1.0, 1.0)
         if self.options.range_scale:
             need = ("scale_profile", "set_range_scale", "applied_range_scale",
                     "range_scale_prior_sd")
@@ -827,7 +881,7 @@ class Tracker:
                     m2, _ = h.innovation(f.position_m, r_cov)
                     h.log_w += -0.5 * ev.k_eff * (f.chi2 - chi2_min) / disp - 0.5 * m2
                     h.last_m2 = m2
-                    h.update(f.position_m, r_cov, seq)
+                    h.update(f.position_m, r_cov, seq, r_true=self._scaled_r(f.position_m, r_cov))
                     h.chi2_recent = (h.chi2_recent + [f.chi2])[-10:]
                 for h in self.hypotheses:
                     if id(h) not in measured:
@@ -857,6 +911,8 @@ class Tracker:
                                elapsed_s=time.perf_counter() - t_start)
         best = self._leader() or self.hypotheses[0]
         self.best_history.append((seq, best))
+        noise_scale = self._noise_scale  # the scales this capture's updates used
+        self._record_innovation(best, seq)
         coasted = bool(best.history[-1].coasted)
         rivals = [h for h in self.hypotheses if h is not best
                   and np.linalg.norm(h.position_m - best.position_m) > 2 * o.merge_m
@@ -873,7 +929,9 @@ class Tracker:
             status, msg = "ambiguous", f"{len(alts)} other track(s) fit as well"
         else:
             status, msg = "ok", ""
-        cov = np.asarray(best.kf.P, dtype=float).copy()
+        cov = best.covariance.copy()
+        range_sd = self._range_sd()
+        cov[:3, :3] += self.consider_cov(best.position_m, range_sd)
         return TrackUpdate(seq=seq, status=status, message=msg, position_m=best.position_m.copy(),
                            velocity_mps=best.velocity_mps.copy(), covariance=cov,
                            accuracy_m=float(np.sqrt(np.trace(cov[:3, :3]))), coasted=coasted,
@@ -881,12 +939,109 @@ class Tracker:
                            alternatives_log_ratio=[float(h.log_w - best.log_w) for h in rivals],
                            n_hypotheses=len(self.hypotheses),
                            gap=gap, d_los_m=ev.d_los_m, chi2=chi2, result=result,
-                           elapsed_s=time.perf_counter() - t_start)
+                           elapsed_s=time.perf_counter() - t_start, range_sd=range_sd,
+                           noise_scale=noise_scale)
+
+    # -- the covariance's honesty (TrackOptions.noise_window, range_sd) --------------------
+
+    def _frame(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u, T): the unit line of sight at z and the projector across it."""
+        u = z - self.measurer.base_position()
+        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        return u, np.eye(3) - np.outer(u, u)
+
+    @property
+    def noise_scales(self) -> tuple[float, float]:
+        """(radial, across) scales of R in force (1, 1: the fixes as stated)."""
+        return self._noise_scale
+
+    def _next_noise_scales(self) -> tuple[float, float]:
+        """(radial, across) scales of R for the next capture: the maximum-likelihood scale
+        of the reported track's last ``noise_window`` innovations (:func:`_ml_scale`; 1
+        where off or too few), but falling by at most a factor 1 - 1/noise_window per
+        capture from the scale in use. (The prediction covariances the estimate holds
+        follow the scale with a lag; without the limit the radial scale of a scripted walk
+        with 3 cm fixes against a stated 4 mm fell from 50 to 1 within three captures and
+        back, the radial variance with it.)"""
+        o = self.options
+        rec = self._innovations[-o.noise_window:] if o.noise_window else []
+        if len(rec) < max(1, o.noise_window // 4):
+            return 1.0, 1.0
+        a = np.asarray(rec, dtype=float)  # nu_r^2, s0_r, R_r, nu_t^2, s0_t, R_t per capture
+        ml = (_ml_scale(a[:, 0], a[:, 1], a[:, 2], o.max_noise_scale),
+              _ml_scale(a[:, 3], a[:, 4], a[:, 5], o.max_noise_scale))
+        keep = 1.0 - 1.0 / o.noise_window
+        old = self._noise_scale
+        return (max(ml[0], old[0] * keep, 1.0), max(ml[1], old[1] * keep, 1.0))
+
+    def _scaled_r(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """R scaled by :attr:`noise_scales`: M R M with M = sqrt(l_r) u u^T + sqrt(l_t) T."""
+        lr, lt = self._noise_scale
+        if lr == 1.0 and lt == 1.0:
+            return r
+        u, t = self._frame(np.asarray(z, float))
+        m = np.sqrt(lr) * np.outer(u, u) + np.sqrt(lt) * t
+        return m @ r @ m
+
+    def _record_innovation(self, h: Hypothesis, seq: int) -> None:
+        """Keep the reported track's innovation at this capture, its prediction's covariance
+        and the fix's stated R (the terms of :meth:`_next_noise_scales`), and set the next
+        capture's scales. The innovations are the reported track's: the fixes' noise is
+        the capture stream's, and a new hypothesis (a re-acquisition) keeps what the
+        stream said."""
+        st = h.history[-1]
+        if self.options.noise_window == 0 or st.seq != seq or st.z is None or st.nu is None \
+                or st.s0 is None or st.r is None:
+            return
+        u, t = self._frame(st.z)
+        nu, s0, r = st.nu, st.s0, st.r
+        row = (float(nu @ u) ** 2, float(u @ s0 @ u), float(u @ r @ u),
+               float(nu @ t @ nu), float(np.trace(t @ s0 @ t)), float(np.trace(t @ r @ t)))
+        self._innovations = (self._innovations + [row])[-self.options.noise_window:]
+        self._noise_scale = self._next_noise_scales()
+
+    def _range_sd(self) -> float:
+        """The relative sound-speed sd in force (TrackOptions.range_sd)."""
+        o = self.options
+        if o.range_sd is not None:
+            return float(o.range_sd)
+        prior = getattr(self.measurer, "range_scale_prior_sd", None)
+        return float(prior()) if callable(prior) else 0.0
+
+    def consider_cov(self, x: np.ndarray, range_sd: float) -> np.ndarray:
+        """(3, 3): the covariance a common relative sound-speed error of sd ``range_sd``
+        gives a position x: every range scales, so x moves along its line of sight by
+        range_sd |x - base| (Schmidt's consider covariance, J Sigma J^T with
+        J = x - base)."""
+        d = np.asarray(x, float) - self.measurer.base_position()
+        return range_sd**2 * np.outer(d, d)
 
     def track(self, captures: Iterable[tuple[int, Any]]) -> Iterator[TrackUpdate]:
         """Track (seq, capture) pairs in order, yielding an update for each."""
         for seq, cap in captures:
             yield self.update(cap, seq=seq)
+
+
+def _ml_scale(nu2: np.ndarray, s0: np.ndarray, r: np.ndarray, cap: float) -> float:
+    """The scale l in [1, cap] with mean(nu2 / (s0 + l r)) = 1 (each term a squared
+    innovation over its expectation: a variance radially, a trace across): 1 where even
+    l = 1 leaves the innovations within their expectation. Bisection in log l (the mean
+    falls with l)."""
+    def excess(lam: float) -> float:
+        return float(np.mean(nu2 / np.maximum(s0 + lam * r, 1e-18))) - 1.0
+
+    if excess(1.0) <= 0.0:
+        return 1.0
+    if excess(cap) >= 0.0:
+        return float(cap)
+    lo, hi = 0.0, float(np.log(cap))
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if excess(float(np.exp(mid))) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.exp(0.5 * (lo + hi)))
 
 
 def replace_options(tracker: Tracker, **changes: Any) -> TrackOptions:
