@@ -86,7 +86,7 @@ def test_locate_track_cli_rows_and_smoothing(tmp_path):
             ann, cap = emu.next_frames()
             recorder.write_frame(ann)
             recorder.write_frame(cap)
-    for extra in ([], ["--smooth"], ["--range-scale"]):
+    for extra in ([], ["--smooth"], ["--range-scale"], ["--no-range-scale"]):
         r = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
                             str(rec2), "--track", "--json", *extra], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
@@ -102,6 +102,31 @@ def test_locate_track_cli_rows_and_smoothing(tmp_path):
         bad = subprocess.run([sys.executable, "-m", "workbench", "locate", "dijk2003-office",
                               str(rec2), *wrong], capture_output=True, text=True)
         assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1, (wrong, bad.stderr)
+
+
+def test_the_range_scale_is_on_by_default_unless_the_room_is_refitted():
+    """Eighth session: ``locate --track`` and the viewer estimate the range scale by default
+    (held-out walks 4301-4303 met the rule fixed before their run); not with --refine-room
+    or --self-calibrate, which fit the temperature themselves (an explicit --range-scale with
+    --refine-room stays refused, test above); --no-range-scale is round 7's plain tracker."""
+    import argparse
+
+    from workbench.app.tracking import viewer_track_options
+    from workbench.commands._tracking import range_scale_on
+
+    def args(**kw):
+        base = {"track": True, "range_scale": None, "refine_room": False, "self_calibrate": False}
+        return argparse.Namespace(**{**base, **kw})
+
+    assert range_scale_on(args())
+    assert not range_scale_on(args(range_scale=False))
+    assert not range_scale_on(args(refine_room=True))
+    assert not range_scale_on(args(self_calibrate=True))
+    assert range_scale_on(args(self_calibrate=True, range_scale=True))
+    assert viewer_track_options(10.0).range_scale
+    assert not viewer_track_options(10.0, range_scale=False).range_scale
+    # the Python API keeps its default (off): TrackOptions() is round 7's plain tracker
+    assert not TrackOptions().range_scale
 
 
 def test_a_fix_on_a_ridge_is_uncertain_along_the_ridge(setup):

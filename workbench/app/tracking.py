@@ -200,6 +200,12 @@ def track_word(upd: TrackUpdate, *, had_track: bool, new_track: bool) -> TrackWo
 # the viewer's layer
 
 
+def viewer_track_options(rate_hz: float, range_scale: bool = True) -> TrackOptions:
+    """The viewer's tracker options: ``locate --track``'s defaults (the range scale on
+    unless switched off)."""
+    return TrackOptions(rate_hz=float(rate_hz), range_scale=bool(range_scale))
+
+
 class _KeepingMeasurer(LocatorMeasurer):
     """The locator's measurer, keeping the last prepared capture (its signature and
     matching context are what the viewer's plot and match value need)."""
@@ -234,10 +240,14 @@ class TrackingLayer:
 
     def __init__(self, server: viser.ViserServer, session: Session, *, enabled: bool = True,
                  rate_hz: float = 10.0, trail_length: int = TRAIL_DEFAULT,
-                 device: Callable[[np.ndarray], None] | None = None) -> None:
+                 device: Callable[[np.ndarray], None] | None = None,
+                 range_scale: bool = True) -> None:
         self.server = server
         self.session = session
         self.rate_hz = float(rate_hz)
+        #: the tracker estimates the range scale (``TrackOptions.range_scale``; on by default
+        #: as in ``locate --track``; it stops when a refined scene revision is followed)
+        self.range_scale = bool(range_scale)
         self.enabled = bool(enabled)
         self.trail = Trail(trail_length)
         self.stats = TrackStats()
@@ -325,7 +335,8 @@ class TrackingLayer:
             return cast(Tracker, self._tracker)
         if self._tracker is None or self._locator is not loc:  # new model: a new tracker
             self._measurer = _KeepingMeasurer(loc)
-            self._tracker = Tracker(self._measurer, TrackOptions(rate_hz=self.rate_hz))
+            self._tracker = Tracker(self._measurer, viewer_track_options(self.rate_hz,
+                                                                         self.range_scale))
             self._locator = loc
             self._best = None
         return self._tracker
@@ -346,6 +357,10 @@ class TrackingLayer:
             return False
         self._measurer = _KeepingMeasurer(loc)
         self._tracker.measurer = self._measurer
+        # the refit set the temperature itself: the range scale stops (the CLI does not run
+        # it with --refine-room either), else its estimate would be applied on top of the
+        # refit's air and its hypotheses rescaled for a change the new measurer never made
+        self._tracker.range_scale = None
         self._locator = loc
         return True
 

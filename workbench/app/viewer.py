@@ -103,9 +103,12 @@ class Viewer:
                  options: LocateOptions | None = None, verbose: bool = False,
                  rotatable_receiver: bool = False, require_client: bool = True,
                  export_dir: str | Path | None = None, track: bool = True,
-                 refine_room: OnlineOptions | None = None) -> None:
+                 refine_room: OnlineOptions | None = None,
+                 range_scale: bool | None = None) -> None:
         self.scene = scene
         self.track = track  # captures go through the tracker (the GUI's toggle: tracking)
+        #: the tracker's range scale (None: on unless the room is refined online)
+        self.range_scale = refine_room is None if range_scale is None else bool(range_scale)
         self.tracking: TrackingLayer | None = None
         self.refine_room = refine_room  # online refinement of the room (app/calibration.py)
         self.refinement: RoomRefinement | None = None
@@ -206,7 +209,7 @@ class Viewer:
                              model_extra=None if self.refinement is None
                              else self.refinement.build_gui)
         self.tracking = TrackingLayer(self.server, self.session, enabled=self.track,
-                                      device=self._follow_device)
+                                      device=self._follow_device, range_scale=self.range_scale)
         self.orientation = OrientationLayer(self)
         self.orientation.defer = self.figures.submit  # its map off the capture path
         self.obstacle_layer = ObstacleLayer.create(  # None in an empty room

@@ -34,10 +34,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "printed after the whole recording")
     g.add_argument("--rate-hz", type=float, default=10.0, metavar="HZ",
                    help="captures per second, for the time between sequence numbers (default 10)")
-    g.add_argument("--range-scale", action=argparse.BooleanOptionalAction, default=False,
+    g.add_argument("--range-scale", action=argparse.BooleanOptionalAction, default=None,
                    help="with --track: estimate a sound-speed (range) scale common to the captures "
-                        "online and apply it (docs/tracking.md, 'The range scale'; not with "
-                        "--refine-room, which refits the temperature itself)")
+                        "online and apply it (docs/tracking.md, 'The range scale'). Default: on, "
+                        "unless --refine-room or --self-calibrate (which fit the temperature "
+                        "themselves; --range-scale is refused with --refine-room)")
     _selfcal.add_arguments(g)  # --self-calibrate (docs/track-calibrated.md)
 
 
@@ -49,13 +50,25 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.track and args.export is not None:
         raise UsageError("--export is not available with --track (export untracked captures)")
     positive("--rate-hz", args.rate_hz)
-    if args.range_scale and not args.track:
+    if args.range_scale and not args.track:  # an explicit --range-scale (default None)
         raise UsageError("--range-scale needs --track")
     if args.range_scale and getattr(args, "refine_room", None):
         raise UsageError("--range-scale and --refine-room do not go together (both refit the "
                          "sound speed)")
     if hasattr(args, "self_calibrate"):
         _selfcal.check_arguments(args)
+
+
+def range_scale_on(args: argparse.Namespace) -> bool:
+    """Whether the tracker estimates the range scale: ``--range-scale`` /
+    ``--no-range-scale`` as given; by default on, unless the room-wide parameters are fitted
+    otherwise (``--refine-room``, ``--self-calibrate``: both refit the temperature). The
+    default since the eighth session: on held-out walks 4301-4303 the range scale met the
+    rule fixed before their run (docs/tracking.md, "Eighth session")."""
+    given = getattr(args, "range_scale", None)
+    if given is not None:
+        return bool(given)
+    return not (getattr(args, "refine_room", False) or getattr(args, "self_calibrate", False))
 
 
 def row(upd: TrackUpdate, truth: list[float] | None, n_candidates: int) -> dict[str, Any]:
@@ -112,7 +125,7 @@ def tracked_rows(args: argparse.Namespace, locator: Locator,
         recorded, refiner = _selfcal.calibrate_first(args, locator, frames)
         frames = iter(recorded)
     tracker = Tracker(measurer_for(locator), TrackOptions(
-        rate_hz=args.rate_hz, range_scale=bool(getattr(args, "range_scale", False))))
+        rate_hz=args.rate_hz, range_scale=range_scale_on(args)))
     rows = [] if rows is None else rows
     kept: list[tuple[list[float] | None, int, int | None]] = []
     try:

@@ -65,6 +65,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-track", dest="track", action="store_false",
                    help="locate each capture alone at start (the GUI's 'track the receiver' "
                         "box switches it; default: tracked)")
+    p.add_argument("--range-scale", action=argparse.BooleanOptionalAction, default=None,
+                   help="the tracker estimates a sound-speed (range) scale online, as "
+                        "`locate --track` (default: on, unless --refine-room)")
     p.add_argument("--host", default=None,
                    help="address to bind (default 127.0.0.1; anything else is reachable "
                         "from the network)")
@@ -128,6 +131,9 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     from ..device.emulator import EmulatorSource
 
     _refine.check_arguments(args)
+    if getattr(args, "range_scale", None) and args.refine_room:
+        raise UsageError("--range-scale and --refine-room do not go together (both refit the "
+                         "sound speed)")
     refine = _refine.options_from(args) if args.refine_room else None
     scene = scene_from(args)
     rx_arg = args.rx if args.rx is not None else (2.6, 1.7, 1.27)
@@ -175,7 +181,7 @@ def build_viewer(args: argparse.Namespace) -> Viewer:
     return Viewer(scene, source=source, source_kind=kind, host=host, port=args.port,
                   receiver_m=(float(rx[0]), float(rx[1]), float(rx[2])),
                   export_dir=args.export_dir, track=args.track, rotatable_receiver=rotatable,
-                  refine_room=refine)
+                  refine_room=refine, range_scale=args.range_scale)
 
 
 def run(args: argparse.Namespace) -> int:
