@@ -402,7 +402,7 @@ class Tracker:
         self._splits = 0
         #: the reported track's recent innovation terms and the scales of R in force
         #: (TrackOptions.noise_window)
-        self._innovations: list[tuple[float, ...]] = []
+        self._innovations: list[tuple[tuple[np.ndarray, ...], ...]] = []
         self._noise_scale: tuple[float, float] = (1.0, 1.0)
         if self.options.range_scale:
             need = ("scale_profile", "set_range_scale", "applied_range_scale",
@@ -956,8 +956,8 @@ class Tracker:
         return self._noise_scale
 
     def _next_noise_scales(self) -> tuple[float, float]:
-        """(radial, across) scales of R for the next capture: the maximum-likelihood scale
-        of the reported track's last ``noise_window`` innovations (:func:`_ml_scale`; 1
+        """(radial, across) scales of R for the next capture: the median-matching scale
+        of the reported track's last ``noise_window`` innovations (:func:`_median_scale`; 1
         where off or too few), but falling by at most a factor 1 - 1/noise_window per
         capture from the scale in use. (The prediction covariances the estimate holds
         follow the scale with a lag; without the limit the radial scale of a scripted walk
@@ -967,9 +967,11 @@ class Tracker:
         rec = self._innovations[-o.noise_window:] if o.noise_window else []
         if len(rec) < max(1, o.noise_window // 4):
             return 1.0, 1.0
-        a = np.asarray(rec, dtype=float)  # nu_r^2, s0_r, R_r, nu_t^2, s0_t, R_t per capture
-        ml = (_ml_scale(a[:, 0], a[:, 1], a[:, 2], o.max_noise_scale),
-              _ml_scale(a[:, 3], a[:, 4], a[:, 5], o.max_noise_scale))
+        # per capture: (nu, s0, R) along the line of sight (1-d) and across it (2-d)
+        ml = tuple(_median_scale(np.array([row[c][0] for row in rec]),
+                                 np.array([row[c][1] for row in rec]),
+                                 np.array([row[c][2] for row in rec]), o.max_noise_scale)
+                   for c in (0, 1))
         keep = 1.0 - 1.0 / o.noise_window
         old = self._noise_scale
         return (max(ml[0], old[0] * keep, 1.0), max(ml[1], old[1] * keep, 1.0))
@@ -993,10 +995,11 @@ class Tracker:
         if self.options.noise_window == 0 or st.seq != seq or st.z is None or st.nu is None \
                 or st.s0 is None or st.r is None:
             return
-        u, t = self._frame(st.z)
-        nu, s0, r = st.nu, st.s0, st.r
-        row = (float(nu @ u) ** 2, float(u @ s0 @ u), float(u @ r @ u),
-               float(nu @ t @ nu), float(np.trace(t @ s0 @ t)), float(np.trace(t @ r @ t)))
+        u, _ = self._frame(st.z)
+        e1 = np.cross(u, [0.0, 0.0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0.0, 0.0])
+        e1 = e1 / np.linalg.norm(e1)
+        row = tuple((b.T @ st.nu, b.T @ st.s0 @ b, b.T @ st.r @ b)
+                    for b in (u[:, None], np.column_stack([e1, np.cross(u, e1)])))
         self._innovations = (self._innovations + [row])[-self.options.noise_window:]
         self._noise_scale = self._next_noise_scales()
 
@@ -1022,13 +1025,23 @@ class Tracker:
             yield self.update(cap, seq=seq)
 
 
-def _ml_scale(nu2: np.ndarray, s0: np.ndarray, r: np.ndarray, cap: float) -> float:
-    """The scale l in [1, cap] with mean(nu2 / (s0 + l r)) = 1 (each term a squared
-    innovation over its expectation: a variance radially, a trace across): 1 where even
-    l = 1 leaves the innovations within their expectation. Bisection in log l (the mean
-    falls with l)."""
+#: the median of chi^2 with 1 and 2 degrees of freedom
+_CHI2_MEDIAN = {1: 0.454936423119572, 2: 2.0 * float(np.log(2.0))}
+
+
+def _median_scale(nu: np.ndarray, s0: np.ndarray, r: np.ndarray, cap: float) -> float:
+    """The scale l in [1, cap] at which the median of the innovations' normalised squares
+    nu_k^T (s0_k + l r_k)^-1 nu_k (``nu`` (n, d), ``s0`` and ``r`` (n, d, d)) is the median
+    of chi^2 with d degrees of freedom: 1 where even l = 1 leaves them within it. The median,
+    not the mean: one innovation of a turn the motion model missed (a walker turning at a
+    wall, 10 m/s^2) is the prediction's error, not the fixes', and must not widen R for the
+    whole window (the mean did: on the true-parameters walks the radial scale was above 1 on
+    half the captures, p90 16-28). Bisection in log l (each normalised square falls with l)."""
+    target = _CHI2_MEDIAN[nu.shape[1]]
+
     def excess(lam: float) -> float:
-        return float(np.mean(nu2 / np.maximum(s0 + lam * r, 1e-18))) - 1.0
+        nis = np.einsum("ki,ki->k", nu, np.linalg.solve(s0 + lam * r, nu[:, :, None])[:, :, 0])
+        return float(np.median(nis)) - target
 
     if excess(1.0) <= 0.0:
         return 1.0
