@@ -220,7 +220,7 @@ def main() -> None:
         if k == "accel":
             opts = dataclasses.replace(opts, motion=MotionModel(accel_std_mps2=float(v)))
         else:
-            t = type(getattr(opts, k))
+            t = float if getattr(opts, k) is None else type(getattr(opts, k))
             opts = dataclasses.replace(opts, **{k: t(v) if t is not bool else v == "1"})
     if a.range_scale:
         opts = dataclasses.replace(opts, range_scale=True)

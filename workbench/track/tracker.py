@@ -177,27 +177,30 @@ class TrackOptions:
     noise_window : the *reported* covariance follows what the innovations say about the
         fixes' accuracy. Over the reported track's last ``noise_window`` measured captures
         (the innovations nu = z - H x-), the scale l_c >= 1 of the fixes' stated covariance
-        R at which the mean normalised square along the line of sight (c = radial) and
-        across it (the tangential block's trace) is its expectation,
-        mean(nu_c^2 / (s0_c + l_c R_c)) = 1 (s0: the prediction's covariance then): the
-        maximum-likelihood scale of R given the innovations with the predictions held
-        (Mehra 1970; Maybeck 1982, ch. 10), at most ``max_noise_scale``, with
-        ``noise_window // 4`` captures at least (fewer: 1), falling by at most
-        1 - 1/noise_window per capture. Each hypothesis then carries, beside the filter's
-        covariance, the error covariance of its estimate if its fixes' covariance is the
-        scaled R: its own gains K, (I - K H) P- (I - K H)^T + K (l R) K^T (the covariance
-        analysis of a filter with a mis-stated R; Gelb 1974, ch. 7), and reports that
-        (``Hypothesis.p_true``; smoothed by the same RTS recursion). The filter's gain,
-        regions, gates and weights are the stated R's: the positions do not change. Fixes
-        noisier than stated widen the radius; fixes as good as stated or better leave it as
-        it was (l = 1: the two covariances are equal). It cannot see an error common to
-        neighbouring captures (a bias of the scene: the innovations of the foreign walks
-        are white and smaller than S in the stated and in the true scene alike;
-        docs/tracking.md, "Eighth session"). 0: off. Twenty captures (2 s): the mean of 20
-        normalised squares has a relative sd of about a third per component. (Covariance
-        matching by differences, sum(nu_c^2 - s0_c) / sum(R_c), oscillated between 1 and
-        the cap on a scripted walk; its residual form, sum(e_c^2 + (H P+ H^T)_cc) / sum(R_c),
-        reached a third to a half of the true scale.)
+        R along the line of sight (c = radial, 1-d) and across it (the tangent plane, 2-d)
+        at which the median of the normalised squares nu_c^T (s0_c + l_c R_c)^-1 nu_c (s0:
+        the prediction's covariance then) is the median of chi^2 with 1 or 2 degrees of
+        freedom: covariance matching of the innovations (Mehra 1970; Maybeck 1982, ch. 10)
+        with the predictions held and a median for the mean (a turn the motion model
+        missed makes one large innovation, the prediction's error, not the fixes'); at most
+        ``max_noise_scale``, with ``noise_window // 4`` captures at least (fewer: 1),
+        falling by at most 1 - 1/noise_window per capture. Each hypothesis then carries,
+        beside the filter's covariance, the error covariance of its estimate if its fixes'
+        covariance is the scaled R: its own gains K, (I - K H) P- (I - K H)^T + K (l R) K^T
+        (the covariance analysis of a filter with a mis-stated R; Gelb 1974, ch. 7), and
+        reports that (``Hypothesis.p_true``; smoothed by the same RTS recursion). The
+        filter's gain, regions, gates and weights are the stated R's: the positions do not
+        change. Fixes noisier than stated widen the radius; fixes as good as stated or
+        better leave it as it was (l = 1: the two covariances are equal). It cannot see an
+        error common to neighbouring captures (a bias of the scene: the innovations of the
+        foreign walks are white and smaller than S in the stated and in the true scene
+        alike; docs/tracking.md, "Eighth session"). 0: off. Twenty captures: 2 s.
+        (Variants measured on a scripted walk and on the dev walks and not kept: the mean
+        instead of the median, above 1 radially on half the true-scene captures; covariance
+        matching by differences, sum(nu_c^2 - s0_c) / sum(R_c), which oscillated between 1
+        and the cap; its residual form, sum(e_c^2 + (H P+ H^T)_cc) / sum(R_c), a third to a
+        half of the true scale; the scaled R in the filter's gain, which moved the
+        positions.)
     max_noise_scale : the largest scale of R.
     range_sd : the relative standard deviation of the sound speed (every range's common
         scale) that the *reported* covariance carries as a consider parameter (Schmidt's
