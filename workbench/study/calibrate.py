@@ -1177,9 +1177,25 @@ def valley_free_cov(h_data: np.ndarray, precision: np.ndarray, v: np.ndarray) ->
     return np.linalg.pinv(h_perp + np.diag(precision), rcond=1e-12, hermitian=True)
 
 
-def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str]) -> None:
+#: The reasons :func:`_relocate` rejects a capture for (the start of the message).
+_LOCATE_REJECTS = ("not located with the fitted scene", "located with the fitted scene away")
+
+
+def _robust(prob: _Problem, chi2: np.ndarray, rejected: dict[int, str], *,
+            keep_relocated: bool = False) -> None:
+    """Robust weights from each capture's chi^2 against the median of those in the fit: out
+    (weight 0, rejected) beyond 10x, down-weighted as 3/ratio beyond 3x, else 1; a capture
+    back within 10x is admitted again. ``keep_relocated``: a capture :func:`_relocate` has
+    rejected stays out (the last round: its pose was not fitted with the others, and no
+    relocation follows to check it again). Before round 2's eighth session the last round's
+    weights re-admitted them, so the uncertainty and the report's captures used counted
+    captures the fit had not used (self-mode walk 3506: 80 listed, 68 fitted; branch farwall)."""
+    held = {c.seq for c, w in zip(prob.caps, prob.weights, strict=True)
+            if keep_relocated and w == 0 and rejected.get(c.seq, "").startswith(_LOCATE_REJECTS)}
     med = float(np.median(chi2[prob.weights > 0])) if np.any(prob.weights > 0) else 1.0
     for i, q in enumerate(chi2):
+        if prob.caps[i].seq in held:
+            continue
         ratio = q / med if med > 0 else 1.0
         if ratio > 10:
             prob.weights[i] = 0.0
@@ -1357,8 +1373,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
             profiles.setdefault(n, []).append((grid, costs))
         if profiled or (profile_t and ["temperature_c"] in prob.variables):
             x = _fit(prob, x, max_nfev=max_nfev)
-        _robust(prob, _chi2(prob, x), rejected)
         final = rnd == rounds
+        _robust(prob, _chi2(prob, x), rejected, keep_relocated=final)
         if rnd >= rounds - 1:
             if final:
                 unc = _uncertainty(prob, x, width)
