@@ -127,6 +127,37 @@ def located(scene: Scene, caps: list[CalCapture]) -> dict[str, float]:
             "max_ok_cm": float(np.max(e[ok]) * 100) if ok.any() else float("nan")}
 
 
+def previous_sigma(parts: dict[str, float]) -> float:
+    """The stated +- as it was before the eighth session, from the same run's parts:
+    max(sqrt(spread^2 + fixed^2), noise), at least the valley's, the profile's vertex added
+    in quadrature (calibrate._uncertainty's ``previous``, then _calibrate's profile)."""
+    if not parts:
+        return float("nan")
+    fixed2 = sum(x ** 2 for k, x in parts.items() if k.startswith("fixed"))
+    s = max(float(np.sqrt(parts.get("spread", 0.0) ** 2 + fixed2)), parts.get("noise", 0.0))
+    if "valley" in parts:
+        s = max(s, parts["valley"])
+    if "profile" in parts:
+        s = float(np.hypot(s, parts["profile"]))
+    return s
+
+
+#: |z| = |fitted - truth| / sigma of every fitted parameter of every fit in this run, with the
+#: stated sigma ("new") and the one before the eighth session ("old", :func:`previous_sigma`).
+COVERAGE: dict[str, list[float]] = {"old": [], "new": []}
+
+
+def coverage_lines() -> list[str]:
+    out = []
+    for k in ("old", "new"):
+        a = np.abs(np.array(COVERAGE[k]))
+        a = a[np.isfinite(a)]
+        if a.size:
+            out.append(f"  {k} +- : {a.size} fitted values, |error| <= 1 sigma {np.mean(a <= 1):.0%}, "
+                       f"<= 2 sigma {np.mean(a <= 2):.0%}, median |z| {np.median(a):.2f}, max {a.max():.1f}")
+    return out
+
+
 def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
     print(f"  {res.mode}: {len(res.used)} used, {len(res.rejected)} rejected, chi2/sample "
           f"{res.chi2_before:.3f} -> {res.chi2_after:.3f}, {res.elapsed_s:.0f} s, "
@@ -144,7 +175,16 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
               f"  (noise {parts.get('noise', np.nan):.2g}, spread {parts.get('spread', np.nan):.2g},"
               f" fixed {fixed:.2g}"
               + (f", valley {parts['valley']:.2g}" if "valley" in parts else "")
-              + (f", profile {parts['profile']:.2g}" if "profile" in parts else "") + f"){flag}")
+              + (f", profile {parts['profile']:.2g}" if "profile" in parts else "")
+              + (f", split {parts['split']:.2g}" if "split" in parts else "")
+              + (f", ripple {parts['ripple']:.2g}" if "ripple" in parts else "")
+              + (f", corr. noise {parts['correlated noise']:.2g}" if "correlated noise" in parts
+                 else "")
+              + f"; old +- {previous_sigma(parts):.2g} z {(v - t) / previous_sigma(parts):+.2f}"
+              + f"){flag}")
+        if n not in res.undetermined and parts:
+            COVERAGE["new"].append((v - t) / sg)
+            COVERAGE["old"].append((v - t) / previous_sigma(parts))
     for w in res.warnings:
         print("    warning:", w)
     for k, vp in enumerate(getattr(res, "valley_profiles", [])):
@@ -258,6 +298,10 @@ def main() -> int:
               f"  ok > 30 cm {v['ok_over_30cm']}  max ok {v['max_ok_cm']:.1f} cm")
     if args.survey:
         print_survey_targets(survey_fit, world, base)
+    print("coverage of the stated +- over every fitted (determined) parameter of this run "
+          "(honest: about 68 % and 95 %):")
+    for line in coverage_lines():
+        print(line)
     if summary:
         true_ok = base["true parameters"]["ok"]
         print("self mode per walk (targets: temperature within +-1 C; on the separate set ok >= "

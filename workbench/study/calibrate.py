@@ -162,7 +162,12 @@ def header_lines(fit: Any) -> list[str]:
                        + (f", the valley's priors {parts['valley']:.2g}" if "valley" in parts
                           else "")
                        + (f", the profile's vertex {parts['profile']:.2g}" if "profile" in parts
-                          else ""))
+                          else "")
+                       + (f", the tie's split {parts['split']:.2g}" if "split" in parts else "")
+                       + (f", the carrier's ripple {parts['ripple']:.2g}" if "ripple" in parts
+                          else "")
+                       + (f", the correlated noise {parts['correlated noise']:.2g}"
+                          if "correlated noise" in parts else ""))
             lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
                          f"(stated {v0:g}{why})")
     for group in fit.tied:
@@ -1035,6 +1040,19 @@ class Uncertainty:
     #: Self mode: the uncertainty with the data's hold along the sound speed's valley
     #: removed (:func:`valley_free_cov`), None when there is no valley; total is at least it.
     valley: np.ndarray | None = None
+    #: The terms added in the eighth session (docs/calibration.md, "Uncertainties that
+    #: cover"), each (n_global,) in the fit's units, zero where it does not apply: ``split``
+    #: (a tied pair: each transducer's own value off the pair's, sigma_prior / sqrt 2),
+    #: ``ripple`` (survey mode's room sizes: the neighbouring carrier cycles' minima,
+    #: :func:`_ripple`) and ``correlated noise`` (the noise's term with the residuals' own
+    #: correlation time, a floor). total = sqrt(max(spread^2 + fixed^2, noise^2,
+    #: correlated noise^2) + split^2 + ripple^2), at least the valley's.
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    #: What the total was before those terms: max(sqrt(spread^2 + fixed^2), noise), at least
+    #: the valley's (the bench prints both, the same run).
+    previous: np.ndarray | None = None
+    #: Warnings for the report (a lower cost one carrier cycle away).
+    notes: list[str] = field(default_factory=list)
 
 
 #: Parameters of the model that no fit moves, with the tolerance (1 sigma) of their
@@ -1104,7 +1122,7 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
     the noise model's curvature, the spread over the captures (delete-one jackknife,
     each capture's nuisances projected out of its block) and the fixed parameters'
     tolerances, in the objective's own weighting (data over ``width``, priors)."""
-    from .uncertainty import consider_shifts, jackknife_cov, project_out
+    from .uncertainty import consider_shifts, correlation_time, jackknife_cov, project_out
 
     jac, f = _jacobian(prob, x)
     noise = _sigma(prob, x, width, jacobian=(jac, f))
@@ -1153,8 +1171,99 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
         c_v = valley_free_cov(h - np.diag(precision), precision, v)
         valley = np.sqrt(np.maximum(np.diag(c_v), 0.0))
         total = np.maximum(total, valley)
+    previous = np.where(np.isfinite(noise), total, np.inf)
+    # -- the terms of the eighth session (docs/calibration.md, "Uncertainties that cover")
+    # the residuals' own correlation time, against the pulse's width the noise term assumes
+    dof = max(f.size - x.size, 1)
+    s2 = max(float(f @ f) / dof, 1.0) * width
+    tau = correlation_time([f[int(prob.rows[i]):int(prob.rows[i + 1])] for i in live])
+    noise_corr = noise * np.sqrt(max(1.0, float(f @ f) / dof * tau / s2))
+    # a tied pair: each transducer's own value is off the pair's by half their difference
+    split = np.zeros(ng)
+    for k, vs in enumerate(prob.variables):
+        if len(vs) == 2:
+            split[k] = FIT_PARAMETERS[vs[0]].prior_sigma / FIT_PARAMETERS[vs[0]].scale / np.sqrt(2.0)
+    ripple, notes = (_ripple(prob, x, s2, robust=np.maximum(spread, noise), naive=noise)
+                     if not prob.free_positions else (np.zeros(ng), []))
+    base = np.sqrt(np.maximum(np.maximum(var, noise**2), noise_corr**2))
+    total = np.sqrt(base**2 + split**2 + ripple**2)
+    if valley is not None:
+        total = np.maximum(total, valley)
     total = np.where(np.isfinite(noise), total, np.inf)
-    return Uncertainty(noise, spread, fixed, total, len(live), valley)
+    return Uncertainty(noise, spread, fixed, total, len(live), valley,
+                       extra={"split": split, "ripple": ripple, "correlated noise": noise_corr},
+                       previous=previous, notes=notes)
+
+
+#: The carrier cycles :func:`_ripple` looks at on each side of a fitted room size: offsets
+#: from 0.6 to 1.4 periods (half a wavelength of the carrier) in 0.1, the cost with the
+#: poses held; the best of each side again with each capture's tilt refitted when its
+#: adjusted increment is below ``_RIPPLE_REFIT`` (above it its weight is below e^-25).
+_RIPPLE_GRID = np.arange(0.6, 1.45, 0.1)
+_RIPPLE_REFIT = 50.0
+_RIPPLE_NFEV = 8
+
+
+def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
+            naive: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Survey mode's room sizes: the spread over the neighbouring carrier cycles' minima.
+
+    Overlapping rays add with their carrier phases, so the cost over a room size has a
+    local minimum every half wavelength P = c / (2 f) (4.3 mm), and the fit can settle
+    one off (held-out survey 3711: room y 4.8 mm off, +- 0.2 mm; its cost 5 mm nearer the
+    truth was lower by 70 in chi^2 units). For each fitted size the cost is scanned on
+    0.6-1.4 P each side with the poses held, the best of each side refitted with each
+    capture's tilt (:func:`_fit_nuisances`); its increment over the fitted cost, in the
+    noise model's chi^2 units (``s2``: the reduced chi^2 times the samples per
+    independent sample) and divided by (robust / naive)^2 for the parameter (the
+    jackknife's variance over the noise's: the adjusted likelihood ratio), weighs the
+    neighbour in :func:`~workbench.study.uncertainty.ripple_sd`. Returns the term per
+    global (fit units; 0 for the others) and a warning per size whose neighbour costs
+    less. Cost: 9 evaluations per side and size, plus a tilt refit when it matters.
+    """
+    from .uncertainty import ripple_sd
+
+    ng = prob.n_global
+    out = np.zeros(ng)
+    notes: list[str] = []
+    chain = prob.predictor.chain
+    period = chain.speed_m_s / (2.0 * chain.carrier_hz)
+    lo, hi = prob.bounds()
+    x = _inside(prob, x)
+    f0 = prob(x)
+    c0 = float(f0 @ f0)
+    for k, vs in enumerate(prob.variables):
+        if not vs[0].startswith("room.size_m.") or not np.isfinite(naive[k]) or naive[k] <= 0:
+            continue
+        scale = FIT_PARAMETERS[vs[0]].scale
+        adjust = (naive[k] / max(robust[k], naive[k])) ** 2
+        offsets, dchi2 = [], []
+        for side in (-1.0, 1.0):
+            best, best_c = None, np.inf
+            for g in _RIPPLE_GRID:
+                y = x.copy()
+                y[k] = x[k] + side * g * period / scale
+                if not lo[k] < y[k] < hi[k]:
+                    continue
+                fy = prob(y)
+                cy = float(fy @ fy)
+                if cy < best_c:
+                    best, best_c = y, cy
+            if best is None:
+                continue
+            d = (best_c - c0) / s2 * adjust
+            if d < _RIPPLE_REFIT:
+                fz = prob(_fit_nuisances(prob, best, max_nfev=_RIPPLE_NFEV))
+                d = min(d, (float(fz @ fz) - c0) / s2 * adjust)
+            offsets.append(float(best[k] - x[k]))
+            dchi2.append(d)
+            if d < 0:
+                v = prob.values(best[:ng])[vs[0]]
+                notes.append(f"{vs[0]}: the cost is lower one carrier cycle away, at {v:.4f} "
+                             f"{FIT_PARAMETERS[vs[0]].unit} (by {-d:.3g} in chi^2): the fit may "
+                             f"be in a wrong ripple; its +- includes the distance")
+        out[k] = ripple_sd(np.array(offsets), np.array(dchi2))
+    return out, notes
 
 
 def valley_free_cov(h_data: np.ndarray, precision: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -1395,7 +1504,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
             sigma[n] = float(unc.total[i] * sc)
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
                         **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
-                        **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
+                        **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {}),
+                        **{k: float(v[i] * sc) for k, v in unc.extra.items() if v[i] > 0}}
             # self mode: how well the profile that placed the value locates its bowl (the
             # carrier's ripple on it), added to the total in quadrature: the wall's own
             # profile in the last round (the polished wall x after the joint one, or every
@@ -1451,7 +1561,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         warnings.append(f"temperature_c set to the frames' median measured {np.median(temps):.2f} C")
     for n, why_ in undetermined.items():
         warnings.append(f"{n}: {why_}; left as stated")
-    warnings += uncertain
+    warnings += unc.notes + uncertain
     pos, _ = prob.poses(x)
     positions = ({c.seq: [round(float(v), 4) for v in p] for c, p in zip(used, pos, strict=True)}
                  if mode == "self" else {})

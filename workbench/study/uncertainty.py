@@ -27,6 +27,27 @@ Two terms, both computed from one Jacobian at the solution:
 Per-capture nuisances (position, tilt) are marginalised by projecting each
 capture's columns out of its block (:func:`project_out`): the Schur complement
 of the joint information, in residual form.
+
+Three more terms (eighth session, docs/calibration.md "Uncertainties that cover"):
+
+* **The carrier's ripple** (:func:`ripple_sd`): overlapping rays add with their
+  carrier phases, so the cost over a room size has a local minimum every half
+  wavelength (4.3 mm) and a fit can settle one carrier cycle off (held-out survey
+  3711: room y 4.8 mm off with +- 0.2 mm; one cycle nearer the truth the cost was
+  lower). Every local term above is blind to that. The neighbouring minima's costs,
+  as likelihood ratios, make a mixture whose second moment about the fitted value is
+  the term. The cost increments are the noise model's; a likelihood whose residuals
+  are correlated overstates them by the ratio of the robust (jackknife) to the naive
+  variance, so each increment is divided by it (the adjusted likelihood ratio of a
+  misspecified model: Rotnitzky and Jewell 1990, Chandler and Bate 2007).
+* **A tied pair's split** (in ``calibrate._uncertainty``): a tied transducer pair
+  is fitted as one value; each transducer's own value differs from it by half the
+  pair's difference, which no recording sees (eq. 3 is symmetric): with each
+  transducer N(stated, sigma_prior^2), that is sigma_prior / sqrt(2).
+* **Correlated noise** (:func:`correlation_time`): the noise's curvature counts
+  ``width`` samples per independent one (the pulse); the residuals' own integrated
+  autocorrelation time is longer where the model is wrong (foreign surveys: 17
+  samples against the pulse's 8.9). The noise term scaled by the ratio is a floor.
 """
 
 from __future__ import annotations
@@ -37,7 +58,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["project_out", "jackknife_cov", "consider_shifts"]
+__all__ = ["project_out", "jackknife_cov", "consider_shifts", "ripple_sd", "correlation_time"]
 
 
 def project_out(nuisance: np.ndarray, *blocks: np.ndarray) -> list[np.ndarray]:
@@ -93,3 +114,47 @@ def consider_shifts(h: np.ndarray, jacobians: Sequence[np.ndarray],
     b = np.sum([np.asarray(j).T @ np.asarray(c) for j, c in zip(jacobians, columns, strict=True)],
                axis=0)
     return -np.linalg.pinv(h, rcond=1e-12, hermitian=True) @ b
+
+
+def ripple_sd(offsets: np.ndarray, dchi2: np.ndarray) -> float:
+    """The spread about the fitted value of a mixture over local minima.
+
+    offsets : (k,) each other local minimum's distance from the fitted value (any unit);
+    dchi2 : (k,) its cost minus the fitted value's, in chi^2 units (negative: lower).
+    The fitted value (offset 0, increment 0) and each other minimum get the weight
+    exp(-dchi2 / 2); returns sqrt(sum_j w_j d_j^2 / sum_j w_j), the mixture's second
+    moment about the fitted value (not about its mean: the error of the value stated).
+    """
+    d = np.asarray(offsets, dtype=float).ravel()
+    c = np.asarray(dchi2, dtype=float).ravel()
+    if d.shape != c.shape:
+        raise ParameterError(f"offsets and dchi2 must have one shape, got {d.shape} and {c.shape}")
+    ok = np.isfinite(d) & np.isfinite(c)
+    d, c = np.concatenate([[0.0], d[ok]]), np.concatenate([[0.0], c[ok]])
+    w = np.exp(-(c - c.min()) / 2.0)
+    return float(np.sqrt(np.sum(w * d**2) / np.sum(w)))
+
+
+def correlation_time(residuals: Sequence[np.ndarray]) -> float:
+    """The median over groups of the residuals' integrated autocorrelation time in samples,
+    1 + 2 sum_k rho_k over the lags before the first negative rho (Geyer's initial
+    positive sequence, truncated). White noise gives 1; a pulse of width w about w."""
+    taus = []
+    for r in residuals:
+        r = np.asarray(r, dtype=float).ravel()
+        if r.size < 4:
+            continue
+        r = r - r.mean()
+        e = float(r @ r)
+        if e <= 0:
+            continue
+        n = r.size
+        nfft = 1 << int(np.ceil(np.log2(2 * n)))
+        spec = np.fft.rfft(r, nfft)
+        ac = np.fft.irfft(spec * np.conj(spec), nfft)[:n] / e
+        neg = np.flatnonzero(ac < 0)
+        k = int(neg[0]) if neg.size else n
+        taus.append(1.0 + 2.0 * float(np.sum(ac[1:k])))
+    if not taus:
+        raise ParameterError("a correlation time needs residuals of at least 4 samples")
+    return float(np.median(taus))
