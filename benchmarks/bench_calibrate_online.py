@@ -51,13 +51,29 @@ INJECTED = 900
 def parameter_lines(f, truth) -> list[str]:
     """One line per parameter of a refit ``f``: stated, fitted +- sigma, the truth (a
     scene) and the error (also used by bench_track_refine.py)."""
+    from bench_calibrate import previous_sigma
+
     out = []
     for n in f.stated_values:
         tv = stated_value(truth, n)
         tag = "  (undetermined: as stated)" if n in f.undetermined else ""
+        parts = getattr(f, "sigma_parts", {}).get(n, {})
+        err = f.values[n] - tv
+        zs = ""
+        if parts and n not in f.undetermined:
+            old = previous_sigma(parts)
+            zs = f"  z {err / f.sigma[n]:+6.2f}  (old +- {old:.2g}, z {err / old:+6.2f})"
+            if getattr(f, "accepted", True):
+                COVERAGE["new"].append(err / f.sigma[n])
+                COVERAGE["old"].append(err / old)
         out.append(f"    {n:22s} stated {f.stated_values[n]:9.4f}  fitted {f.values[n]:9.4f} "
-                   f"+- {f.sigma[n]:8.4f}  truth {tv:9.4f}  error {f.values[n] - tv:+8.4f}{tag}")
+                   f"+- {f.sigma[n]:8.4f}  truth {tv:9.4f}  error {err:+8.4f}{zs}{tag}")
     return out
+
+
+#: |z| of every determined parameter of every accepted refit, with the stated +- ("new") and
+#: the one before the eighth session ("old": bench_calibrate.previous_sigma of its parts)
+COVERAGE: dict[str, list[float]] = {"old": [], "new": []}
 
 
 def main() -> int:
@@ -162,6 +178,13 @@ def stream(args, stated, truth, caps, wrong_at, screen: bool) -> None:
               f"{per / loc_med:.2f} x locate")
     for rev, e in sorted(errs.items()):
         print(f"located with revision {rev}: {len(e)} ok, median error {np.median(e) * 100:.2f} cm")
+    for k in ("old", "new"):
+        a = np.abs(np.array(COVERAGE[k]))
+        a = a[np.isfinite(a)]
+        if a.size:
+            print(f"coverage, {k} +- (every determined parameter of every accepted refit so far): "
+                  f"{a.size} values, |error| <= 1 sigma {np.mean(a <= 1):.0%}, <= 2 sigma "
+                  f"{np.mean(a <= 2):.0%}, median |z| {np.median(a):.2f}")
 
 
 if __name__ == "__main__":

@@ -1183,8 +1183,8 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
     for k, vs in enumerate(prob.variables):
         if len(vs) == 2:
             split[k] = FIT_PARAMETERS[vs[0]].prior_sigma / FIT_PARAMETERS[vs[0]].scale / np.sqrt(2.0)
-    ripple, notes = (_ripple(prob, x, s2, robust=np.maximum(spread, noise), naive=noise)
-                     if not prob.free_positions else (np.zeros(ng), []))
+    ripple, notes = _ripple(prob, x, s2, robust=np.maximum(spread, noise), naive=noise,
+                            names=() if prob.free_positions else _RIPPLE_HELD)
     base = np.sqrt(np.maximum(np.maximum(var, noise**2), noise_corr**2))
     total = np.sqrt(base**2 + split**2 + ripple**2)
     if valley is not None:
@@ -1200,20 +1200,28 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
 #: poses held; the best of each side again with each capture's tilt refitted when its
 #: adjusted increment is below ``_RIPPLE_REFIT`` (above it its weight is below e^-25).
 _RIPPLE_GRID = np.arange(0.6, 1.45, 0.1)
+#: The sizes :func:`_ripple` checks when the positions are known (survey). With free
+#: positions (self mode, online) none: a scan with the poses held is steep there (each
+#: capture's pose fits the carrier's phases of the room it was fitted with), so it would
+#: find no neighbour whatever the data say; the far walls have their profile's term. Tried
+#: for the ceiling on online dev walk 3601: no neighbour found, its z -10 to -13 unchanged.
+_RIPPLE_HELD = ("room.size_m.x", "room.size_m.y", "room.size_m.z")
 _RIPPLE_REFIT = 50.0
 _RIPPLE_NFEV = 8
 
 
 def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
-            naive: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """Survey mode's room sizes: the spread over the neighbouring carrier cycles' minima.
+            naive: np.ndarray, names: Sequence[str] = _RIPPLE_HELD
+            ) -> tuple[np.ndarray, list[str]]:
+    """Room sizes ``names``: the spread over the neighbouring carrier cycles' minima.
 
     Overlapping rays add with their carrier phases, so the cost over a room size has a
     local minimum every half wavelength P = c / (2 f) (4.3 mm), and the fit can settle
     one off (held-out survey 3711: room y 4.8 mm off, +- 0.2 mm; its cost 5 mm nearer the
     truth was lower by 70 in chi^2 units). For each fitted size the cost is scanned on
     0.6-1.4 P each side with the poses held, the best of each side refitted with each
-    capture's tilt (:func:`_fit_nuisances`); its increment over the fitted cost, in the
+    capture's pose (:func:`_fit_nuisances`: the tilt; with free positions the position
+    too); its increment over the fitted cost, in the
     noise model's chi^2 units (``s2``: the reduced chi^2 times the samples per
     independent sample) and divided by (robust / naive)^2 for the parameter (the
     jackknife's variance over the noise's: the adjusted likelihood ratio), weighs the
@@ -1233,7 +1241,7 @@ def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
     f0 = prob(x)
     c0 = float(f0 @ f0)
     for k, vs in enumerate(prob.variables):
-        if not vs[0].startswith("room.size_m.") or not np.isfinite(naive[k]) or naive[k] <= 0:
+        if vs[0] not in names or not np.isfinite(naive[k]) or naive[k] <= 0:
             continue
         scale = FIT_PARAMETERS[vs[0]].scale
         adjust = (naive[k] / max(robust[k], naive[k])) ** 2
@@ -1531,7 +1539,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
             elif sigma[n] > FIT_PARAMETERS[n].resolution:
                 uncertain.append(f"{n}: fitted, but its uncertainty {sigma[n]:.3g} "
                                  f"{FIT_PARAMETERS[n].unit} (the captures' spread, the fixed "
-                                 f"parameters, in self mode the valley) exceeds its resolution "
+                                 f"parameters, a tied pair's split, the carrier's ripple, in "
+                                 f"self mode the valley) exceeds its resolution "
                                  f"{FIT_PARAMETERS[n].resolution:g}")
     if valley_profiles:
         # the data and the priors together make no bowl along the valley: the temperature

@@ -174,6 +174,9 @@ class OnlineFit:
     #: the temperature profile along the sound speed's valley: (temperature degC, cost) per
     #: grid point (cost: the data's chi^2 plus the priors, position and tilt refitted)
     profile: list[tuple[float, float]] = field(default_factory=list)
+    #: each parameter's uncertainty in parts, as :class:`~workbench.study.calibrate.
+    #: CalibrationResult`'s (the header states them)
+    sigma_parts: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def report(self) -> dict[str, Any]:
         """JSON-serialisable (an infinite sigma is null)."""
@@ -445,11 +448,18 @@ class OnlineCalibrator:
         sig = unc.noise
         values = prob.values(x[:prob.n_global])
         sigma: dict[str, float] = {}
+        parts: dict[str, dict[str, float]] = {}
         undetermined: dict[str, str] = {}
         for i, vs in enumerate(variables):
             for n in vs:
                 noise = float(sig[i] * FIT_PARAMETERS[n].scale)
                 sigma[n] = float(unc.total[i] * FIT_PARAMETERS[n].scale)
+                sc = FIT_PARAMETERS[n].scale
+                parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
+                            **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
+                            **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None
+                               else {}),
+                            **{k: float(v[i] * sc) for k, v in unc.extra.items() if v[i] > 0}}
                 if not noise <= FIT_PARAMETERS[n].resolution:
                     undetermined[n] = (f"not determined by the window: uncertainty "
                                        f"{noise:.3g} {FIT_PARAMETERS[n].unit} > "
@@ -470,6 +480,8 @@ class OnlineCalibrator:
         # that revision's value (and its +-) rather than going back to the stated one
         # (measured: held-out walk 1401's last refit put 21.1 C back to the stated 20 C)
         kept = keep_previous(variables, undetermined, values, sigma, prev)
+        for n in kept:  # the kept value's +- and its parts are the earlier revision's
+            parts[n] = dict(prev.sigma_parts.get(n, {})) if prev is not None else {}
         for i, vs in enumerate(variables):
             if vs[0] in kept:
                 x[i] = (values[vs[0]] - stated_values[vs[0]]) / FIT_PARAMETERS[vs[0]].scale
@@ -501,6 +513,7 @@ class OnlineCalibrator:
             warnings.append(f"{n}: {why}; left as stated")
         for n, why in kept.items():
             warnings.append(f"{n}: {why}; kept at revision {self.revision}'s value")
+        warnings += unc.notes
         return OnlineFit(
             revision=self.revision + 1 if accepted else self.revision, accepted=accepted,
             scene=out_scene if accepted else self.scene_now,
@@ -509,7 +522,7 @@ class OnlineCalibrator:
             chi2_stated=before, chi2_previous=previous, chi2_after=after,
             used=[c.seq for c, wi in zip(caps, prob.weights, strict=True) if wi > 0],
             rejected=rejected, seen=seen, elapsed_s=0.0, reason=reason, warnings=warnings,
-            profile=profile)
+            profile=profile, sigma_parts=parts)
 
     # ------------------------------------------------------------------ output
 
