@@ -126,3 +126,47 @@ def test_survey_sigma_covers_a_fit_one_carrier_cycle_off(office):
     assert split == pytest.approx(FIT_PARAMETERS[pair[0]].prior_sigma / np.sqrt(2))
     assert unc_t.total[2] >= unc_t.extra["split"][2]
     assert unc_t.extra["split"][0] == unc_t.extra["split"][1] == 0.0
+
+
+def test_the_header_names_the_new_parts():
+    from types import SimpleNamespace
+
+    from workbench.study.calibrate import header_lines
+
+    fit = SimpleNamespace(
+        stated_values={"room.size_m.y": 7.7, "transducers.transmitter.q": 12.0},
+        values={"room.size_m.y": 7.6948, "transducers.transmitter.q": 10.6},
+        sigma={"room.size_m.y": 0.0046, "transducers.transmitter.q": 2.2}, undetermined={},
+        tied=[], used=[0, 1], rejected={}, warnings=[],
+        sigma_parts={"room.size_m.y": {"noise": 5.6e-5, "spread": 2e-4, "ripple": 0.0046,
+                                       "correlated noise": 6.5e-5},
+                     "transducers.transmitter.q": {"noise": 0.12, "spread": 0.14, "split": 2.1}})
+    lines = header_lines(fit)
+    assert "the carrier's ripple 0.0046" in lines[0] and "the correlated noise 6.5e-05" in lines[0]
+    assert "the tie's split 2.1" in lines[1] and "ripple" not in lines[1]
+
+
+def test_no_ripple_check_with_free_positions(office, monkeypatch):
+    # self mode and online: a scan with the poses held cannot see a neighbouring cycle
+    # (each pose fits the carrier's phases of its room), so no size is checked there;
+    # with the positions known every room size is
+    from workbench.study import calibrate as cal
+
+    asked: list[tuple[str, ...]] = []
+    real = cal._ripple
+
+    def spy(*args, **kw):
+        asked.append(tuple(kw["names"]))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(cal, "_ripple", spy)
+    prob, width = _survey_problem(office, [["temperature_c"], ["room.size_m.z"]])
+    prob.free_positions, prob.per = True, 5
+    x = np.zeros(prob.n_global + len(prob.caps) * prob.per)
+    unc = cal._uncertainty(prob, x, width)
+    assert asked == [()]
+    assert np.all(unc.extra["ripple"] == 0.0) and not unc.notes
+    assert np.all(np.isfinite(unc.total[np.isfinite(unc.noise)]))
+    prob, width = _survey_problem(office, [["temperature_c"], ["room.size_m.z"]])
+    cal._uncertainty(prob, np.zeros(prob.n_global + len(prob.caps) * prob.per), width)
+    assert asked[-1] == ("room.size_m.x", "room.size_m.y", "room.size_m.z")
