@@ -187,6 +187,12 @@ def show_fit(res, world: Scene) -> None:  # type: ignore[no-untyped-def]
             COVERAGE["old"].append((v - t) / previous_sigma(parts))
     for w in res.warnings:
         print("    warning:", w)
+    for m in getattr(res, "moves", []):
+        t = stated_value(world, m["parameter"])
+        print(f"    {'MOVED' if m['kept'] else 'not moved'} {m['parameter']}: {m['from']:.4f} "
+              f"(error {m['from'] - t:+.4f}) -> {m['to']:.4f} (error {m['to'] - t:+.4f}); check "
+              f"{m['check_chi2']:+.3g} chi^2, cost {m['cost_before']:.6g} -> {m['cost_after']:.6g},"
+              f" {m['seconds']:.1f} s wall")
     for k, vp in enumerate(getattr(res, "valley_profiles", [])):
         sd = np.sqrt(np.diag(vp.cov))
         kind = ("a bowl" if vp.bowl else "NO BOWL" + (", held " + ", ".join(getattr(vp, "held", []))

@@ -170,3 +170,64 @@ def test_no_ripple_check_with_free_positions(office, monkeypatch):
     prob, width = _survey_problem(office, [["temperature_c"], ["room.size_m.z"]])
     cal._uncertainty(prob, np.zeros(prob.n_global + len(prob.caps) * prob.per), width)
     assert asked[-1] == ("room.size_m.x", "room.size_m.y", "room.size_m.z")
+
+
+@pytest.mark.parametrize("cycles", [1, 2])
+def test_survey_fit_moves_back_from_one_and_two_carrier_cycles_off(office, cycles):
+    # Regression (surveys 3711, 3751: room y one carrier cycle off, +4.8 / +4.9 mm; 3741:
+    # two cycles off, -9.7 mm): the check found the neighbouring cycle cheaper and only
+    # widened the +-. Now the survey fit restarts there and keeps the refit when it costs
+    # less, again from there (two cycles off takes two moves), and ends at the truth.
+    from workbench.study.calibrate import _MOVES_MAX, _fit, _ripple_moves, _uncertainty
+    from workbench.study.fitparams import FIT_PARAMETERS
+
+    prob, width = _survey_problem(office, [["temperature_c"], ["room.size_m.y"]])
+    sc = FIT_PARAMETERS["room.size_m.y"].scale
+    period = prob.predictor.chain.speed_m_s / (2 * prob.predictor.chain.carrier_hz)
+    start = np.zeros(prob.n_global + len(prob.caps) * prob.per)
+    start[1] = (-0.01 + cycles * period) / sc  # the world's 7.69 m, `cycles` ripples up
+    x = _fit(prob, start, max_nfev=10)
+    err0 = float(prob.values(x[:prob.n_global])["room.size_m.y"] - 7.69)
+    assert abs(err0) > (cycles - 0.5) * period, err0  # it settled that many cycles off
+    unc = _uncertainty(prob, x, width)
+    x2, unc2, moves = _ripple_moves(prob, x, width, unc, max_nfev=10)
+    err = float(prob.values(x2[:prob.n_global])["room.size_m.y"] - 7.69)
+    assert abs(err) < 0.3 * period, (err0, err, moves)
+    kept = [m for m in moves if m["kept"]]
+    assert cycles <= len(kept) <= _MOVES_MAX, moves
+    assert kept[0]["from"] == pytest.approx(7.69 + err0)
+    assert kept[-1]["to"] == pytest.approx(7.69 + err)
+    assert all(m["cost_after"] < m["cost_before"] and m["check_chi2"] < -4 for m in kept)
+    # after the moves no neighbour is cheaper, and the +- is back to a fraction of a cycle
+    assert not unc2.notes and unc2.total[1] * sc < 0.25 * period
+
+
+def test_survey_fit_does_not_move_when_no_neighbour_is_cheaper(office):
+    from workbench.study.calibrate import _fit, _ripple_moves, _uncertainty
+    from workbench.study.fitparams import FIT_PARAMETERS
+
+    prob, width = _survey_problem(office, [["temperature_c"], ["room.size_m.y"]])
+    start = np.zeros(prob.n_global + len(prob.caps) * prob.per)
+    start[1] = -0.01 / FIT_PARAMETERS["room.size_m.y"].scale  # at the truth
+    x = _fit(prob, start, max_nfev=10)
+    unc = _uncertainty(prob, x, width)
+    assert not unc.lower
+    x2, unc2, moves = _ripple_moves(prob, x, width, unc, max_nfev=10)
+    assert moves == [] and unc2 is unc and np.array_equal(x2, x)
+
+
+def test_the_header_and_report_say_the_fit_moved():
+    from types import SimpleNamespace
+
+    from workbench.study.calibrate import header_lines
+
+    move = {"parameter": "room.size_m.y", "from": 7.6948, "to": 7.6899, "check_chi2": -70.0,
+            "cost_before": 1234.5, "cost_after": 1200.1, "kept": True, "seconds": 3.0}
+    fit = SimpleNamespace(stated_values={"room.size_m.y": 7.7}, values={"room.size_m.y": 7.6899},
+                          sigma={"room.size_m.y": 1e-4}, undetermined={}, tied=[], used=[0, 1],
+                          rejected={}, warnings=[], moves=[move])
+    lines = header_lines(fit)
+    assert any(ln.startswith("Moved room.size_m.y a carrier cycle, from 7.6948 to 7.6899 m")
+               for ln in lines), lines
+    fit.moves = [dict(move, kept=False, cost_after=1300.0)]
+    assert any(ln.startswith("Not moved: room.size_m.y") for ln in header_lines(fit))

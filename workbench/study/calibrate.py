@@ -113,6 +113,9 @@ class CalibrationResult:
     #: The processes that shared the work, and the CPU seconds of those other than this one.
     workers: int = 1
     worker_cpu_s: float = 0.0
+    #: Survey mode: each move to a neighbouring carrier cycle tried (:func:`_ripple_moves`):
+    #: parameter, from, to (natural units), the check's adjusted chi^2, the costs, kept.
+    moves: list[dict[str, Any]] = field(default_factory=list)
 
     def report(self) -> dict[str, Any]:
         """A JSON-serialisable report."""
@@ -130,7 +133,7 @@ class CalibrationResult:
             "captures_rejected": {str(k): v for k, v in self.rejected.items()},
             "positions_m": {str(k): v for k, v in self.positions.items()},
             "warnings": self.warnings, "elapsed_s": round(self.elapsed_s, 2),
-            "evaluations": self.evaluations}
+            "evaluations": self.evaluations, "moves": self.moves}
 
     def header(self) -> list[str]:
         """Comment lines for the fitted scene file."""
@@ -172,6 +175,15 @@ def header_lines(fit: Any) -> list[str]:
                          f"(stated {v0:g}{why})")
     for group in fit.tied:
         lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
+    for m in getattr(fit, "moves", []):
+        unit = FIT_PARAMETERS[m["parameter"]].unit
+        lines.append(f"Moved {m['parameter']} a carrier cycle, from {m['from']:.6g} to "
+                     f"{m['to']:.6g} {unit} (the neighbour cost {-m['check_chi2']:.3g} less in "
+                     f"chi^2; refitted, cost {m['cost_before']:.6g} -> {m['cost_after']:.6g})"
+                     if m["kept"] else
+                     f"Not moved: {m['parameter']} refitted from a cheaper-looking carrier cycle "
+                     f"went from {m['from']:.6g} to {m['to']:.6g} {unit} but cost more "
+                     f"({m['cost_before']:.6g} -> {m['cost_after']:.6g}); kept {m['from']:.6g}")
     lines.append("Captures used (seq): " + _ranges(fit.used))
     if fit.rejected:
         lines.append("Captures rejected (seq): " + _ranges(sorted(fit.rejected)))
@@ -1053,6 +1065,10 @@ class Uncertainty:
     previous: np.ndarray | None = None
     #: Warnings for the report (a lower cost one carrier cycle away).
     notes: list[str] = field(default_factory=list)
+    #: The neighbouring carrier cycles :func:`_ripple` found cheaper than the fit, each
+    #: (its adjusted chi^2 increment, negative; the global's index; the point, every
+    #: capture's tilt refitted there): where :func:`_ripple_moves` restarts the fit.
+    lower: list[tuple[float, int, np.ndarray]] = field(default_factory=list)
 
 
 #: Parameters of the model that no fit moves, with the tolerance (1 sigma) of their
@@ -1183,8 +1199,9 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
     for k, vs in enumerate(prob.variables):
         if len(vs) == 2:
             split[k] = FIT_PARAMETERS[vs[0]].prior_sigma / FIT_PARAMETERS[vs[0]].scale / np.sqrt(2.0)
+    lower: list[tuple[float, int, np.ndarray]] = []
     ripple, notes = _ripple(prob, x, s2, robust=np.maximum(spread, noise), naive=noise,
-                            names=() if prob.free_positions else _RIPPLE_HELD)
+                            names=() if prob.free_positions else _RIPPLE_HELD, lower=lower)
     base = np.sqrt(np.maximum(np.maximum(var, noise**2), noise_corr**2))
     total = np.sqrt(base**2 + split**2 + ripple**2)
     if valley is not None:
@@ -1192,7 +1209,7 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
     total = np.where(np.isfinite(noise), total, np.inf)
     return Uncertainty(noise, spread, fixed, total, len(live), valley,
                        extra={"split": split, "ripple": ripple, "correlated noise": noise_corr},
-                       previous=previous, notes=notes)
+                       previous=previous, notes=notes, lower=sorted(lower, key=lambda t: t[0]))
 
 
 #: The carrier cycles :func:`_ripple` looks at on each side of a fitted room size: offsets
@@ -1211,7 +1228,8 @@ _RIPPLE_NFEV = 8
 
 
 def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
-            naive: np.ndarray, names: Sequence[str] = _RIPPLE_HELD
+            naive: np.ndarray, names: Sequence[str] = _RIPPLE_HELD,
+            lower: list[tuple[float, int, np.ndarray]] | None = None
             ) -> tuple[np.ndarray, list[str]]:
     """Room sizes ``names``: the spread over the neighbouring carrier cycles' minima.
 
@@ -1227,7 +1245,9 @@ def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
     jackknife's variance over the noise's: the adjusted likelihood ratio), weighs the
     neighbour in :func:`~workbench.study.uncertainty.ripple_sd`. Returns the term per
     global (fit units; 0 for the others) and a warning per size whose neighbour costs
-    less. Cost: 9 evaluations per side and size, plus a tilt refit when it matters.
+    less (and, into ``lower`` when given, its increment, index and point, the tilts refitted
+    when that was cheaper). Cost: 9 evaluations per side and size, plus a tilt refit when it
+    matters.
     """
     from .uncertainty import ripple_sd
 
@@ -1261,10 +1281,15 @@ def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
                 continue
             d = (best_c - c0) / s2 * adjust
             if d < _RIPPLE_REFIT:
-                fz = prob(_fit_nuisances(prob, best, max_nfev=_RIPPLE_NFEV))
-                d = min(d, (float(fz @ fz) - c0) / s2 * adjust)
+                z = _fit_nuisances(prob, best, max_nfev=_RIPPLE_NFEV)
+                fz = prob(z)
+                dz = (float(fz @ fz) - c0) / s2 * adjust
+                if dz < d:
+                    best, d = z, dz
             offsets.append(float(best[k] - x[k]))
             dchi2.append(d)
+            if d < 0 and lower is not None:
+                lower.append((d, k, best))
             if d < 0:
                 v = prob.values(best[:ng])[vs[0]]
                 notes.append(f"{vs[0]}: the cost is lower one carrier cycle away, at {v:.4f} "
@@ -1272,6 +1297,53 @@ def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
                              f"be in a wrong ripple; its +- includes the distance")
         out[k] = ripple_sd(np.array(offsets), np.array(dchi2))
     return out, notes
+
+
+#: Survey mode moves the fit to a neighbouring carrier cycle when :func:`_ripple` finds its
+#: adjusted chi^2 increment (the same scaling its weight uses) below -_MOVE_CHI2: a
+#: likelihood ratio above e^2 (about 7.4) for the neighbour, the 2-sigma line of one
+#: parameter's profile likelihood. Stated, not tuned: the dev surveys' neighbours were
+#: 16-70 below (3711, 3741, 3751), none else below 0. At most _MOVES_MAX moves (two cycles off takes two).
+_MOVE_CHI2 = 4.0
+_MOVES_MAX = 3
+
+
+def _ripple_moves(prob: _Problem, x: np.ndarray, width: float, unc: Uncertainty, *,
+                  max_nfev: int) -> tuple[np.ndarray, Uncertainty, list[dict[str, Any]]]:
+    """Survey mode: move the fit to a cheaper neighbouring carrier cycle.
+
+    Where :func:`_ripple`'s check (``unc.lower``) finds a room size's neighbouring cycle
+    clearly cheaper (adjusted increment below -_MOVE_CHI2, after its tilt refit), the full
+    fit is restarted from that neighbour and kept when its cost is lower than the current
+    fit's; then checked again (so two cycles off is reached in two moves), at most
+    _MOVES_MAX times. Returns the fit, its uncertainty and each move tried
+    (parameter, from, to, the check's adjusted increment, the costs, kept). Cost: one
+    fit and one uncertainty per move; nothing when no neighbour is cheaper.
+    """
+    ng = prob.n_global
+    moves: list[dict[str, Any]] = []
+    for _ in range(_MOVES_MAX):
+        cand = [c for c in unc.lower if c[0] < -_MOVE_CHI2]
+        if not cand:
+            break
+        d, k, start = cand[0]
+        name = prob.variables[k][0]
+        t0 = time.perf_counter()
+        f0 = prob(_inside(prob, x))
+        y = _fit(prob, start, max_nfev=max_nfev)
+        fy = prob(_inside(prob, y))
+        c0, cy = float(f0 @ f0), float(fy @ fy)
+        kept = cy < c0
+        moves.append({"parameter": name, "from": float(prob.values(x[:ng])[name]),
+                      "to": float(prob.values(y[:ng])[name]), "check_chi2": float(d),
+                      "cost_before": c0, "cost_after": cy, "kept": kept})
+        if kept:
+            x = y
+            unc = _uncertainty(prob, x, width)
+        moves[-1]["seconds"] = round(time.perf_counter() - t0, 2)
+        if not kept:
+            break
+    return x, unc, moves
 
 
 def valley_free_cov(h_data: np.ndarray, precision: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -1440,6 +1512,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
     profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     valley_profiles: list[ValleyProfile] = []
     own_last: set[str] = set()  # the sizes profiled on their own in the last round
+    moves: list[dict[str, Any]] = []  # survey mode: to a cheaper carrier cycle
     for rnd in range(rounds + 1):
         # self mode scans coarse again after the captures were located anew: their
         # positions were off by centimetres before, and so may the far walls be
@@ -1479,6 +1552,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         if rnd >= rounds - 1:
             if final:
                 unc = _uncertainty(prob, x, width)
+                if mode == "survey":  # a cheaper neighbouring carrier cycle (_ripple_moves)
+                    x, unc, moves = _ripple_moves(prob, x, width, unc, max_nfev=max_nfev)
                 sig = unc.noise
             else:
                 sig = _sigma(prob, x, width)
@@ -1584,7 +1659,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         used=[c.seq for c, wi in zip(used, prob.weights, strict=True) if wi > 0],
         rejected=rejected, positions=positions, warnings=warnings,
         elapsed_s=time.perf_counter() - t_start, evaluations=count[0], profiles=profiles,
-        valley_profiles=valley_profiles)
+        valley_profiles=valley_profiles, moves=moves)
 
 
 def capture_speed(scene: Scene, cap: CalCapture) -> float:
