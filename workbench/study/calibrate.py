@@ -1302,8 +1302,8 @@ def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
 #: Survey mode moves the fit to a neighbouring carrier cycle when :func:`_ripple` finds its
 #: adjusted chi^2 increment (the same scaling its weight uses) below -_MOVE_CHI2: a
 #: likelihood ratio above e^2 (about 7.4) for the neighbour, the 2-sigma line of one
-#: parameter's profile likelihood. Stated, not tuned: the dev surveys' neighbours were
-#: 16-70 below (3711, 3741, 3751), none else below 0. At most _MOVES_MAX moves (two cycles off takes two).
+#: parameter's profile likelihood. Stated, not tuned: the neighbours found on surveys were
+#: 6.4 (3711), 25 (3741), 16 (3751) below, none else below 0. At most _MOVES_MAX moves.
 _MOVE_CHI2 = 4.0
 _MOVES_MAX = 3
 
