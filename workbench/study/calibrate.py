@@ -113,6 +113,9 @@ class CalibrationResult:
     #: The processes that shared the work, and the CPU seconds of those other than this one.
     workers: int = 1
     worker_cpu_s: float = 0.0
+    #: Survey mode: each move to a neighbouring carrier cycle tried (:func:`_ripple_moves`):
+    #: parameter, from, to (natural units), the check's adjusted chi^2, the costs, kept.
+    moves: list[dict[str, Any]] = field(default_factory=list)
 
     def report(self) -> dict[str, Any]:
         """A JSON-serialisable report."""
@@ -130,7 +133,7 @@ class CalibrationResult:
             "captures_rejected": {str(k): v for k, v in self.rejected.items()},
             "positions_m": {str(k): v for k, v in self.positions.items()},
             "warnings": self.warnings, "elapsed_s": round(self.elapsed_s, 2),
-            "evaluations": self.evaluations}
+            "evaluations": self.evaluations, "moves": self.moves}
 
     def header(self) -> list[str]:
         """Comment lines for the fitted scene file."""
@@ -162,11 +165,25 @@ def header_lines(fit: Any) -> list[str]:
                        + (f", the valley's priors {parts['valley']:.2g}" if "valley" in parts
                           else "")
                        + (f", the profile's vertex {parts['profile']:.2g}" if "profile" in parts
-                          else ""))
+                          else "")
+                       + (f", the tie's split {parts['split']:.2g}" if "split" in parts else "")
+                       + (f", the carrier's ripple {parts['ripple']:.2g}" if "ripple" in parts
+                          else "")
+                       + (f", the correlated noise {parts['correlated noise']:.2g}"
+                          if "correlated noise" in parts else ""))
             lines.append(f"  {n} = {fit.values[n]:.6g} +- {fit.sigma[n]:.2g} {unit} "
                          f"(stated {v0:g}{why})")
     for group in fit.tied:
         lines.append(f"  tied (eq. 3 is symmetric in h_T and h_R): {', '.join(group)}")
+    for m in getattr(fit, "moves", []):
+        unit = FIT_PARAMETERS[m["parameter"]].unit
+        lines.append(f"Moved {m['parameter']} a carrier cycle, from {m['from']:.6g} to "
+                     f"{m['to']:.6g} {unit} (the neighbour cost {-m['check_chi2']:.3g} less in "
+                     f"chi^2; refitted, cost {m['cost_before']:.6g} -> {m['cost_after']:.6g})"
+                     if m["kept"] else
+                     f"Not moved: {m['parameter']} refitted from a cheaper-looking carrier cycle "
+                     f"went from {m['from']:.6g} to {m['to']:.6g} {unit} but cost more "
+                     f"({m['cost_before']:.6g} -> {m['cost_after']:.6g}); kept {m['from']:.6g}")
     lines.append("Captures used (seq): " + _ranges(fit.used))
     if fit.rejected:
         lines.append("Captures rejected (seq): " + _ranges(sorted(fit.rejected)))
@@ -1035,6 +1052,23 @@ class Uncertainty:
     #: Self mode: the uncertainty with the data's hold along the sound speed's valley
     #: removed (:func:`valley_free_cov`), None when there is no valley; total is at least it.
     valley: np.ndarray | None = None
+    #: The terms added in the eighth session (docs/calibration.md, "Uncertainties that
+    #: cover"), each (n_global,) in the fit's units, zero where it does not apply: ``split``
+    #: (a tied pair: each transducer's own value off the pair's, sigma_prior / sqrt 2),
+    #: ``ripple`` (survey mode's room sizes: the neighbouring carrier cycles' minima,
+    #: :func:`_ripple`) and ``correlated noise`` (the noise's term with the residuals' own
+    #: correlation time, a floor). total = sqrt(max(spread^2 + fixed^2, noise^2,
+    #: correlated noise^2) + split^2 + ripple^2), at least the valley's.
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    #: What the total was before those terms: max(sqrt(spread^2 + fixed^2), noise), at least
+    #: the valley's (the bench prints both, the same run).
+    previous: np.ndarray | None = None
+    #: Warnings for the report (a lower cost one carrier cycle away).
+    notes: list[str] = field(default_factory=list)
+    #: The neighbouring carrier cycles :func:`_ripple` found cheaper than the fit, each
+    #: (its adjusted chi^2 increment, negative; the global's index; the point, every
+    #: capture's tilt refitted there): where :func:`_ripple_moves` restarts the fit.
+    lower: list[tuple[float, int, np.ndarray]] = field(default_factory=list)
 
 
 #: Parameters of the model that no fit moves, with the tolerance (1 sigma) of their
@@ -1104,7 +1138,7 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
     the noise model's curvature, the spread over the captures (delete-one jackknife,
     each capture's nuisances projected out of its block) and the fixed parameters'
     tolerances, in the objective's own weighting (data over ``width``, priors)."""
-    from .uncertainty import consider_shifts, jackknife_cov, project_out
+    from .uncertainty import consider_shifts, correlation_time, jackknife_cov, project_out
 
     jac, f = _jacobian(prob, x)
     noise = _sigma(prob, x, width, jacobian=(jac, f))
@@ -1153,8 +1187,163 @@ def _uncertainty(prob: _Problem, x: np.ndarray, width: float) -> Uncertainty:
         c_v = valley_free_cov(h - np.diag(precision), precision, v)
         valley = np.sqrt(np.maximum(np.diag(c_v), 0.0))
         total = np.maximum(total, valley)
+    previous = np.where(np.isfinite(noise), total, np.inf)
+    # -- the terms of the eighth session (docs/calibration.md, "Uncertainties that cover")
+    # the residuals' own correlation time, against the pulse's width the noise term assumes
+    dof = max(f.size - x.size, 1)
+    s2 = max(float(f @ f) / dof, 1.0) * width
+    tau = correlation_time([f[int(prob.rows[i]):int(prob.rows[i + 1])] for i in live])
+    noise_corr = noise * np.sqrt(max(1.0, float(f @ f) / dof * tau / s2))
+    # a tied pair: each transducer's own value is off the pair's by half their difference
+    split = np.zeros(ng)
+    for k, vs in enumerate(prob.variables):
+        if len(vs) == 2:
+            split[k] = FIT_PARAMETERS[vs[0]].prior_sigma / FIT_PARAMETERS[vs[0]].scale / np.sqrt(2.0)
+    lower: list[tuple[float, int, np.ndarray]] = []
+    ripple, notes = _ripple(prob, x, s2, robust=np.maximum(spread, noise), naive=noise,
+                            names=() if prob.free_positions else _RIPPLE_HELD, lower=lower)
+    base = np.sqrt(np.maximum(np.maximum(var, noise**2), noise_corr**2))
+    total = np.sqrt(base**2 + split**2 + ripple**2)
+    if valley is not None:
+        total = np.maximum(total, valley)
     total = np.where(np.isfinite(noise), total, np.inf)
-    return Uncertainty(noise, spread, fixed, total, len(live), valley)
+    return Uncertainty(noise, spread, fixed, total, len(live), valley,
+                       extra={"split": split, "ripple": ripple, "correlated noise": noise_corr},
+                       previous=previous, notes=notes, lower=sorted(lower, key=lambda t: t[0]))
+
+
+#: The carrier cycles :func:`_ripple` looks at on each side of a fitted room size: offsets
+#: from 0.6 to 1.4 periods (half a wavelength of the carrier) in 0.1, the cost with the
+#: poses held; the best of each side again with each capture's tilt refitted when its
+#: adjusted increment is below ``_RIPPLE_REFIT`` (above it its weight is below e^-25).
+_RIPPLE_GRID = np.arange(0.6, 1.45, 0.1)
+#: The sizes :func:`_ripple` checks when the positions are known (survey). With free
+#: positions (self mode, online) none: a scan with the poses held is steep there (each
+#: capture's pose fits the carrier's phases of the room it was fitted with), so it would
+#: find no neighbour whatever the data say; the far walls have their profile's term. Tried
+#: for the ceiling on online dev walk 3601: no neighbour found, its z -10 to -13 unchanged.
+_RIPPLE_HELD = ("room.size_m.x", "room.size_m.y", "room.size_m.z")
+_RIPPLE_REFIT = 50.0
+_RIPPLE_NFEV = 8
+
+
+def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
+            naive: np.ndarray, names: Sequence[str] = _RIPPLE_HELD,
+            lower: list[tuple[float, int, np.ndarray]] | None = None
+            ) -> tuple[np.ndarray, list[str]]:
+    """Room sizes ``names``: the spread over the neighbouring carrier cycles' minima.
+
+    Overlapping rays add with their carrier phases, so the cost over a room size has a
+    local minimum every half wavelength P = c / (2 f) (4.3 mm), and the fit can settle
+    one off (held-out survey 3711: room y 4.8 mm off, +- 0.2 mm; its cost 5 mm nearer the
+    truth was lower by 70 in chi^2 units). For each fitted size the cost is scanned on
+    0.6-1.4 P each side with the poses held, the best of each side refitted with each
+    capture's pose (:func:`_fit_nuisances`: the tilt; with free positions the position
+    too); its increment over the fitted cost, in the
+    noise model's chi^2 units (``s2``: the reduced chi^2 times the samples per
+    independent sample) and divided by (robust / naive)^2 for the parameter (the
+    jackknife's variance over the noise's: the adjusted likelihood ratio), weighs the
+    neighbour in :func:`~workbench.study.uncertainty.ripple_sd`. Returns the term per
+    global (fit units; 0 for the others) and a warning per size whose neighbour costs
+    less (and, into ``lower`` when given, its increment, index and point, the tilts refitted
+    when that was cheaper). Cost: 9 evaluations per side and size, plus a tilt refit when it
+    matters.
+    """
+    from .uncertainty import ripple_sd
+
+    ng = prob.n_global
+    out = np.zeros(ng)
+    notes: list[str] = []
+    chain = prob.predictor.chain
+    period = chain.speed_m_s / (2.0 * chain.carrier_hz)
+    lo, hi = prob.bounds()
+    x = _inside(prob, x)
+    f0 = prob(x)
+    c0 = float(f0 @ f0)
+    for k, vs in enumerate(prob.variables):
+        if vs[0] not in names or not np.isfinite(naive[k]) or naive[k] <= 0:
+            continue
+        scale = FIT_PARAMETERS[vs[0]].scale
+        adjust = (naive[k] / max(robust[k], naive[k])) ** 2
+        offsets, dchi2 = [], []
+        for side in (-1.0, 1.0):
+            best, best_c = None, np.inf
+            for g in _RIPPLE_GRID:
+                y = x.copy()
+                y[k] = x[k] + side * g * period / scale
+                if not lo[k] < y[k] < hi[k]:
+                    continue
+                fy = prob(y)
+                cy = float(fy @ fy)
+                if cy < best_c:
+                    best, best_c = y, cy
+            if best is None:
+                continue
+            d = (best_c - c0) / s2 * adjust
+            if d < _RIPPLE_REFIT:
+                z = _fit_nuisances(prob, best, max_nfev=_RIPPLE_NFEV)
+                fz = prob(z)
+                dz = (float(fz @ fz) - c0) / s2 * adjust
+                if dz < d:
+                    best, d = z, dz
+            offsets.append(float(best[k] - x[k]))
+            dchi2.append(d)
+            if d < 0 and lower is not None:
+                lower.append((d, k, best))
+            if d < 0:
+                v = prob.values(best[:ng])[vs[0]]
+                notes.append(f"{vs[0]}: the cost is lower one carrier cycle away, at {v:.4f} "
+                             f"{FIT_PARAMETERS[vs[0]].unit} (by {-d:.3g} in chi^2): the fit may "
+                             f"be in a wrong ripple; its +- includes the distance")
+        out[k] = ripple_sd(np.array(offsets), np.array(dchi2))
+    return out, notes
+
+
+#: Survey mode moves the fit to a neighbouring carrier cycle when :func:`_ripple` finds its
+#: adjusted chi^2 increment (the same scaling its weight uses) below -_MOVE_CHI2: a
+#: likelihood ratio above e^2 (about 7.4) for the neighbour, the 2-sigma line of one
+#: parameter's profile likelihood. Stated, not tuned: the neighbours found on surveys were
+#: 6.4 (3711), 25 (3741), 16 (3751) below, none else below 0. At most _MOVES_MAX moves.
+_MOVE_CHI2 = 4.0
+_MOVES_MAX = 3
+
+
+def _ripple_moves(prob: _Problem, x: np.ndarray, width: float, unc: Uncertainty, *,
+                  max_nfev: int) -> tuple[np.ndarray, Uncertainty, list[dict[str, Any]]]:
+    """Survey mode: move the fit to a cheaper neighbouring carrier cycle.
+
+    Where :func:`_ripple`'s check (``unc.lower``) finds a room size's neighbouring cycle
+    clearly cheaper (adjusted increment below -_MOVE_CHI2, after its tilt refit), the full
+    fit is restarted from that neighbour and kept when its cost is lower than the current
+    fit's; then checked again (so two cycles off is reached in two moves), at most
+    _MOVES_MAX times. Returns the fit, its uncertainty and each move tried
+    (parameter, from, to, the check's adjusted increment, the costs, kept). Cost: one
+    fit and one uncertainty per move; nothing when no neighbour is cheaper.
+    """
+    ng = prob.n_global
+    moves: list[dict[str, Any]] = []
+    for _ in range(_MOVES_MAX):
+        cand = [c for c in unc.lower if c[0] < -_MOVE_CHI2]
+        if not cand:
+            break
+        d, k, start = cand[0]
+        name = prob.variables[k][0]
+        t0 = time.perf_counter()
+        f0 = prob(_inside(prob, x))
+        y = _fit(prob, start, max_nfev=max_nfev)
+        fy = prob(_inside(prob, y))
+        c0, cy = float(f0 @ f0), float(fy @ fy)
+        kept = cy < c0
+        moves.append({"parameter": name, "from": float(prob.values(x[:ng])[name]),
+                      "to": float(prob.values(y[:ng])[name]), "check_chi2": float(d),
+                      "cost_before": c0, "cost_after": cy, "kept": kept})
+        if kept:
+            x = y
+            unc = _uncertainty(prob, x, width)
+        moves[-1]["seconds"] = round(time.perf_counter() - t0, 2)
+        if not kept:
+            break
+    return x, unc, moves
 
 
 def valley_free_cov(h_data: np.ndarray, precision: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -1339,6 +1528,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
     profiles: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     valley_profiles: list[ValleyProfile] = []
     own_last: set[str] = set()  # the sizes profiled on their own in the last round
+    moves: list[dict[str, Any]] = []  # survey mode: to a cheaper carrier cycle
     for rnd in range(rounds + 1):
         # self mode scans coarse again after the captures were located anew: their
         # positions were off by centimetres before, and so may the far walls be
@@ -1378,6 +1568,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         if rnd >= rounds - 1:
             if final:
                 unc = _uncertainty(prob, x, width)
+                if mode == "survey":  # a cheaper neighbouring carrier cycle (_ripple_moves)
+                    x, unc, moves = _ripple_moves(prob, x, width, unc, max_nfev=max_nfev)
                 sig = unc.noise
             else:
                 sig = _sigma(prob, x, width)
@@ -1411,7 +1603,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
             sigma[n] = float(unc.total[i] * sc)
             parts[n] = {"noise": noise, "spread": float(unc.spread[i] * sc),
                         **{f"fixed: {k}": float(abs(d[i]) * sc) for k, d in unc.fixed.items()},
-                        **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {})}
+                        **({"valley": float(unc.valley[i] * sc)} if unc.valley is not None else {}),
+                        **{k: float(v[i] * sc) for k, v in unc.extra.items() if v[i] > 0}}
             # self mode: how well the profile that placed the value locates its bowl (the
             # carrier's ripple on it), added to the total in quadrature: the wall's own
             # profile in the last round (the polished wall x after the joint one, or every
@@ -1437,7 +1630,8 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
             elif sigma[n] > FIT_PARAMETERS[n].resolution:
                 uncertain.append(f"{n}: fitted, but its uncertainty {sigma[n]:.3g} "
                                  f"{FIT_PARAMETERS[n].unit} (the captures' spread, the fixed "
-                                 f"parameters, in self mode the valley) exceeds its resolution "
+                                 f"parameters, a tied pair's split, the carrier's ripple, in "
+                                 f"self mode the valley) exceeds its resolution "
                                  f"{FIT_PARAMETERS[n].resolution:g}")
     if valley_profiles:
         # the data and the priors together make no bowl along the valley: the temperature
@@ -1467,7 +1661,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         warnings.append(f"temperature_c set to the frames' median measured {np.median(temps):.2f} C")
     for n, why_ in undetermined.items():
         warnings.append(f"{n}: {why_}; left as stated")
-    warnings += uncertain
+    warnings += unc.notes + uncertain
     pos, _ = prob.poses(x)
     positions = ({c.seq: [round(float(v), 4) for v in p] for c, p in zip(used, pos, strict=True)}
                  if mode == "self" else {})
@@ -1481,7 +1675,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         used=[c.seq for c, wi in zip(used, prob.weights, strict=True) if wi > 0],
         rejected=rejected, positions=positions, warnings=warnings,
         elapsed_s=time.perf_counter() - t_start, evaluations=count[0], profiles=profiles,
-        valley_profiles=valley_profiles)
+        valley_profiles=valley_profiles, moves=moves)
 
 
 def capture_speed(scene: Scene, cap: CalCapture) -> float:
