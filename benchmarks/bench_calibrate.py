@@ -245,6 +245,9 @@ def main() -> int:
                     help="seed of the separate set (1002: the committed figures')")
     ap.add_argument("--max-captures", type=int, default=80,
                     help="calibrate's --max-captures (default 80)")
+    ap.add_argument("--move-cycles", action="store_true",
+                    help="survey: calibrate(move_cycles=True), the fit restarted at a cheaper "
+                         "carrier cycle (off by default since the eighth session)")
     ap.add_argument("--workers", type=int, default=None,
                     help="calibrate's worker processes (default: one per core; 1: one process)")
     args = ap.parse_args()
@@ -267,7 +270,8 @@ def main() -> int:
                      positions(args.survey, np.random.default_rng(args.survey_seed), size),
                      args.survey_seed + 50, True)
         t, cpu = time.perf_counter(), time.process_time()
-        res = calibrate(stated, caps, fit=args.fit, mode="survey", workers=args.workers)
+        res = calibrate(stated, caps, fit=args.fit, mode="survey", workers=args.workers,
+                        move_cycles=args.move_cycles)
         print(f"survey of {len(caps)} captures, seed {args.survey_seed} "
               f"({time.perf_counter() - t:.0f} s wall, {time.process_time() - cpu:.0f} s CPU here + "
               f"{res.worker_cpu_s:.0f} s in worker processes, {res.workers} worker processes):")

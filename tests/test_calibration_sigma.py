@@ -231,3 +231,18 @@ def test_the_header_and_report_say_the_fit_moved():
                for ln in lines), lines
     fit.moves = [dict(move, kept=False, cost_after=1300.0)]
     assert any(ln.startswith("Not moved: room.size_m.y") for ln in header_lines(fit))
+
+
+def test_the_survey_fit_moves_cycles_only_when_asked():
+    """The moves are opt-in (``calibrate(move_cycles=True)``, ``--move-cycles``): on the dev
+    surveys they moved, the sizes came right and the located median got worse."""
+    import inspect
+
+    from workbench.cli import build_parser
+    from workbench.study.calibrate import calibrate
+
+    assert inspect.signature(calibrate).parameters["move_cycles"].default is False
+    p = build_parser()
+    base = ["calibrate", "dijk2003-office", "x.usig", "-o", "y.toml"]
+    assert p.parse_args(base).move_cycles is False
+    assert p.parse_args([*base, "--move-cycles"]).move_cycles is True

@@ -45,6 +45,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="processes to share the work (default: one per core; 1: this one); "
                         "the result does not depend on it")
+    p.add_argument("--move-cycles", action="store_true",
+                   help="survey mode: where a room size's neighbouring carrier cycle fits clearly "
+                        "better, restart the fit there (off by default: on the development "
+                        "surveys it made the sizes right and the located median worse; "
+                        "docs/calibration.md)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
@@ -79,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         res = calibrate(scene, caps, fit=fit, mode=mode, max_captures=args.max_captures,
-                        progress=progress, workers=args.workers)
+                        progress=progress, workers=args.workers, move_cycles=args.move_cycles)
     finally:
         bar.close()
     try:  # whole, or not at all

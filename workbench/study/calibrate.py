@@ -1403,7 +1403,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
               mode: str | None = None, rounds: int = 1, max_nfev: int = 10, max_captures: int = 80,
               progress: Callable[[str, int], None] | None = None,
               locate_options: LocateOptions | None = None,
-              workers: int | None = None) -> CalibrationResult:
+              workers: int | None = None, move_cycles: bool = False) -> CalibrationResult:
     """Fit the scene's room-wide parameters to ``captures`` (see the module docstring).
 
     mode : "survey" (every used capture needs ``truth_m``), "self", or None:
@@ -1416,6 +1416,12 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
         each evaluation, their locates, self mode's profile points;
         :mod:`workbench.study.corepool`); None: one per core (one process below
         20 captures), 1: this process only. The result does not depend on it.
+    move_cycles : survey mode: where the ripple check finds a room size's neighbouring
+        carrier cycle clearly cheaper, restart the fit there (:func:`_ripple_moves`). Off
+        by default: on the three foreign dev surveys it moved (3711, 3741, 3751) it put room
+        y within 0.2 mm of the truth, but the separate set's median got worse on all three
+        (by 0.07-0.21 cm) and a move costs 18-45 % more evaluations; without it the check
+        still warns and widens the size's +- (docs/calibration.md, eighth session).
     Raises :class:`CalibrationError` when the recording cannot support a fit.
     """
     if workers is None and len(captures) < _POOL_MIN_CAPTURES:
@@ -1423,7 +1429,7 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
     with CorePool(workers) as pool, one_blas_thread():
         res = _calibrate(scene, captures, fit=fit, mode=mode, rounds=rounds, max_nfev=max_nfev,
                          max_captures=max_captures, progress=progress,
-                         locate_options=locate_options, pool=pool)
+                         locate_options=locate_options, pool=pool, move_cycles=move_cycles)
     res.workers = pool.workers
     res.worker_cpu_s = pool.worker_cpu_s
     if pool.broken:
@@ -1434,7 +1440,8 @@ def calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str
 def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[str] | None,
                mode: str | None, rounds: int, max_nfev: int, max_captures: int,
                progress: Callable[[str, int], None] | None,
-               locate_options: LocateOptions | None, pool: CorePool) -> CalibrationResult:
+               locate_options: LocateOptions | None, pool: CorePool,
+               move_cycles: bool = False) -> CalibrationResult:
     t_start = time.perf_counter()
     caps = list(captures)
     if not caps:
@@ -1568,7 +1575,7 @@ def _calibrate(scene: Scene, captures: Sequence[CalCapture], *, fit: Sequence[st
         if rnd >= rounds - 1:
             if final:
                 unc = _uncertainty(prob, x, width)
-                if mode == "survey":  # a cheaper neighbouring carrier cycle (_ripple_moves)
+                if mode == "survey" and move_cycles:  # a cheaper carrier cycle (_ripple_moves)
                     x, unc, moves = _ripple_moves(prob, x, width, unc, max_nfev=max_nfev)
                 sig = unc.noise
             else:
