@@ -2,6 +2,7 @@
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
                                        [--no-doubt] [--side-moves] [--no-table] [--detail]
+                                       [--side-freedom]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs;
 reseeds 1300-1600 were run once in round 2's sixth session, benchmarks/results/foreign.txt).
@@ -22,6 +23,11 @@ side fit is the answer where it fits clearly better; on by default since round 2
 session, so a row ``side moves off``), with its LoS-clear row on e- sets. Reseeds 2000-2300
 were run once at the end of that session (held out; benchmarks/results/obstacles_foreign.txt,
 section ehside).
+
+``--side-freedom``: every set located again with stage 9's side rival counted the other way
+(``OffSphereSchedule.side_rival_freedom``, on by default since round 2's eighth session: a far
+side fit's likelihood ratio divided by its body configurations before it can make the answer
+``ambiguous``; so a row ``side freedom off``, with ``--detail`` its lines too).
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -276,6 +282,23 @@ def main() -> None:
                     print(_row(f"    LoS clear ({len(idx)})", seed, sub, [caps_m[i] for i in idx]),
                           flush=True)
             _bad(ev_m, caps_m)
+        if "--side-freedom" in args:  # the same captures, the side rival's freedom the other way
+            base = Locator(other) if other is not None else loc
+            flip_f = not base.options.off_sphere_schedule.side_rival_freedom
+            freed = base.with_options(off_sphere_schedule=dataclasses.replace(
+                base.options.off_sphere_schedule, side_rival_freedom=flip_f))
+            ev_f, caps_f = run_set(freed, seed, make, n)
+            print(_row("  side freedom" + ("" if flip_f else " off"), seed, ev_f, caps_f), flush=True)
+            if name.startswith("e-"):
+                idx = [i for i, c in enumerate(caps_f) if not c.los_blocked]
+                if idx:
+                    sub = Evaluation(truth_m=ev_f.truth_m[idx], results=[ev_f.results[i] for i in idx],
+                                     errors_m=ev_f.errors_m[idx], elapsed_s=ev_f.elapsed_s[idx])
+                    print(_row(f"    LoS clear ({len(idx)})", seed, sub, [caps_f[i] for i in idx]),
+                          flush=True)
+            _bad(ev_f, caps_f)
+            if "--detail" in args:
+                _detail(ev_f, caps_f)
         if "--screen" in args:  # the same captures, stage 9 behind its screen
             base = Locator(other) if other is not None else loc
             flip = not base.options.off_sphere_schedule.screen

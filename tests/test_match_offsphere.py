@@ -8,6 +8,7 @@ the scene as an obstacle must remove the same wall-image paths.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 
 import numpy as np
 import pytest
@@ -30,6 +31,7 @@ from workbench.match.offsphere import (
     quasi_delta,
     rivals,
     screen,
+    side_configurations,
     side_move,
     side_starts,
 )
@@ -440,3 +442,86 @@ def test_held_out_e_h_2307_12_is_not_ok_1_m_off_with_side_moves_on(office: Scene
     assert r.position_m is not None
     assert r.status != "ok" or np.linalg.norm(r.position_m - truth) < 0.30, (r.status, r.message)
     assert r.status == "ambiguous"  # the side fit stays a rival (as with the move off)
+
+
+def test_judge_side_counts_the_side_fits_body_configurations_against_it_as_a_rival() -> None:
+    """A far side fit is the best of ``freedom`` body configurations at its position, so its
+    likelihood ratio is divided by that number before it can make the answer ``ambiguous``
+    (round 2, eighth session); a rival that fits better stays one, and the move is judged as
+    before (its own bound)."""
+    kw = dict(k_eff=60.0, evidence=100.0, near_m=0.5)
+    h0 = np.array([3.0, 1.0, 1.2])
+    # worse by 0.1 x 60 = 6 (< 2 ln 100 = 9.2): a rival without the count ...
+    assert judge_side(0.8, h0, [_fit(1.0, 0.9)], **kw).rival is not None
+    assert judge_side(0.8, h0, [_fit(1.0, 0.9)], **kw, freedom=1.0).rival is not None
+    # ... and with 80 configurations (6 + 2 ln 80 = 14.8 > 9.2) clearly worse: none
+    assert judge_side(0.8, h0, [_fit(1.0, 0.9)], **kw, freedom=80.0).rival is None
+    # worse by 0.02 x 60 = 1.2 (1.2 + 8.8 = 10.0 > 9.2 with 80; 1.2 + 6.4 = 7.6 with 25)
+    assert judge_side(0.8, h0, [_fit(1.0, 0.82)], **kw, freedom=80.0).rival is None
+    assert judge_side(0.8, h0, [_fit(1.0, 0.82)], **kw, freedom=25.0).rival is not None
+    # a side fit that fits better stays a rival, with the same ratio as before
+    v = judge_side(0.8, h0, [_fit(1.0, 0.6)], **kw, freedom=80.0)
+    assert v.rival is not None and "fits better" in v.message
+    assert v.rival_ratio == pytest.approx(np.exp(-0.2 * 60 / 2))
+    # the move: the same with or without the count
+    mk = dict(kw, fit_false_alarm=1e-3, move_chi2=0.7)
+    assert judge_side(0.8, h0, [_fit(1.0, 0.5)], **mk, freedom=80.0).moved is not None
+    assert side_configurations(OffSphereSchedule()) == 80
+    assert side_configurations(OffSphereSchedule(side_refit_direction=False)) == 10
+
+
+def test_dev_e_h_3207_10_near_the_truth_is_not_ambiguous_by_a_worse_side_fit(
+        office: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression (round 2, eighth session): dev bench_foreign e-h 3207 #10 (``--reseed
+    2200``, the LoS clear, the sphere's answer 5 cm from the truth) was ``ambiguous``: a side
+    fit 1.03 m away, with a body beside it, fitted worse (chi^2 0.94 against 0.85 over 83
+    independent samples, e^-3.5) but not clearly worse, though it was the best of 80 body
+    configurations. With ``side_rival_freedom`` (the default) it is no rival: ``ok``. The
+    answer is not at a wall, so the locator counts the configurations (``freedom`` 80)."""
+    loc_mod = importlib.import_module("workbench.match.locate")
+    seen: list[float] = []
+    real = loc_mod.judge_side
+
+    def recording(*a: object, **kw: object) -> object:
+        seen.append(float(kw["freedom"]))  # type: ignore[arg-type]
+        return real(*a, **kw)
+
+    monkeypatch.setattr(loc_mod, "judge_side", recording)
+    truth, cap = _holder_capture(3207, 10)
+    assert not cap.los_blocked
+    loc = Locator(office)
+    assert loc.options.off_sphere_schedule.side_rival_freedom
+    before = loc.with_options(off_sphere_schedule=dataclasses.replace(
+        loc.options.off_sphere_schedule, side_rival_freedom=False)).locate(cap.samples,
+                                                                            t0_s=cap.t0_s)
+    assert before.status == "ambiguous" and "beside it" in before.message  # what broke
+    assert seen == [1.0]
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    assert seen == [1.0, 80.0]
+    assert r.status == "ok", (r.status, r.message)
+    assert r.position_m is not None and np.linalg.norm(r.position_m - truth) < 0.06
+
+
+def test_an_answer_at_a_wall_keeps_the_side_fits_full_ratio(
+        office: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the sphere's answer sits at a wall (its echo off it arrives with its LoS:
+    :func:`merged_paths`), a missing echo costs it nothing, so its fit is no evidence
+    against a body that blocks that echo: the side fit's configurations are not counted
+    (``freedom`` 1). Dev e-h 3407 #8 (``--reseed 2400``): the answer 1.3 cm from the x = 0
+    wall, 1.01 m off, a side fit 8 cm from the truth; it stays ``ambiguous``."""
+    loc_mod = importlib.import_module("workbench.match.locate")
+    seen: list[float] = []
+    real = loc_mod.judge_side
+
+    def recording(*a: object, **kw: object) -> object:
+        seen.append(float(kw["freedom"]))  # type: ignore[arg-type]
+        return real(*a, **kw)
+
+    monkeypatch.setattr(loc_mod, "judge_side", recording)
+    truth, cap = _holder_capture(3407, 8)
+    assert not cap.los_blocked
+    r = Locator(office).locate(cap.samples, t0_s=cap.t0_s)
+    assert seen == [1.0]
+    assert r.status == "ambiguous" and r.position_m is not None
+    assert r.position_m[0] < 0.06
+    assert any(np.linalg.norm(np.asarray(a) - truth) < 0.15 for a in r.alternatives_m)

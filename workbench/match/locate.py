@@ -154,7 +154,9 @@ from .offsphere import (
     doubt,
     judge,
     judge_side,
+    merged_paths,
     screen,
+    side_configurations,
     side_move,
     side_search,
     side_starts,
@@ -731,12 +733,18 @@ class Locator:
                            room_m=room, speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c,
                            ctx=ctx_f, table_coarse=self.table_coarse, table=self.table,
                            axis=axis, sch=sch)
+        # the side fit's own freedom counts against it as a rival, except where a missing
+        # wall echo costs the answer nothing (its echo arrives with its LoS: merged_paths)
+        free = sch.side_rival_freedom and merged_paths(
+            dec.best.position_m, base, room, within_m=self._resolution_m(),
+            min_image_sep_m=sch.min_image_sep_m) is None
         return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
                           evidence=opt.ambiguity_evidence, near_m=sch.side_near_m,
                           fit_false_alarm=opt.false_alarm if sch.side_moves else None,
                           move_chi2=sch.side_move_chi2, move_evidence=opt.ambiguity_evidence * (
                               len(x) * len(SIDE_DIRECTIONS) * len(sch.side_coarse_gaps_m)
-                              if sch.side_move_trials else 1)), fits
+                              if sch.side_move_trials else 1),
+                          freedom=float(side_configurations(sch)) if free else 1.0), fits
 
     def _off_sphere_fits(self, hyp: LosHypothesis, dec: Decision | None, axis: np.ndarray,
                          common: tuple[MatchContext, MatchContext, float, float]

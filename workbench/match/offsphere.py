@@ -98,7 +98,8 @@ from .refine import ModeFit
 __all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "at_surface", "body_boxes",
            "blocked_by_body", "doubt", "Verdict", "h1_scores", "image_candidates", "judge",
            "judge_side", "merged_paths", "quasi_delta", "rivals", "screen", "search",
-           "side_move", "side_search", "side_starts", "unexplained_share"]
+           "side_configurations", "side_move", "side_search", "side_starts",
+           "unexplained_share"]
 
 
 @dataclass(frozen=True)
@@ -184,6 +185,19 @@ class OffSphereSchedule:
     #: False: the ambiguity test's evidence alone (the first version, which made held-out
     #: e-h 2307 #12 ``ok`` 1.03 m off at e^6). Added after that held-out run.
     side_move_trials: bool = True
+    #: A far side fit is a *rival* of the sphere's answer only where its likelihood ratio,
+    #: divided by the body configurations it was chosen from at its position (directions x
+    #: gaps of the refinement, :func:`side_configurations`: 80), is not clearly below the
+    #: answer's (the ambiguity evidence). The side fit is the best of those configurations
+    #: and the answer has none, so its likelihood is biased up by up to their number (the
+    #: move's bound, ``side_move_trials``, counts the same way, and more). Not where the
+    #: answer sits where a first-order wall echo arrives with its LoS (:func:`merged_paths`):
+    #: there a missing echo costs the answer nothing, so its fit is no evidence against a
+    #: body that blocks that echo (every far-off answer the side test judged on the e-h
+    #: development sets sat at the x = 0 wall, 0.1-8.5 cm from it). False: the ratio alone
+    #: (before round 2's eighth session). Measured: dev e-h 3207 #10, ``ambiguous`` 5 cm off
+    #: by a side fit 1.03 m away that fits worse (e^-3.5).
+    side_rival_freedom: bool = True
     #: Gaps of the side test's coarse grid (the middle one of ``coarse_gaps_m``: the sphere
     #: grid x 8 directions x 3 gaps cost 2.8x the whole locate on average; every gap is
     #: fitted about each mode).
@@ -808,10 +822,17 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
 
 
 
+def side_configurations(sch: OffSphereSchedule) -> int:
+    """The body configurations the side test's refinement chooses its fit from at a position:
+    every gap of ``gaps_m``, along each of :data:`SIDE_DIRECTIONS` where it refits the direction
+    (``side_refit_direction``); :func:`judge_side`'s ``freedom``."""
+    return len(sch.gaps_m) * (len(SIDE_DIRECTIONS) if sch.side_refit_direction else 1)
+
+
 def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFit], *,
                k_eff: float, evidence: float, near_m: float,
                fit_false_alarm: float | None = None, move_chi2: float = 1.0,
-               move_evidence: float | None = None) -> Verdict:
+               move_evidence: float | None = None, freedom: float = 1.0) -> Verdict:
     """A body beside the receiver (:func:`side_search`) against the sphere's answer, on the
     common window: the best side fit more than ``near_m`` from the answer that is not clearly
     worse (likelihood ratio below ``evidence``, the ambiguity test's) is a rival; a side fit
@@ -819,13 +840,15 @@ def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFi
     With ``fit_false_alarm``: where the answer fits worse than ``move_chi2`` per sample, a
     far side fit clearly *better* (the ratio above ``move_evidence``, default ``evidence``)
     that passes the goodness-of-fit test at that level is the answer's new position
-    (``moved``, no rival; :func:`side_move`)."""
+    (``moved``, no rival; :func:`side_move`). ``freedom``: the body configurations the side
+    fit was chosen from (:func:`side_configurations`; 1: none counted); a rival's likelihood
+    ratio is divided by it before the ambiguity test (``side_rival_freedom``)."""
     far = [f for f in fits if np.linalg.norm(f.position_m - h0_position_m) > near_m]
     if not far or not np.isfinite(h0_chi2):
         return Verdict(False, None, "")
     best = far[0]
     delta = quasi_delta(h0_chi2, best.chi2, k_eff)
-    if delta <= -2.0 * np.log(evidence):
+    if delta - 2.0 * np.log(freedom) <= -2.0 * np.log(evidence):
         return Verdict(False, None, "")
     how = ("fits better" if delta > 2.0 * np.log(evidence) else "fits nearly as well")
     move_thr = 2.0 * np.log(evidence if move_evidence is None else move_evidence)
