@@ -66,7 +66,8 @@ the receiver blocking some wall echoes (foreign set e-h #5: ``ok`` 1.86 m off at
 wall, the truth its mirror in the plane x = x_T). Searched at the refined modes, their
 mirror images in the base station's vertical planes (:func:`side_starts`) and a grid on
 the LoS sphere, the body in eight directions; a far side fit not clearly worse than the
-answer makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
+answer, once its body configurations are counted (``side_rival_freedom``, round 2's eighth
+session), makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
 ``false_alarm`` is the answer (:func:`side_move`: ``ok``, or ``ambiguous`` with the fits not
 clearly worse than it; ``OffSphereSchedule.side_moves``, on by default since round 2's
 seventh session: only where the answer fits worse than its weights explain and the side
