@@ -2,7 +2,7 @@
 
     python benchmarks/bench_foreign.py [--quick] [--n 20] [--only NAME,NAME] [--reseed K] [--screen]
                                        [--no-doubt] [--side-moves] [--no-table] [--detail]
-                                       [--side-freedom]
+                                       [--side-freedom] [--h1-turns]
 
 ``--reseed K`` adds K to every set's seed: new captures of the same sets (held-out runs;
 reseeds 1300-1600 were run once in round 2's sixth session, benchmarks/results/foreign.txt).
@@ -28,6 +28,11 @@ section ehside).
 (``OffSphereSchedule.side_rival_freedom``, on by default since round 2's eighth session: a far
 side fit's likelihood ratio divided by its body configurations before it can make the answer
 ``ambiguous``; so a row ``side freedom off``, with ``--detail`` its lines too).
+``--h1-turns``: every set located again with H1's body towards the base station only
+and judged against the bare sphere (``OffSphereSchedule.h1_turns_deg = (0,)``,
+``h1_against_side=False``; the default since round 2's eighth session fits it turned by up
+to 30 deg and judges it against the side fit too), a row ``h1 turns off`` with its
+LoS-clear and LoS-blocked rows, with ``--detail`` its lines too.
 
 Captures come from :mod:`workbench.testing.foreign` (pyroomacoustics image sources,
 its own broadband acoustics); the locator is ``workbench.match.Locator`` with the
@@ -299,6 +304,23 @@ def main() -> None:
             _bad(ev_f, caps_f)
             if "--detail" in args:
                 _detail(ev_f, caps_f)
+        if "--h1-turns" in args:  # the same captures, H1's body towards the base station only
+            base = Locator(other) if other is not None else loc
+            straight = base.with_options(off_sphere_schedule=dataclasses.replace(
+                base.options.off_sphere_schedule, h1_turns_deg=(0.0,), h1_against_side=False))
+            ev_t, caps_t = run_set(straight, seed, make, n)
+            print(_row("  h1 turns off", seed, ev_t, caps_t), flush=True)
+            if name.startswith("e-"):
+                for flag, label in ((False, "LoS clear"), (True, "LoS blocked")):
+                    idx = [i for i, c in enumerate(caps_t) if c.los_blocked == flag]
+                    if idx:
+                        sub = Evaluation(truth_m=ev_t.truth_m[idx], results=[ev_t.results[i] for i in idx],
+                                         errors_m=ev_t.errors_m[idx], elapsed_s=ev_t.elapsed_s[idx])
+                        print(_row(f"    {label} ({len(idx)})", seed, sub, [caps_t[i] for i in idx]),
+                              flush=True)
+            _bad(ev_t, caps_t)
+            if "--detail" in args:
+                _detail(ev_t, caps_t)
         if "--screen" in args:  # the same captures, stage 9 behind its screen
             base = Locator(other) if other is not None else loc
             flip = not base.options.off_sphere_schedule.screen

@@ -20,6 +20,7 @@ from workbench.match.furniture import TableSchedule
 from workbench.match.offsphere import (
     OffSphereFit,
     OffSphereSchedule,
+    _refine,
     at_surface,
     blocked_by_body,
     body_boxes,
@@ -525,3 +526,72 @@ def test_an_answer_at_a_wall_keeps_the_side_fits_full_ratio(
     assert r.status == "ambiguous" and r.position_m is not None
     assert r.position_m[0] < 0.06
     assert any(np.linalg.norm(np.asarray(a) - truth) < 0.15 for a in r.alternatives_m)
+
+
+def test_h1_refinement_fits_the_bodys_direction_turned_from_the_base_station() -> None:
+    """H1's refinement fits its body's plan direction with its gap: the base-station direction
+    turned by each of ``h1_turns_deg`` (round 2, eighth session). With a scorer that is best
+    for the body turned 20 deg at gap 0.45 m, the fit finds that body; with the turns off
+    (``(0,)``) the body stays towards the base station (direction None)."""
+    base = np.array([0.95, 0.04, 2.95])
+    room = np.array([3.73, 7.7, 2.97])
+    x0 = np.array([1.57, 5.26, 1.58])
+    u = (base[:2] - x0[:2]) / np.linalg.norm(base[:2] - x0[:2])
+    t = np.deg2rad(20.0)
+    want = np.array([u[0] * np.cos(t) - u[1] * np.sin(t), u[0] * np.sin(t) + u[1] * np.cos(t)])
+
+    def h(x: np.ndarray, g: np.ndarray, d: np.ndarray | None, full: bool, interp: bool
+          ) -> np.ndarray:
+        d = np.repeat(u[None], len(x), axis=0) if d is None else d
+        return -(np.linalg.norm(x - x0, axis=1) + 5.0 * np.abs(g - 0.45)
+                 + 10.0 * np.linalg.norm(d - want, axis=1))
+
+    sch = OffSphereSchedule()
+    assert 20.0 in sch.h1_turns_deg and 0.0 in sch.h1_turns_deg
+    f = _refine(h, x0 + 0.01, None, room, sch, base_m=base)
+    assert f.direction is not None and np.allclose(f.direction, want, atol=0.01)
+    assert f.gap_m == pytest.approx(0.45)
+    straight = _refine(h, x0 + 0.01, None, room, dataclasses.replace(sch, h1_turns_deg=(0.0,)),
+                       base_m=base)
+    assert straight.direction is None
+    assert straight.chi2 > f.chi2 + 1.0
+
+
+def test_held_out_e_h_7407_14_blocked_by_the_holder_is_not_ok_far_off(office: Scene) -> None:
+    """Regression (round 2, eighth session): held-out bench_foreign e-h 7407 #14 (``--reseed
+    6400``; a development capture since): the holder's body blocks the LoS, and the answer was
+    ``ok`` 1.56 m off, 8.9 cm from the x = 0 wall. H1's mode 6 cm from the truth fitted chi^2
+    2.26 with its body towards the base station against the answer's 1.33; the true body is
+    turned 21 deg from it (0.57 turned 20 deg). With H1's body direction fitted
+    (``h1_turns_deg``): ``los_blocked``, located near the truth."""
+    truth, cap = _holder_capture(7407, 14)
+    assert cap.los_blocked
+    loc = Locator(office)
+    straight = loc.with_options(off_sphere_schedule=dataclasses.replace(
+        loc.options.off_sphere_schedule, h1_turns_deg=(0.0,)))
+    r0 = straight.locate(cap.samples, t0_s=cap.t0_s)
+    assert r0.status == "ok" and r0.position_m is not None  # what broke
+    assert np.linalg.norm(r0.position_m - truth) > 1.0
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "los_blocked", (r.status, r.message)
+    assert r.position_m is not None and np.linalg.norm(r.position_m - truth) < 0.10
+
+
+def test_dev_e_h_3207_5_clear_is_not_los_blocked_by_a_turned_h1_body(office: Scene) -> None:
+    """Regression (round 2, eighth session): with H1's body direction fitted
+    (``h1_turns_deg``) alone, dev e-h 3207 #5 (``--reseed 2200``, the LoS clear) became
+    ``los_blocked`` 1.27 m off: H1 (chi^2 1.53) beat the sphere's answer 66 cm off (1.91),
+    while the side test, which H1's win skipped, moves that answer to the truth. H1 must beat
+    the side fit too (``h1_against_side``, the default): ``ok`` within 5 cm, as before."""
+    truth, cap = _holder_capture(3207, 5)
+    assert not cap.los_blocked
+    loc = Locator(office)
+    sch = loc.options.off_sphere_schedule
+    assert sch.h1_against_side and len(sch.h1_turns_deg) > 1
+    alone = loc.with_options(off_sphere_schedule=dataclasses.replace(sch, h1_against_side=False))
+    r0 = alone.locate(cap.samples, t0_s=cap.t0_s)
+    assert r0.status == "los_blocked"  # what broke
+    assert r0.position_m is not None and np.linalg.norm(r0.position_m - truth) > 1.0
+    r = loc.locate(cap.samples, t0_s=cap.t0_s)
+    assert r.status == "ok", (r.status, r.message)
+    assert r.position_m is not None and np.linalg.norm(r.position_m - truth) < 0.05

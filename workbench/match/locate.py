@@ -606,11 +606,26 @@ class Locator:
         sch = self.options.off_sphere_schedule
         common = self._common_window(meas, window, dec, axis)
         located = None
+        side = None
         found = self._off_sphere_fits(hyp, dec, axis, common)
         if found is not None:
-            dec, located = self._apply(dec, found[0])
+            v1 = found[0]
+            if (v1.blocked and found[1] is not None and sch.side and sch.h1_against_side
+                    and dec.status in ("ok", "ambiguous")):
+                # H1 must beat the LoS clear with a body beside the receiver too, not only
+                # the bare sphere: both bodies have their direction fitted (h1_turns_deg)
+                side = self._side_verdict(dec, axis, starts, common)
+                if side[1] and side[1][0].chi2 < common[3]:
+                    v2 = judge(side[1][0].chi2, [found[1]], k_eff=common[2],
+                               evidence=self.options.ambiguity_evidence,
+                               fit_false_alarm=self.options.false_alarm,
+                               near_m=self.options.separation_m,
+                               h0_position_m=side[1][0].position_m)
+                    v1 = v1 if v2.blocked else v2
+            dec, located = self._apply(dec, v1)
         if sch.side and dec.status in ("ok", "ambiguous"):
-            v, side_fits = self._side_verdict(dec, axis, starts, common)
+            v, side_fits = side if side is not None else self._side_verdict(dec, axis, starts,
+                                                                              common)
             if v.moved is None:
                 dec = self._apply(dec, v)[0]
             else:  # the side fit is the answer (offsphere.side_move)

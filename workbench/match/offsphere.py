@@ -209,6 +209,24 @@ class OffSphereSchedule:
                                                             (0.06, 0.02, False),
                                                             (0.01, 0.005, True),
                                                             (0.0025, 0.00125, True))
+    #: H1's body is not exactly towards the base station: its refinement fits the body's plan
+    #: direction with its gap, the base-station direction turned by each of these angles, deg
+    #: (every 10 deg within 30 deg: a body 0.45 m across centred 0.45 m from the receiver
+    #: still covers its LoS turned 30 deg). (0.0,): towards the base station only (before
+    #: round 2's eighth session). Measured after the held-out run that showed it: e-h 7407
+    #: #14, ``ok`` 1.56 m off; the truth with its body along the base-station direction fits
+    #: with chi^2 3.4, turned 20 deg (the true body, 21 deg) 0.57; H1's mode 6 cm from the
+    #: truth fitted 2.26 against the answer's 1.33.
+    h1_turns_deg: tuple[float, ...] = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)
+    #: Where H1 wins against the sphere's answer (stage 8 had not rejected it), it must beat
+    #: the best side fit too (the LoS clear, a body beside the receiver, its direction fitted
+    #: as H1's is): judged again against it (:func:`judge`), H1 is ``los_blocked`` only where
+    #: it is clearly better than that as well, else a rival or nothing, and the side test
+    #: goes on as where H1 lost. False: against the bare sphere only (before round 2's
+    #: eighth session). Measured: dev e-h 3207 #5 (the LoS clear), with the turns alone
+    #: ``los_blocked`` 1.27 m off (H1 chi^2 1.53 against the sphere's 1.91); the side fit
+    #: moves it to 2 cm.
+    h1_against_side: bool = True
     #: The body's size (across, along the base-station direction, height), m.
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
@@ -244,7 +262,8 @@ class OffSphereFit:
     position_m: np.ndarray
     gap_m: float
     chi2: float
-    #: The body's plan direction from the receiver; None: towards the base station (H1).
+    #: The body's plan direction from the receiver; None: towards the base station (H1 with
+    #: ``h1_turns_deg`` (0,)).
     direction: np.ndarray | None = None
 
 
@@ -606,12 +625,18 @@ def _pick(xs: np.ndarray, val: np.ndarray, sch: OffSphereSchedule, n: int) -> li
 
 def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.ndarray,
             sch: OffSphereSchedule,
-            lattices: tuple[tuple[float, float, bool], ...] | None = None) -> OffSphereFit:
+            lattices: tuple[tuple[float, float, bool], ...] | None = None,
+            base_m: np.ndarray | None = None) -> OffSphereFit:
     """One mode refined: the gap, a local lattice (coarse), the gap again, and the shrinking
     lattices at full rate (``lattices``); the body along ``direction`` (None: towards the
     base station). A body beside the receiver (``direction`` given) has its direction
-    fitted with the gap, over :data:`SIDE_DIRECTIONS` (``side_refit_direction``)."""
+    fitted with the gap, over :data:`SIDE_DIRECTIONS` (``side_refit_direction``); H1's
+    (``direction`` None, ``base_m`` given) over the base-station direction turned by
+    ``h1_turns_deg`` (the direction found at the gap's fit is kept on the lattices)."""
     all_gaps = np.asarray(sch.gaps_m, dtype=float)
+    turns = (np.deg2rad(np.asarray(sch.h1_turns_deg, dtype=float))
+             if direction is None and base_m is not None and tuple(sch.h1_turns_deg) != (0.0,)
+             else None)
     lo_room, hi_room = np.full(3, 0.01), room_m - 0.01
 
     def dirs(n: int) -> np.ndarray | None:
@@ -619,6 +644,17 @@ def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.
 
     def best_gap(x: np.ndarray) -> float:
         nonlocal direction
+        if turns is not None and base_m is not None:  # H1: turned (h1_turns_deg)
+            u = base_m[:2] - x[:2]
+            u = u / max(float(np.linalg.norm(u)), 1e-9)
+            ds = np.repeat(np.column_stack([u[0] * np.cos(turns) - u[1] * np.sin(turns),
+                                            u[0] * np.sin(turns) + u[1] * np.cos(turns)]),
+                           all_gaps.size, axis=0)
+            gs = np.tile(all_gaps, turns.size)
+            v = h(np.repeat(x[None], gs.size, axis=0), gs, ds, False, False)
+            j = int(np.argmax(v))
+            direction = ds[j].copy()
+            return float(gs[j])
         if direction is not None and sch.side_refit_direction:
             nd = len(SIDE_DIRECTIONS)
             gs = np.tile(all_gaps, nd)
@@ -662,7 +698,8 @@ def search(model: RayModel, *, base_m: np.ndarray, room_m: np.ndarray, d_first: 
     xs = np.repeat(cand, cg.size, axis=0)
     gs = np.tile(cg, len(cand))
     val = h(xs, gs, None, False, False)
-    fits = [_refine(h, xs[j], None, room_m, sch) for j in _pick(xs, val, sch, sch.n_modes)]
+    fits = [_refine(h, xs[j], None, room_m, sch, base_m=base_m)
+            for j in _pick(xs, val, sch, sch.n_modes)]
     fits.sort(key=lambda f: f.chi2)
     return fits
 
