@@ -36,8 +36,9 @@ stated weights: a candidate predicting an arrival the capture lacks pays for it.
 
 Search: the coarse grid over candidates x ``coarse_gaps_m`` (coarse signature, nearest
 pulse phase), the best ``n_modes`` candidates at least ``separation_m`` apart, then per
-mode: the gap from ``gaps_m``, a local lattice over position (coarse signature), the gap
-again, and two shrinking lattices at full rate with the pulse interpolated
+mode: the gap from ``gaps_m`` with the body's plan direction (the base-station direction
+turned by ``h1_turns_deg``, round 2's eighth session), a local lattice over position (coarse
+signature), the gap and direction again, and two shrinking lattices at full rate with the pulse interpolated
 (``lattices``).
 
 Decision (:func:`judge`). H1 wins when its best fit beats H0's on the common window by
@@ -53,6 +54,9 @@ test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 third dimension, and its body is an assumption; measured on development seed 2001, an
 H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
+Where stage 8 had not rejected H0, a win must beat the side test's best fit too
+(``h1_against_side``: both bodies have their direction fitted): else H1 is judged again
+against that fit (a rival or nothing).
 Where the search runs (:func:`screen`, on by default): no chi^2 level alone separates blocked captures
 from clear ones (wrong fits on the sphere with chi^2 0.79 and 0.91 per sample, seeds 2101
 and 2102, 87 cm and 141 cm off, against 0.34-1.3 for clear ones), so the screen adds a
