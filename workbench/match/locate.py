@@ -154,7 +154,9 @@ from .offsphere import (
     doubt,
     judge,
     judge_side,
+    merged_paths,
     screen,
+    side_configurations,
     side_move,
     side_search,
     side_starts,
@@ -604,11 +606,26 @@ class Locator:
         sch = self.options.off_sphere_schedule
         common = self._common_window(meas, window, dec, axis)
         located = None
+        side = None
         found = self._off_sphere_fits(hyp, dec, axis, common)
         if found is not None:
-            dec, located = self._apply(dec, found[0])
+            v1 = found[0]
+            if (v1.blocked and found[1] is not None and sch.side and sch.h1_against_side
+                    and dec.status in ("ok", "ambiguous")):
+                # H1 must beat the LoS clear with a body beside the receiver too, not only
+                # the bare sphere: both bodies have their direction fitted (h1_turns_deg)
+                side = self._side_verdict(dec, axis, starts, common)
+                if side[1] and side[1][0].chi2 < common[3]:
+                    v2 = judge(side[1][0].chi2, [found[1]], k_eff=common[2],
+                               evidence=self.options.ambiguity_evidence,
+                               fit_false_alarm=self.options.false_alarm,
+                               near_m=self.options.separation_m,
+                               h0_position_m=side[1][0].position_m)
+                    v1 = v1 if v2.blocked else v2
+            dec, located = self._apply(dec, v1)
         if sch.side and dec.status in ("ok", "ambiguous"):
-            v, side_fits = self._side_verdict(dec, axis, starts, common)
+            v, side_fits = side if side is not None else self._side_verdict(dec, axis, starts,
+                                                                              common)
             if v.moved is None:
                 dec = self._apply(dec, v)[0]
             else:  # the side fit is the answer (offsphere.side_move)
@@ -731,12 +748,18 @@ class Locator:
                            room_m=room, speed_m_s=self.model.speed_m_s, ctx_coarse=ctx_c,
                            ctx=ctx_f, table_coarse=self.table_coarse, table=self.table,
                            axis=axis, sch=sch)
+        # the side fit's own freedom counts against it as a rival, except where a missing
+        # wall echo costs the answer nothing (its echo arrives with its LoS: merged_paths)
+        free = sch.side_rival_freedom and merged_paths(
+            dec.best.position_m, base, room, within_m=self._resolution_m(),
+            min_image_sep_m=sch.min_image_sep_m) is None
         return judge_side(h0, dec.best.position_m, fits, k_eff=k_eff,
                           evidence=opt.ambiguity_evidence, near_m=sch.side_near_m,
                           fit_false_alarm=opt.false_alarm if sch.side_moves else None,
                           move_chi2=sch.side_move_chi2, move_evidence=opt.ambiguity_evidence * (
                               len(x) * len(SIDE_DIRECTIONS) * len(sch.side_coarse_gaps_m)
-                              if sch.side_move_trials else 1)), fits
+                              if sch.side_move_trials else 1),
+                          freedom=float(side_configurations(sch)) if free else 1.0), fits
 
     def _off_sphere_fits(self, hyp: LosHypothesis, dec: Decision | None, axis: np.ndarray,
                          common: tuple[MatchContext, MatchContext, float, float]

@@ -36,8 +36,9 @@ stated weights: a candidate predicting an arrival the capture lacks pays for it.
 
 Search: the coarse grid over candidates x ``coarse_gaps_m`` (coarse signature, nearest
 pulse phase), the best ``n_modes`` candidates at least ``separation_m`` apart, then per
-mode: the gap from ``gaps_m``, a local lattice over position (coarse signature), the gap
-again, and two shrinking lattices at full rate with the pulse interpolated
+mode: the gap from ``gaps_m`` with the body's plan direction (the base-station direction
+turned by ``h1_turns_deg``, round 2's eighth session), a local lattice over position (coarse
+signature), the gap and direction again, and two shrinking lattices at full rate with the pulse interpolated
 (``lattices``).
 
 Decision (:func:`judge`). H1 wins when its best fit beats H0's on the common window by
@@ -53,6 +54,9 @@ test (:func:`~workbench.match.blocked.fit_p_value`) at the LoS detector's level
 third dimension, and its body is an assumption; measured on development seed 2001, an
 H1 fit with chi^2 2.1 over 54 samples, p ~ 1e-6, was 66 cm off) and no other
 H1 mode far from it fits within that likelihood ratio. Otherwise the H0 answer stands.
+Where stage 8 had not rejected H0, a win must beat the side test's best fit too
+(``h1_against_side``: both bodies have their direction fitted): else H1 is judged again
+against that fit (a rival or nothing).
 Where the search runs (:func:`screen`, on by default): no chi^2 level alone separates blocked captures
 from clear ones (wrong fits on the sphere with chi^2 0.79 and 0.91 per sample, seeds 2101
 and 2102, 87 cm and 141 cm off, against 0.34-1.3 for clear ones), so the screen adds a
@@ -66,7 +70,8 @@ the receiver blocking some wall echoes (foreign set e-h #5: ``ok`` 1.86 m off at
 wall, the truth its mirror in the plane x = x_T). Searched at the refined modes, their
 mirror images in the base station's vertical planes (:func:`side_starts`) and a grid on
 the LoS sphere, the body in eight directions; a far side fit not clearly worse than the
-answer makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
+answer, once its body configurations are counted (``side_rival_freedom``, round 2's eighth
+session), makes it ``ambiguous``; one clearly better that passes the goodness-of-fit test at
 ``false_alarm`` is the answer (:func:`side_move`: ``ok``, or ``ambiguous`` with the fits not
 clearly worse than it; ``OffSphereSchedule.side_moves``, on by default since round 2's
 seventh session: only where the answer fits worse than its weights explain and the side
@@ -98,7 +103,8 @@ from .refine import ModeFit
 __all__ = ["OffSphereFit", "OffSphereSchedule", "SIDE_DIRECTIONS", "at_surface", "body_boxes",
            "blocked_by_body", "doubt", "Verdict", "h1_scores", "image_candidates", "judge",
            "judge_side", "merged_paths", "quasi_delta", "rivals", "screen", "search",
-           "side_move", "side_search", "side_starts", "unexplained_share"]
+           "side_configurations", "side_move", "side_search", "side_starts",
+           "unexplained_share"]
 
 
 @dataclass(frozen=True)
@@ -184,6 +190,19 @@ class OffSphereSchedule:
     #: False: the ambiguity test's evidence alone (the first version, which made held-out
     #: e-h 2307 #12 ``ok`` 1.03 m off at e^6). Added after that held-out run.
     side_move_trials: bool = True
+    #: A far side fit is a *rival* of the sphere's answer only where its likelihood ratio,
+    #: divided by the body configurations it was chosen from at its position (directions x
+    #: gaps of the refinement, :func:`side_configurations`: 80), is not clearly below the
+    #: answer's (the ambiguity evidence). The side fit is the best of those configurations
+    #: and the answer has none, so its likelihood is biased up by up to their number (the
+    #: move's bound, ``side_move_trials``, counts the same way, and more). Not where the
+    #: answer sits where a first-order wall echo arrives with its LoS (:func:`merged_paths`):
+    #: there a missing echo costs the answer nothing, so its fit is no evidence against a
+    #: body that blocks that echo (every far-off answer the side test judged on the e-h
+    #: development sets sat at the x = 0 wall, 0.1-8.5 cm from it). False: the ratio alone
+    #: (before round 2's eighth session). Measured: dev e-h 3207 #10, ``ambiguous`` 5 cm off
+    #: by a side fit 1.03 m away that fits worse (e^-3.5).
+    side_rival_freedom: bool = True
     #: Gaps of the side test's coarse grid (the middle one of ``coarse_gaps_m``: the sphere
     #: grid x 8 directions x 3 gaps cost 2.8x the whole locate on average; every gap is
     #: fitted about each mode).
@@ -194,6 +213,24 @@ class OffSphereSchedule:
                                                             (0.06, 0.02, False),
                                                             (0.01, 0.005, True),
                                                             (0.0025, 0.00125, True))
+    #: H1's body is not exactly towards the base station: its refinement fits the body's plan
+    #: direction with its gap, the base-station direction turned by each of these angles, deg
+    #: (every 10 deg within 30 deg: a body 0.45 m across centred 0.45 m from the receiver
+    #: still covers its LoS turned 30 deg). (0.0,): towards the base station only (before
+    #: round 2's eighth session). Measured after the held-out run that showed it: e-h 7407
+    #: #14, ``ok`` 1.56 m off; the truth with its body along the base-station direction fits
+    #: with chi^2 3.4, turned 20 deg (the true body, 21 deg) 0.57; H1's mode 6 cm from the
+    #: truth fitted 2.26 against the answer's 1.33.
+    h1_turns_deg: tuple[float, ...] = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)
+    #: Where H1 wins against the sphere's answer (stage 8 had not rejected it), it must beat
+    #: the best side fit too (the LoS clear, a body beside the receiver, its direction fitted
+    #: as H1's is): judged again against it (:func:`judge`), H1 is ``los_blocked`` only where
+    #: it is clearly better than that as well, else a rival or nothing, and the side test
+    #: goes on as where H1 lost. False: against the bare sphere only (before round 2's
+    #: eighth session). Measured: dev e-h 3207 #5 (the LoS clear), with the turns alone
+    #: ``los_blocked`` 1.27 m off (H1 chi^2 1.53 against the sphere's 1.91); the side fit
+    #: moves it to 2 cm.
+    h1_against_side: bool = True
     #: The body's size (across, along the base-station direction, height), m.
     body_size_m: tuple[float, float, float] = (0.45, 0.30, 1.80)
     #: Gaps (body centre to receiver in plan, towards the base station) fitted, m.
@@ -229,7 +266,8 @@ class OffSphereFit:
     position_m: np.ndarray
     gap_m: float
     chi2: float
-    #: The body's plan direction from the receiver; None: towards the base station (H1).
+    #: The body's plan direction from the receiver; None: towards the base station (H1 with
+    #: ``h1_turns_deg`` (0,)).
     direction: np.ndarray | None = None
 
 
@@ -591,12 +629,18 @@ def _pick(xs: np.ndarray, val: np.ndarray, sch: OffSphereSchedule, n: int) -> li
 
 def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.ndarray,
             sch: OffSphereSchedule,
-            lattices: tuple[tuple[float, float, bool], ...] | None = None) -> OffSphereFit:
+            lattices: tuple[tuple[float, float, bool], ...] | None = None,
+            base_m: np.ndarray | None = None) -> OffSphereFit:
     """One mode refined: the gap, a local lattice (coarse), the gap again, and the shrinking
     lattices at full rate (``lattices``); the body along ``direction`` (None: towards the
     base station). A body beside the receiver (``direction`` given) has its direction
-    fitted with the gap, over :data:`SIDE_DIRECTIONS` (``side_refit_direction``)."""
+    fitted with the gap, over :data:`SIDE_DIRECTIONS` (``side_refit_direction``); H1's
+    (``direction`` None, ``base_m`` given) over the base-station direction turned by
+    ``h1_turns_deg`` (the direction found at the gap's fit is kept on the lattices)."""
     all_gaps = np.asarray(sch.gaps_m, dtype=float)
+    turns = (np.deg2rad(np.asarray(sch.h1_turns_deg, dtype=float))
+             if direction is None and base_m is not None and tuple(sch.h1_turns_deg) != (0.0,)
+             else None)
     lo_room, hi_room = np.full(3, 0.01), room_m - 0.01
 
     def dirs(n: int) -> np.ndarray | None:
@@ -604,6 +648,17 @@ def _refine(h: Scorer, x0: np.ndarray, direction: np.ndarray | None, room_m: np.
 
     def best_gap(x: np.ndarray) -> float:
         nonlocal direction
+        if turns is not None and base_m is not None:  # H1: turned (h1_turns_deg)
+            u = base_m[:2] - x[:2]
+            u = u / max(float(np.linalg.norm(u)), 1e-9)
+            ds = np.repeat(np.column_stack([u[0] * np.cos(turns) - u[1] * np.sin(turns),
+                                            u[0] * np.sin(turns) + u[1] * np.cos(turns)]),
+                           all_gaps.size, axis=0)
+            gs = np.tile(all_gaps, turns.size)
+            v = h(np.repeat(x[None], gs.size, axis=0), gs, ds, False, False)
+            j = int(np.argmax(v))
+            direction = ds[j].copy()
+            return float(gs[j])
         if direction is not None and sch.side_refit_direction:
             nd = len(SIDE_DIRECTIONS)
             gs = np.tile(all_gaps, nd)
@@ -647,7 +702,8 @@ def search(model: RayModel, *, base_m: np.ndarray, room_m: np.ndarray, d_first: 
     xs = np.repeat(cand, cg.size, axis=0)
     gs = np.tile(cg, len(cand))
     val = h(xs, gs, None, False, False)
-    fits = [_refine(h, xs[j], None, room_m, sch) for j in _pick(xs, val, sch, sch.n_modes)]
+    fits = [_refine(h, xs[j], None, room_m, sch, base_m=base_m)
+            for j in _pick(xs, val, sch, sch.n_modes)]
     fits.sort(key=lambda f: f.chi2)
     return fits
 
@@ -808,10 +864,17 @@ def judge(h0_chi2: float, fits: list[OffSphereFit], *, k_eff: float, evidence: f
 
 
 
+def side_configurations(sch: OffSphereSchedule) -> int:
+    """The body configurations the side test's refinement chooses its fit from at a position:
+    every gap of ``gaps_m``, along each of :data:`SIDE_DIRECTIONS` where it refits the direction
+    (``side_refit_direction``); :func:`judge_side`'s ``freedom``."""
+    return len(sch.gaps_m) * (len(SIDE_DIRECTIONS) if sch.side_refit_direction else 1)
+
+
 def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFit], *,
                k_eff: float, evidence: float, near_m: float,
                fit_false_alarm: float | None = None, move_chi2: float = 1.0,
-               move_evidence: float | None = None) -> Verdict:
+               move_evidence: float | None = None, freedom: float = 1.0) -> Verdict:
     """A body beside the receiver (:func:`side_search`) against the sphere's answer, on the
     common window: the best side fit more than ``near_m`` from the answer that is not clearly
     worse (likelihood ratio below ``evidence``, the ambiguity test's) is a rival; a side fit
@@ -819,13 +882,15 @@ def judge_side(h0_chi2: float, h0_position_m: np.ndarray, fits: list[OffSphereFi
     With ``fit_false_alarm``: where the answer fits worse than ``move_chi2`` per sample, a
     far side fit clearly *better* (the ratio above ``move_evidence``, default ``evidence``)
     that passes the goodness-of-fit test at that level is the answer's new position
-    (``moved``, no rival; :func:`side_move`)."""
+    (``moved``, no rival; :func:`side_move`). ``freedom``: the body configurations the side
+    fit was chosen from (:func:`side_configurations`; 1: none counted); a rival's likelihood
+    ratio is divided by it before the ambiguity test (``side_rival_freedom``)."""
     far = [f for f in fits if np.linalg.norm(f.position_m - h0_position_m) > near_m]
     if not far or not np.isfinite(h0_chi2):
         return Verdict(False, None, "")
     best = far[0]
     delta = quasi_delta(h0_chi2, best.chi2, k_eff)
-    if delta <= -2.0 * np.log(evidence):
+    if delta - 2.0 * np.log(freedom) <= -2.0 * np.log(evidence):
         return Verdict(False, None, "")
     how = ("fits better" if delta > 2.0 * np.log(evidence) else "fits nearly as well")
     move_thr = 2.0 * np.log(evidence if move_evidence is None else move_evidence)
