@@ -280,12 +280,7 @@ def main() -> None:
             ev_m, caps_m = run_set(moving, seed, make, n)
             print(_row("  side moves" + ("" if flip_m else " off"), seed, ev_m, caps_m), flush=True)
             if name.startswith("e-"):
-                idx = [i for i, c in enumerate(caps_m) if not c.los_blocked]
-                if idx:
-                    sub = Evaluation(truth_m=ev_m.truth_m[idx], results=[ev_m.results[i] for i in idx],
-                                     errors_m=ev_m.errors_m[idx], elapsed_s=ev_m.elapsed_s[idx])
-                    print(_row(f"    LoS clear ({len(idx)})", seed, sub, [caps_m[i] for i in idx]),
-                          flush=True)
+                _by_los(seed, ev_m, caps_m, blocked=False)
             _bad(ev_m, caps_m)
         if "--side-freedom" in args:  # the same captures, the side rival's freedom the other way
             base = Locator(other) if other is not None else loc
@@ -295,12 +290,7 @@ def main() -> None:
             ev_f, caps_f = run_set(freed, seed, make, n)
             print(_row("  side freedom" + ("" if flip_f else " off"), seed, ev_f, caps_f), flush=True)
             if name.startswith("e-"):
-                idx = [i for i, c in enumerate(caps_f) if not c.los_blocked]
-                if idx:
-                    sub = Evaluation(truth_m=ev_f.truth_m[idx], results=[ev_f.results[i] for i in idx],
-                                     errors_m=ev_f.errors_m[idx], elapsed_s=ev_f.elapsed_s[idx])
-                    print(_row(f"    LoS clear ({len(idx)})", seed, sub, [caps_f[i] for i in idx]),
-                          flush=True)
+                _by_los(seed, ev_f, caps_f, blocked=False)
             _bad(ev_f, caps_f)
             if "--detail" in args:
                 _detail(ev_f, caps_f)
@@ -311,13 +301,7 @@ def main() -> None:
             ev_t, caps_t = run_set(straight, seed, make, n)
             print(_row("  h1 turns off", seed, ev_t, caps_t), flush=True)
             if name.startswith("e-"):
-                for flag, label in ((False, "LoS clear"), (True, "LoS blocked")):
-                    idx = [i for i, c in enumerate(caps_t) if c.los_blocked == flag]
-                    if idx:
-                        sub = Evaluation(truth_m=ev_t.truth_m[idx], results=[ev_t.results[i] for i in idx],
-                                         errors_m=ev_t.errors_m[idx], elapsed_s=ev_t.elapsed_s[idx])
-                        print(_row(f"    {label} ({len(idx)})", seed, sub, [caps_t[i] for i in idx]),
-                              flush=True)
+                _by_los(seed, ev_t, caps_t, blocked=True)
             _bad(ev_t, caps_t)
             if "--detail" in args:
                 _detail(ev_t, caps_t)
@@ -331,6 +315,16 @@ def main() -> None:
             label = "  screen on" if flip else "  screen off"
             print(_row(label, seed, ev_s, caps_s) + f"   stage 9 ran on {sent}", flush=True)
             _bad(ev_s, caps_s)
+
+
+def _by_los(seed: int, ev: Evaluation, caps: list[ForeignCapture], *, blocked: bool) -> None:
+    """The rows of the captures with a clear LoS (and, with ``blocked``, of those without)."""
+    for flag, label in ((False, "LoS clear"), (True, "LoS blocked"))[:2 if blocked else 1]:
+        idx = [i for i, c in enumerate(caps) if c.los_blocked == flag]
+        if idx:
+            sub = Evaluation(truth_m=ev.truth_m[idx], results=[ev.results[i] for i in idx],
+                             errors_m=ev.errors_m[idx], elapsed_s=ev.elapsed_s[idx])
+            print(_row(f"    {label} ({len(idx)})", seed, sub, [caps[i] for i in idx]), flush=True)
 
 
 def _detail(ev: Evaluation, caps: list[ForeignCapture]) -> None:

@@ -471,14 +471,8 @@ def test_judge_side_counts_the_side_fits_body_configurations_against_it_as_a_riv
     assert side_configurations(OffSphereSchedule(side_refit_direction=False)) == 10
 
 
-def test_dev_e_h_3207_10_near_the_truth_is_not_ambiguous_by_a_worse_side_fit(
-        office: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Regression (round 2, eighth session): dev bench_foreign e-h 3207 #10 (``--reseed
-    2200``, the LoS clear, the sphere's answer 5 cm from the truth) was ``ambiguous``: a side
-    fit 1.03 m away, with a body beside it, fitted worse (chi^2 0.94 against 0.85 over 83
-    independent samples, e^-3.5) but not clearly worse, though it was the best of 80 body
-    configurations. With ``side_rival_freedom`` (the default) it is no rival: ``ok``. The
-    answer is not at a wall, so the locator counts the configurations (``freedom`` 80)."""
+def _record_side_freedom(monkeypatch: pytest.MonkeyPatch) -> list[float]:
+    """The ``freedom`` the locator passes to each :func:`judge_side` call, in order."""
     loc_mod = importlib.import_module("workbench.match.locate")
     seen: list[float] = []
     real = loc_mod.judge_side
@@ -488,6 +482,18 @@ def test_dev_e_h_3207_10_near_the_truth_is_not_ambiguous_by_a_worse_side_fit(
         return real(*a, **kw)
 
     monkeypatch.setattr(loc_mod, "judge_side", recording)
+    return seen
+
+
+def test_dev_e_h_3207_10_near_the_truth_is_not_ambiguous_by_a_worse_side_fit(
+        office: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression (round 2, eighth session): dev bench_foreign e-h 3207 #10 (``--reseed
+    2200``, the LoS clear, the sphere's answer 5 cm from the truth) was ``ambiguous``: a side
+    fit 1.03 m away, with a body beside it, fitted worse (chi^2 0.94 against 0.85 over 83
+    independent samples, e^-3.5) but not clearly worse, though it was the best of 80 body
+    configurations. With ``side_rival_freedom`` (the default) it is no rival: ``ok``. The
+    answer is not at a wall, so the locator counts the configurations (``freedom`` 80)."""
+    seen = _record_side_freedom(monkeypatch)
     truth, cap = _holder_capture(3207, 10)
     assert not cap.los_blocked
     loc = Locator(office)
@@ -510,15 +516,7 @@ def test_an_answer_at_a_wall_keeps_the_side_fits_full_ratio(
     against a body that blocks that echo: the side fit's configurations are not counted
     (``freedom`` 1). Dev e-h 3407 #8 (``--reseed 2400``): the answer 1.3 cm from the x = 0
     wall, 1.01 m off, a side fit 8 cm from the truth; it stays ``ambiguous``."""
-    loc_mod = importlib.import_module("workbench.match.locate")
-    seen: list[float] = []
-    real = loc_mod.judge_side
-
-    def recording(*a: object, **kw: object) -> object:
-        seen.append(float(kw["freedom"]))  # type: ignore[arg-type]
-        return real(*a, **kw)
-
-    monkeypatch.setattr(loc_mod, "judge_side", recording)
+    seen = _record_side_freedom(monkeypatch)
     truth, cap = _holder_capture(3407, 8)
     assert not cap.los_blocked
     r = Locator(office).locate(cap.samples, t0_s=cap.t0_s)
