@@ -305,9 +305,21 @@ def test_a_tracked_walk_1_5_c_warm_moves_the_temperature_and_the_room_stays_with
     assert stated.air.temperature_c + 0.1 < t < TRUE_T + 2 * s_t, (t, s_t)
     assert abs(t - TRUE_T) <= 2 * s_t and s_t <= 1.2, (t, s_t)  # measured 0.78 C
     assert 0 < int(np.argmin(costs)) < temps.size - 1
+    # The x and y walls, which the window cannot tell from the sound speed, follow the
+    # temperature along the valley (each path scales as the speed of sound) and stay within
+    # twice their stated sigma of it; the ceiling, fixed by its short echo, within 2 cm of
+    # the stated (here the true) size. (Until round 2's eighth session: every size within
+    # 2 cm of the stated. On an AMD EPYC with AVX-512 the refit gave 20.49 C, x -9.2 mm,
+    # y -20.3 mm, z -0.3 mm: along the valley x -6.4 and y -13.3 mm of that, so y missed
+    # 2 cm by 0.3 mm while lying 0.7 of its sigma (9.4 mm) from the valley.)
+    from workbench.physics.air import speed_of_sound
+
+    scale = float(speed_of_sound(t) / speed_of_sound(TRUE_T))
     for k, a in enumerate("xyz"):
         n = f"room.size_m.{a}"
-        assert abs(f.values[n] - stated.room.size_m[k]) <= 0.02, (n, f.values[n])
+        v, want = f.values[n], stated.room.size_m[k] * (scale if a in "xy" else 1.0)
+        assert abs(v - want) <= (2 * f.sigma[n] if a in "xy" else 0.02), (n, v, want, f.sigma[n])
+        assert abs(v - stated.room.size_m[k]) <= 0.03, (n, v)  # 3x the prior's 1 cm
         assert f.sigma[n] <= 0.02  # the prior (1 cm) and the fixed parameters bound it
 
 
