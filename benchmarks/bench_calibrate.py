@@ -52,6 +52,15 @@ from workbench.study.params import tilted
 Z_NAMES = ("temperature_c", "room.size_m.x", "room.size_m.y", "room.size_m.z", "room.reflection.z0")
 
 
+def stated_office() -> Scene:
+    """The scene the locator is told in issue 10's benchmarks: the shipped office with the
+    issue's stated floor reflection (0.9)."""
+    shipped = load_scene("dijk2003-office")
+    gam = list(shipped.room.reflection)
+    gam[4] = 0.9  # the issue's stated floor
+    return shipped.replace(room=Room(size_m=shipped.room.size_m, reflection=tuple(gam)))  # type: ignore[arg-type]
+
+
 def true_world(stated: Scene) -> Scene:
     w = stated.with_air(temperature_c=21.5, humidity_pct=35.0)
     gam = list(stated.room.reflection)
@@ -251,10 +260,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=None,
                     help="calibrate's worker processes (default: one per core; 1: one process)")
     args = ap.parse_args()
-    shipped = load_scene("dijk2003-office")
-    gam = list(shipped.room.reflection)
-    gam[4] = 0.9  # the issue's stated floor
-    stated = shipped.replace(room=Room(size_m=shipped.room.size_m, reflection=tuple(gam)))  # type: ignore[arg-type]
+    stated = stated_office()
     world = true_world(stated)
     size = np.asarray(world.room.size_m)
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine)")

@@ -34,9 +34,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from bench_calibrate import synth, true_world, walk  # noqa: E402
+from bench_calibrate import stated_office, synth, true_world, walk  # noqa: E402
 
-from workbench.scene import Room, load_scene  # noqa: E402
+from workbench.scene import Room  # noqa: E402
 from workbench.study.calibrate import (  # noqa: E402
     _fit_nuisances,
     _measured,
@@ -64,10 +64,7 @@ def main() -> int:
     if args.seed in HELD_OUT:
         print(f"seed {args.seed} is held out: not used for diagnostics", file=sys.stderr)
         return 2
-    shipped = load_scene("dijk2003-office")
-    gam = list(shipped.room.reflection)
-    gam[4] = 0.9
-    stated = shipped.replace(room=Room(size_m=shipped.room.size_m, reflection=tuple(gam)))  # type: ignore[arg-type]
+    stated = stated_office()
     world = true_world(stated)
     size = np.asarray(world.room.size_m)
     pts = walk(200, np.random.default_rng(args.seed), size)

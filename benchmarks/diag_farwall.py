@@ -29,10 +29,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from bench_calibrate import located, positions, synth, true_world, walk  # noqa: E402
+from bench_calibrate import located, positions, stated_office, synth, true_world, walk  # noqa: E402
 
 import workbench.study.calibrate as cal  # noqa: E402
-from workbench.scene import Room, load_scene  # noqa: E402
 
 HELD_OUT = {3801, 3802}
 NAMES = ("temperature_c", "room.size_m.x", "room.size_m.y", "room.size_m.z")
@@ -50,10 +49,7 @@ def main() -> int:
     if args.seed in HELD_OUT:
         print(f"seed {args.seed} is held out", file=sys.stderr)
         return 2
-    shipped = load_scene("dijk2003-office")
-    gam = list(shipped.room.reflection)
-    gam[4] = 0.9
-    stated = shipped.replace(room=Room(size_m=shipped.room.size_m, reflection=tuple(gam)))  # type: ignore[arg-type]
+    stated = stated_office()
     world = true_world(stated)
     size = np.asarray(world.room.size_m)
     bs = np.asarray(stated.base_position_m)
