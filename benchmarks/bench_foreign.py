@@ -272,28 +272,24 @@ def main() -> None:
                                    seed, make, n)
             print(_row("  table off", seed, ev_t, caps_t), flush=True)
             _bad(ev_t, caps_t)
-        if "--side-moves" in args:  # the same captures, the side move the other way
+        # the same captures, one of stage 9's switches the other way: the side move, and the
+        # side rival's freedom (with --detail, capture by capture)
+        for flag, field, label, detail in (("--side-moves", "side_moves", "  side moves", False),
+                                           ("--side-freedom", "side_rival_freedom",
+                                            "  side freedom", True)):
+            if flag not in args:
+                continue
             base = Locator(other) if other is not None else loc
-            flip_m = not base.options.off_sphere_schedule.side_moves
-            moving = base.with_options(off_sphere_schedule=dataclasses.replace(
-                base.options.off_sphere_schedule, side_moves=flip_m))
-            ev_m, caps_m = run_set(moving, seed, make, n)
-            print(_row("  side moves" + ("" if flip_m else " off"), seed, ev_m, caps_m), flush=True)
+            sch = base.options.off_sphere_schedule
+            flip = not getattr(sch, field)
+            ev_x, caps_x = run_set(base.with_options(
+                off_sphere_schedule=dataclasses.replace(sch, **{field: flip})), seed, make, n)
+            print(_row(label + ("" if flip else " off"), seed, ev_x, caps_x), flush=True)
             if name.startswith("e-"):
-                _by_los(seed, ev_m, caps_m, blocked=False)
-            _bad(ev_m, caps_m)
-        if "--side-freedom" in args:  # the same captures, the side rival's freedom the other way
-            base = Locator(other) if other is not None else loc
-            flip_f = not base.options.off_sphere_schedule.side_rival_freedom
-            freed = base.with_options(off_sphere_schedule=dataclasses.replace(
-                base.options.off_sphere_schedule, side_rival_freedom=flip_f))
-            ev_f, caps_f = run_set(freed, seed, make, n)
-            print(_row("  side freedom" + ("" if flip_f else " off"), seed, ev_f, caps_f), flush=True)
-            if name.startswith("e-"):
-                _by_los(seed, ev_f, caps_f, blocked=False)
-            _bad(ev_f, caps_f)
-            if "--detail" in args:
-                _detail(ev_f, caps_f)
+                _by_los(seed, ev_x, caps_x, blocked=False)
+            _bad(ev_x, caps_x)
+            if detail and "--detail" in args:
+                _detail(ev_x, caps_x)
         if "--h1-turns" in args:  # the same captures, H1's body towards the base station only
             base = Locator(other) if other is not None else loc
             straight = base.with_options(off_sphere_schedule=dataclasses.replace(
