@@ -431,8 +431,7 @@ class Tracker:
 
     def _fix_cov(self, z: np.ndarray) -> np.ndarray:
         """R (3, 3): the fix's stated accuracy, radial along the line of sight."""
-        u = z - self.measurer.base_position()
-        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        u = self._los(z)
         o = self.options
         return (o.tangential_std_m**2) * np.eye(3) + (o.radial_std_m**2 - o.tangential_std_m**2) \
             * np.outer(u, u)
@@ -947,10 +946,14 @@ class Tracker:
 
     # -- the covariance's honesty (TrackOptions.noise_window, range_sd) --------------------
 
+    def _los(self, z: np.ndarray) -> np.ndarray:
+        """(3,): the unit line of sight from the base station to z."""
+        u = z - self.measurer.base_position()
+        return u / max(float(np.linalg.norm(u)), 1e-9)
+
     def _frame(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(u, T): the unit line of sight at z and the projector across it."""
-        u = z - self.measurer.base_position()
-        u = u / max(float(np.linalg.norm(u)), 1e-9)
+        u = self._los(z)
         return u, np.eye(3) - np.outer(u, u)
 
     @property
