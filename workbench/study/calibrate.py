@@ -469,13 +469,20 @@ def _scan(prob: _Problem, x: np.ndarray, *, narrow: bool = False,
             centre = x[i]
             offsets = np.arange(-half, half + step / 2, step) / scale
             cand = np.clip(centre + offsets, lo[i] + 1e-9, hi[i] - 1e-9)
-            costs = []
-            for v in cand:
-                x[i] = v
-                f = prob(x)
-                costs.append(float(f @ f))
-            x[i] = cand[int(np.argmin(costs))]
+            x[i] = cand[int(np.argmin(_costs_along(prob, x, i, cand)))]
     return x
+
+
+def _costs_along(prob: _Problem, x: np.ndarray, i: int, values: np.ndarray) -> np.ndarray:
+    """(n,): the cost at ``x`` with its entry ``i`` set to each of ``values``, every other
+    entry held (the scans of :func:`_scan` and :func:`_ripple`)."""
+    y = x.copy()
+    out = np.empty(len(values))
+    for j, v in enumerate(values):
+        y[i] = v
+        f = prob(y)
+        out[j] = float(f @ f)
+    return out
 
 
 def _fit_nuisances(prob: _Problem, x: np.ndarray, *, max_nfev: int) -> np.ndarray:
@@ -1267,18 +1274,16 @@ def _ripple(prob: _Problem, x: np.ndarray, s2: float, *, robust: np.ndarray,
         adjust = (naive[k] / max(robust[k], naive[k])) ** 2
         offsets, dchi2 = [], []
         for side in (-1.0, 1.0):
-            best, best_c = None, np.inf
-            for g in _RIPPLE_GRID:
-                y = x.copy()
-                y[k] = x[k] + side * g * period / scale
-                if not lo[k] < y[k] < hi[k]:
-                    continue
-                fy = prob(y)
-                cy = float(fy @ fy)
-                if cy < best_c:
-                    best, best_c = y, cy
-            if best is None:
+            vals = x[k] + side * np.asarray(_RIPPLE_GRID) * period / scale
+            vals = vals[(lo[k] < vals) & (vals < hi[k])]
+            if not vals.size:
                 continue
+            costs = np.nan_to_num(_costs_along(prob, x, k, vals), nan=np.inf)
+            j = int(np.argmin(costs))
+            if not np.isfinite(costs[j]):
+                continue
+            best, best_c = x.copy(), float(costs[j])
+            best[k] = vals[j]
             d = (best_c - c0) / s2 * adjust
             if d < _RIPPLE_REFIT:
                 z = _fit_nuisances(prob, best, max_nfev=_RIPPLE_NFEV)
